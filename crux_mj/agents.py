@@ -1,0 +1,118 @@
+"""The two agents of Section 4.2. They share planner, world model and noise, and differ
+only in goal interpretation.
+
+Scoring follows the paper: a counterfactual rollout counts as a success when the
+*true* task phi* would have been satisfied. With the paper's templated instructions
+phi* equals the base parse, so this is the oracle scoring the paper describes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import AgentConfig, NoiseConfig
+from .engine import WorldModel
+from .interpret import Candidate, generate_candidates, parse_instruction
+from .noise import NoiseBatch
+from .physics import Physics
+from .planner import Plan, plan_for
+from .stats import hoeffding_gap
+
+AGENTS = ("baseline", "crux")
+
+
+@dataclass(frozen=True)
+class CandidateScore:
+    """A candidate, its plan and its counterfactual score.
+
+    Attributes:
+        candidate: The interpretation.
+        plan: Its BFS plan from the nominal start.
+        successes: Rollouts in which phi* held (0 when no rollouts ran).
+        rollouts: Rollouts run for it (0 for the baseline, which runs none).
+    """
+
+    candidate: Candidate
+    plan: Plan
+    successes: int
+    rollouts: int
+
+    @property
+    def estimate(self) -> float | None:
+        """The empirical robust success p-hat, or None if no rollouts ran."""
+        return self.successes / self.rollouts if self.rollouts else None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What an agent decided for one task."""
+
+    agent: str
+    scores: tuple[CandidateScore, ...]
+    chosen_index: int
+    hoeffding_gap: float | None
+    delta: float | None
+
+    @property
+    def chosen(self) -> CandidateScore:
+        """The score record of the executed candidate."""
+        return self.scores[self.chosen_index]
+
+
+def select_index(successes: np.ndarray) -> int:
+    """Argmax of the success counts; ties go to the earliest candidate (the base parse is first)."""
+    return int(np.argmax(successes))  # numpy's argmax returns the first maximum
+
+
+def decide_baseline(physics: Physics, horizon: int) -> Decision:
+    """The baseline: parse once, plan with BFS, no robustness reasoning."""
+    task = physics.task
+    order = parse_instruction(task.instruction, task.labels)
+    cand = Candidate(order, "base")
+    plan = _truncate(plan_for(cand.goal, task.start, task.object_cells, task.grid_size), horizon)
+    return Decision("baseline", (CandidateScore(cand, plan, 0, 0),), 0, None, None)
+
+
+def decide_crux(
+    physics: Physics,
+    world_model: WorldModel,
+    noise: NoiseConfig,
+    agent_cfg: AgentConfig,
+    candidate_rng: np.random.Generator,
+    rollouts: NoiseBatch,
+    horizon: int,
+) -> Decision:
+    """CRUX: K candidates, a BFS plan each, N counterfactual rollouts each, execute the argmax.
+
+    All candidates are scored on the same N noise draws (common random numbers), each
+    rollout starting from a copy of the live MuJoCo state.
+
+    Args:
+        physics: The live simulation (its current state is what rollouts start from).
+        world_model: Where rollouts run.
+        noise: The execution-noise model the rollouts use.
+        agent_cfg: K, N and delta.
+        candidate_rng: Source of the shuffled candidates.
+        rollouts: N noise draws, one per rollout.
+        horizon: Episode horizon in actions; plans are cut to it.
+    """
+    task = physics.task
+    base = parse_instruction(task.instruction, task.labels)
+    candidates = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
+    base_state = physics.get_state()
+    scores = []
+    for cand in candidates:
+        plan = _truncate(plan_for(cand.goal, task.start, task.object_cells, task.grid_size), horizon)
+        ok = world_model.success(physics, base_state, np.array(plan.actions, dtype=np.int64), task.true_order, noise, rollouts)
+        scores.append(CandidateScore(cand, plan, int(ok.sum()), rollouts.size))
+    chosen = select_index(np.array([s.successes for s in scores]))
+    gap = hoeffding_gap(len(scores), rollouts.size, agent_cfg.delta)
+    return Decision("crux", tuple(scores), chosen, gap, agent_cfg.delta)
+
+
+def _truncate(plan: Plan, horizon: int) -> Plan:
+    if plan.length <= horizon:
+        return plan
+    return Plan(plan.subgoals, plan.actions[:horizon], plan.cells[: horizon + 1])

@@ -1,0 +1,130 @@
+"""The ``crux-mj`` command line.
+
+Every user error (a :class:`~crux_mj.errors.CruxError` or a bad argument) becomes one
+line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+
+from . import __version__
+from .agents import AGENTS
+from .config import AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset, NOISE_PRESETS
+from .engine import WORLD_MODELS, make_world_model
+from .errors import CruxError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"crux-mj: error: {message}\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--noise", default="moderate", help=f"noise regime: {', '.join(NOISE_PRESETS)} (default moderate)")
+    p.add_argument("--p-slip", type=float, default=None, help="action slip probability, overrides the regime")
+    p.add_argument("--start-radius", type=int, default=None, help="start perturbation L1 radius in cells, overrides the regime")
+    p.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side (default 6)")
+    p.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects (default 3)")
+    p.add_argument("--horizon", type=int, default=None, help="episode horizon in actions (default 2*(G-1)*objects)")
+    p.add_argument("--candidates", type=int, default=AgentConfig.max_candidates, help="K, CRUX's candidate cap (default 8)")
+    p.add_argument("--rollouts", type=int, default=AgentConfig.rollouts, help="N, rollouts per candidate (default 200)")
+    p.add_argument("--delta", type=float, default=AgentConfig.delta, help="delta of Theorem 3's gap (default 0.05)")
+    p.add_argument("--world-model", default="mujoco", choices=WORLD_MODELS, help="where counterfactual rollouts run (default mujoco)")
+    p.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+
+
+def run_config_from_args(args: argparse.Namespace) -> RunConfig:
+    """Build and validate the run configuration from parsed options."""
+    noise = noise_preset(args.noise)
+    if args.p_slip is not None:
+        noise = NoiseConfig(p_slip=args.p_slip, start_radius=noise.start_radius)
+    if args.start_radius is not None:
+        noise = NoiseConfig(p_slip=noise.p_slip, start_radius=args.start_radius)
+    return RunConfig(
+        arena=replace(ArenaConfig(), grid_size=args.grid_size),
+        task=TaskConfig(n_objects=args.objects, horizon_actions=args.horizon),
+        noise=noise,
+        agent=AgentConfig(max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta),
+    )
+
+
+def _cmd_episode(args: argparse.Namespace) -> int:
+    from .episode import run_episode
+    from .recording import check_output_path, record_episode
+
+    cfg = run_config_from_args(args)
+    if args.record:
+        check_output_path(args.record, overwrite=args.force)
+    world_model = make_world_model(args.world_model, nthread=args.threads)
+    try:
+        result = run_episode(cfg, args.agent, args.seed, world_model)
+    finally:
+        world_model.close()
+    if args.record:
+        record_episode(result, args.record)
+    summary = result.summary()
+    if args.record:
+        summary["recording"] = str(args.record)
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        _print_episode(summary)
+    return 0
+
+
+def _print_episode(s: dict) -> None:
+    print(f"instruction : {s['instruction']}")
+    print(f"true goal   : {' -> '.join(s['true_goal'])}   agent: {s['agent']}   seed: {s['seed']}")
+    for k, c in enumerate(s["candidates"]):
+        est = "   -  " if c["robust_success_estimate"] is None else f"{c['robust_success_estimate']:.3f}"
+        mark = "*" if k == s["chosen"] else " "
+        print(f" {mark} [{k}] {' -> '.join(c['goal']):<20} {c['origin']:<10} plan {c['plan_length']:>2}  p-hat {est}  N={c['rollouts']}")
+    if s["hoeffding_gap"] is not None:
+        print(f"Theorem 3 gap (delta={s['delta']}): {s['hoeffding_gap']:.3f}")
+    print(f"success     : {s['success']}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full ``crux-mj`` parser."""
+    parser = _Parser(prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts.")
+    parser.add_argument("--version", action="version", version=f"crux-mj {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    ep = sub.add_parser("episode", help="run one episode of one agent")
+    ep.add_argument("--agent", default="crux", choices=AGENTS)
+    ep.add_argument("--seed", type=int, default=0, help="fixes the task, the candidates and all noise")
+    ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
+    ep.add_argument("--force", action="store_true", help="overwrite an existing recording")
+    ep.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_run_options(ep)
+    ep.set_defaults(func=_cmd_episode)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``crux-mj`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except CruxError as exc:
+        sys.stderr.write(f"crux-mj: error: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write("crux-mj: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,223 @@
+"""Configuration records: every physical constant and budget is named once, here.
+
+All records are frozen dataclasses validated on construction, so an invalid value
+fails where it is made, with a message that says which field and why.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+from .errors import ConfigError
+
+#: Largest number of labelled objects (labels are the letters A..Z).
+MAX_LABELS = 26
+
+
+def _check_int(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
+    if value < low:
+        raise ConfigError(f"{name} must be at least {low}, got {value}")
+
+
+def _check_positive(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    if value <= 0:
+        raise ConfigError(f"{name} must be positive, got {value}")
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """The MuJoCo arena and its point-mass agent.
+
+    Attributes:
+        grid_size: Cells per side of the square grid (the paper uses 6).
+        cell_size_m: Edge length of one cell in metres.
+        agent_radius_m: Radius of the agent's sphere.
+        agent_mass_kg: Mass of the point-mass agent.
+        timestep_s: MuJoCo integration timestep.
+        action_duration_s: How long each discrete action's position target is held.
+        natural_frequency_rad_s: Natural frequency of the critically damped position
+            servo; the actuator gain is ``mass * omega**2`` and the joint damping
+            ``2 * mass * omega``, so the agent never overshoots a target.
+        settle_tolerance_m: The agent counts as settled when it is within this distance
+            of its target at the end of an action (clean runs are tested against it).
+
+    The defaults (omega 30 rad/s, 0.24 s per action, 12 steps of 20 ms) settle a one-cell
+    move to about 6 mm at this timestep and to about 3 mm at a 1 ms reference timestep
+    (continuous response ``(1 + omega t) exp(-omega t)`` of 0.6 %), both inside the 10 mm
+    tolerance; see tests/test_physics.py.
+        wall_height_m: Height of the boundary walls.
+    """
+
+    grid_size: int = 6
+    cell_size_m: float = 0.5
+    agent_radius_m: float = 0.1
+    agent_mass_kg: float = 1.0
+    timestep_s: float = 0.02
+    action_duration_s: float = 0.24
+    natural_frequency_rad_s: float = 30.0
+    settle_tolerance_m: float = 0.01
+    wall_height_m: float = 0.15
+
+    def __post_init__(self) -> None:
+        _check_int("grid_size", self.grid_size, 2)
+        for f in fields(self):
+            if f.name != "grid_size":
+                _check_positive(f.name, getattr(self, f.name))
+        if self.agent_radius_m >= self.cell_size_m / 2:
+            raise ConfigError(
+                f"agent_radius_m ({self.agent_radius_m}) must be less than half a cell "
+                f"({self.cell_size_m / 2})"
+            )
+        if self.action_duration_s < self.timestep_s:
+            raise ConfigError(
+                f"action_duration_s ({self.action_duration_s}) must be at least one "
+                f"timestep ({self.timestep_s})"
+            )
+        if self.settle_tolerance_m >= self.cell_size_m / 2:
+            raise ConfigError("settle_tolerance_m must be less than half a cell")
+
+    @property
+    def steps_per_action(self) -> int:
+        """Physics steps for which one action's target is held."""
+        return max(1, round(self.action_duration_s / self.timestep_s))
+
+    @property
+    def n_cells(self) -> int:
+        """Number of cells in the grid."""
+        return self.grid_size * self.grid_size
+
+    @property
+    def servo_kp(self) -> float:
+        """Position-actuator gain in N/m."""
+        return self.agent_mass_kg * self.natural_frequency_rad_s**2
+
+    @property
+    def servo_damping(self) -> float:
+        """Joint damping in N s/m that makes the servo critically damped."""
+        return 2.0 * self.agent_mass_kg * self.natural_frequency_rad_s
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Execution noise of the paper's Section 4.1.
+
+    Attributes:
+        p_slip: Probability that a commanded action is replaced by a uniformly drawn
+            different cardinal move.
+        start_radius: Largest L1 length, in cells, of the uniformly drawn start offset.
+    """
+
+    p_slip: float = 0.0
+    start_radius: int = 0
+
+    def __post_init__(self) -> None:
+        p = self.p_slip
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not (0.0 <= p <= 1.0):
+            raise ConfigError(f"p_slip must be a probability in [0, 1], got {p!r}")
+        if isinstance(self.start_radius, bool) or not isinstance(self.start_radius, int):
+            raise ConfigError(f"start_radius must be a whole number of cells, got {self.start_radius!r}")
+        if self.start_radius < 0:
+            raise ConfigError(f"start_radius must not be negative, got {self.start_radius}")
+
+    @property
+    def is_clean(self) -> bool:
+        """True when no noise acts at all."""
+        return self.p_slip == 0.0 and self.start_radius == 0
+
+
+#: Named noise regimes. ``moderate`` and ``more`` were chosen so that the *baseline*
+#: lands near the paper's Table 1 column (see README, "Presets"); CRUX was not consulted.
+NOISE_PRESETS: dict[str, NoiseConfig] = {
+    "clean": NoiseConfig(p_slip=0.0, start_radius=0),
+    "moderate": NoiseConfig(p_slip=0.3, start_radius=1),
+    "more": NoiseConfig(p_slip=0.4, start_radius=2),
+}
+
+
+def noise_preset(name: str) -> NoiseConfig:
+    """Return the named noise regime.
+
+    Raises:
+        ConfigError: If the name is not a known preset.
+    """
+    try:
+        return NOISE_PRESETS[name]
+    except KeyError:
+        known = ", ".join(sorted(NOISE_PRESETS))
+        raise ConfigError(f"unknown noise regime {name!r}; choose one of: {known}") from None
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """How tasks are sampled.
+
+    Attributes:
+        n_objects: Number of labelled objects placed at distinct cells.
+        horizon_actions: Episode length in actions; ``None`` means
+            ``2 * (grid_size - 1) * n_objects``, the longest possible shortest plan for
+            any visit order, so the horizon never cuts a clean optimal plan short.
+    """
+
+    n_objects: int = 3
+    horizon_actions: int | None = None
+
+    def __post_init__(self) -> None:
+        _check_int("n_objects", self.n_objects, 1)
+        if self.n_objects > MAX_LABELS:
+            raise ConfigError(f"n_objects must be at most {MAX_LABELS} (labels A..Z), got {self.n_objects}")
+        if self.horizon_actions is not None:
+            _check_int("horizon_actions", self.horizon_actions, 1)
+
+    def horizon(self, arena: ArenaConfig) -> int:
+        """The horizon in actions for the given arena."""
+        if self.horizon_actions is not None:
+            return self.horizon_actions
+        return 2 * (arena.grid_size - 1) * self.n_objects
+
+    def check_fits(self, arena: ArenaConfig) -> None:
+        """Raise ConfigError if the objects and the agent cannot all have distinct cells."""
+        if self.n_objects + 1 > arena.n_cells:
+            raise ConfigError(
+                f"{self.n_objects} objects and the agent need {self.n_objects + 1} distinct cells, "
+                f"but a {arena.grid_size}x{arena.grid_size} grid has only {arena.n_cells}"
+            )
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """CRUX's selection budget.
+
+    Attributes:
+        max_candidates: K, the largest candidate set CRUX keeps.
+        rollouts: N, counterfactual rollouts per candidate.
+        delta: Confidence parameter of Theorem 3's gap.
+    """
+
+    max_candidates: int = 8
+    rollouts: int = 200
+    delta: float = 0.05
+
+    def __post_init__(self) -> None:
+        _check_int("max_candidates (K)", self.max_candidates, 1)
+        _check_int("rollouts (N)", self.rollouts, 1)
+        d = self.delta
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not (0.0 < d < 1.0):
+            raise ConfigError(f"delta must lie strictly between 0 and 1, got {d!r}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one episode needs besides the seed."""
+
+    arena: ArenaConfig = field(default_factory=ArenaConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+
+    def __post_init__(self) -> None:
+        self.task.check_fits(self.arena)

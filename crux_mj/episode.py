@@ -1,0 +1,120 @@
+"""One episode end to end: sample a task, decide, execute in the live MuJoCo simulation."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .agents import AGENTS, Decision, decide_baseline, decide_crux
+from .config import RunConfig
+from .engine import WorldModel, trace_satisfies
+from .errors import ConfigError
+from .noise import draw_noise, draw_noise_batch, target_cells
+from .physics import Physics
+from .seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
+from .tasks import Task, sample_task
+
+
+@dataclass(frozen=True)
+class Execution:
+    """What happened when a plan ran in the live simulation.
+
+    Attributes:
+        targets: Cell targets, shape (L + 1, 2): the (perturbed) start, then one per action.
+        positions: Agent (x, y) at the start and after every physics step.
+        success: Whether the trace satisfied the true task phi*.
+        settle_error_m: Largest distance from the target at the end of any action.
+    """
+
+    targets: np.ndarray
+    positions: np.ndarray
+    success: bool
+    settle_error_m: float
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """An episode's inputs, decision and outcome."""
+
+    seed: int
+    config: RunConfig
+    world_model: str
+    task: Task
+    decision: Decision
+    execution: Execution
+
+    def summary(self) -> dict:
+        """The episode as plain JSON-ready data (the keys ``crux-mj episode --json`` prints)."""
+        d = self.decision
+        return {
+            "seed": self.seed,
+            "agent": d.agent,
+            "world_model": self.world_model,
+            "instruction": self.task.instruction,
+            "true_goal": list(self.task.true_order),
+            "true_goal_formula": str(self.task.true_goal),
+            "objects": {label: list(cell) for label, cell in self.task.objects},
+            "start": list(self.task.start),
+            "noise": asdict(self.config.noise),
+            "candidates": [
+                {
+                    "goal": list(s.candidate.order),
+                    "formula": str(s.candidate.goal),
+                    "origin": s.candidate.origin,
+                    "plan_length": s.plan.length,
+                    "robust_success_estimate": s.estimate,
+                    "rollouts": s.rollouts,
+                }
+                for s in d.scores
+            ],
+            "chosen": d.chosen_index,
+            "chosen_goal": list(d.chosen.candidate.order),
+            "hoeffding_gap": d.hoeffding_gap,
+            "delta": d.delta,
+            "executed_start": [int(v) for v in self.execution.targets[0]],
+            "executed_actions": len(self.execution.targets) - 1,
+            "settle_error_m": self.execution.settle_error_m,
+            "success": self.execution.success,
+        }
+
+
+def decide(
+    agent: str, physics: Physics, cfg: RunConfig, world_model: WorldModel, streams: np.random.SeedSequence
+) -> Decision:
+    """Run one agent's decision on the live simulation.
+
+    Raises:
+        ConfigError: If the agent name is unknown.
+    """
+    horizon = cfg.task.horizon(cfg.arena)
+    if agent == "baseline":
+        return decide_baseline(physics, horizon)
+    if agent == "crux":
+        rollouts = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.agent.rollouts, horizon)
+        return decide_crux(
+            physics, world_model, cfg.noise, cfg.agent, generator(streams, STREAM_CANDIDATES), rollouts, horizon
+        )
+    raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(AGENTS)}")
+
+
+def execute(physics: Physics, cfg: RunConfig, actions: tuple[int, ...], rng: np.random.Generator) -> Execution:
+    """Execute an open-loop plan in the live simulation under one draw of the episode's noise."""
+    horizon = cfg.task.horizon(cfg.arena)
+    draw = draw_noise(rng, horizon)
+    targets = target_cells(cfg.noise, draw, physics.task.start, np.array(actions, dtype=np.int64), cfg.arena.grid_size)[0]
+    positions = physics.run_targets(physics.get_state(), targets)
+    steps = cfg.arena.steps_per_action
+    ends = positions[steps::steps]
+    settle = float(np.max(np.linalg.norm(ends - physics.cells_xy(targets[1:]), axis=1))) if len(ends) else 0.0
+    return Execution(targets, positions, trace_satisfies(physics, positions, physics.task.true_order), settle)
+
+
+def run_episode(cfg: RunConfig, agent: str, seed: int, world_model: WorldModel) -> EpisodeResult:
+    """Sample the task for ``seed``, let ``agent`` decide, and execute its choice in MuJoCo."""
+    streams = root(seed)
+    task = sample_task(cfg.arena, cfg.task, generator(streams, STREAM_TASK))
+    physics = Physics(cfg.arena, task)
+    decision = decide(agent, physics, cfg, world_model, streams)
+    execution = execute(physics, cfg, decision.chosen.plan.actions, generator(streams, STREAM_EXECUTION))
+    return EpisodeResult(seed, cfg, world_model.name, task, decision, execution)

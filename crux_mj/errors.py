@@ -1,0 +1,32 @@
+"""Exceptions that form part of crux-mj's interface.
+
+Every error a user can cause by bad configuration, a bad instruction or a bad
+output path is a subclass of :class:`CruxError`. The CLI turns any of them into a
+single line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+
+class CruxError(Exception):
+    """Base class for errors a user can act on."""
+
+
+class ConfigError(CruxError, ValueError):
+    """A configuration value is out of range or inconsistent with another."""
+
+
+class InstructionError(CruxError, ValueError):
+    """An instruction is empty or names no object that exists in the arena."""
+
+
+class UnsupportedTaskError(CruxError, ValueError):
+    """A formal task lies outside the fragment a module can handle."""
+
+
+class OutputPathError(CruxError, OSError):
+    """An output path is missing, unwritable, or would overwrite results."""
+
+
+class ResultsMismatchError(CruxError):
+    """Existing results on disk were produced by a different configuration."""

@@ -1,0 +1,98 @@
+"""The cell grid: cells, cardinal actions, clamping, and cell <-> world conversions.
+
+Convention: ``Cell(row, col)`` with row 0 at the top (largest y) and col 0 at the
+left (smallest x). ``UP`` decreases the row, i.e. moves towards +y. The grid is
+centred on the world origin.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Cell(NamedTuple):
+    """A grid cell by row and column."""
+
+    row: int
+    col: int
+
+
+class Action(IntEnum):
+    """The four cardinal moves; the integer values index :data:`ACTION_DELTAS`."""
+
+    UP = 0
+    DOWN = 1
+    LEFT = 2
+    RIGHT = 3
+
+
+#: (d_row, d_col) of each action, indexed by ``Action``.
+ACTION_DELTAS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int64)
+
+#: For each action, the three other actions in increasing order; a slip picks one.
+OTHER_ACTIONS = np.array(
+    [[b for b in range(4) if b != a] for a in range(4)], dtype=np.int64
+)
+
+
+def clamp_cell(row: int, col: int, grid_size: int) -> Cell:
+    """Clamp a (row, col) pair onto the grid."""
+    return Cell(min(max(row, 0), grid_size - 1), min(max(col, 0), grid_size - 1))
+
+
+def step_cell(cell: Cell, action: int, grid_size: int) -> Cell:
+    """The cell reached by one action from ``cell``, clamped at the borders."""
+    d_row, d_col = ACTION_DELTAS[action]
+    return clamp_cell(cell.row + int(d_row), cell.col + int(d_col), grid_size)
+
+
+def in_grid(cell: Cell, grid_size: int) -> bool:
+    """Whether ``cell`` lies on a ``grid_size`` x ``grid_size`` grid."""
+    return 0 <= cell.row < grid_size and 0 <= cell.col < grid_size
+
+
+def cell_index(cell: Cell, grid_size: int) -> int:
+    """Row-major index of a cell."""
+    return cell.row * grid_size + cell.col
+
+
+def cell_rowcol_to_xy(cell: Cell, grid_size: int, cell_size_m: float) -> np.ndarray:
+    """World (x, y) of a cell's centre in metres."""
+    half = grid_size / 2.0
+    x = (cell.col + 0.5 - half) * cell_size_m
+    y = (half - cell.row - 0.5) * cell_size_m
+    return np.array([x, y], dtype=np.float64)
+
+
+def cell_xy_to_rowcol(xy: np.ndarray, grid_size: int, cell_size_m: float) -> Cell:
+    """The cell containing world point ``xy``; points outside are clamped to the border cell."""
+    rows, cols = xy_to_rowcol_array(np.asarray(xy, dtype=np.float64)[None, :], grid_size, cell_size_m)
+    return Cell(int(rows[0]), int(cols[0]))
+
+
+def xy_to_rowcol_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised :func:`cell_xy_to_rowcol` over an array ``(..., 2)`` of points.
+
+    Returns:
+        Two integer arrays ``(rows, cols)`` of shape ``xy.shape[:-1]``.
+    """
+    half = grid_size / 2.0
+    cols = np.floor(xy[..., 0] / cell_size_m + half).astype(np.int64)
+    rows = np.floor(half - xy[..., 1] / cell_size_m).astype(np.int64)
+    np.clip(cols, 0, grid_size - 1, out=cols)
+    np.clip(rows, 0, grid_size - 1, out=rows)
+    return rows, cols
+
+
+def xy_to_cell_index_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -> np.ndarray:
+    """Row-major cell index of each point in an array ``(..., 2)``."""
+    rows, cols = xy_to_rowcol_array(xy, grid_size, cell_size_m)
+    return rows * grid_size + cols
+
+
+def manhattan(a: Cell, b: Cell) -> int:
+    """L1 distance between two cells."""
+    return abs(a.row - b.row) + abs(a.col - b.col)

@@ -1,0 +1,137 @@
+"""The live MuJoCo simulation of one task: state access, agent placement and open-loop execution."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .arena import build_model
+from .config import ArenaConfig
+from .grid import Cell, cell_index, cell_rowcol_to_xy, xy_to_cell_index_array
+from .tasks import Task
+
+#: The state that defines a rollout's start: time, qpos, qvel, act, and the rest of
+#: the physics state. Counterfactual rollouts copy exactly this from the live data.
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class Physics:
+    """A compiled arena with its live ``MjData``.
+
+    Args:
+        arena: Arena configuration.
+        task: The task whose objects and start the arena shows.
+        model: An already compiled model of this arena and task, to share.
+    """
+
+    def __init__(self, arena: ArenaConfig, task: Task, model: mujoco.MjModel | None = None) -> None:
+        self.arena = arena
+        self.task = task
+        self.model = model if model is not None else build_model(arena, task)
+        self.data = mujoco.MjData(self.model)
+        self.place_agent(task.start)
+
+    # ---- conversions -------------------------------------------------------------
+    def cell_xy(self, cell: Cell) -> np.ndarray:
+        """World (x, y) of a cell centre."""
+        return cell_rowcol_to_xy(cell, self.arena.grid_size, self.arena.cell_size_m)
+
+    def cells_xy(self, rowcol: np.ndarray) -> np.ndarray:
+        """World (x, y) of an array ``(..., 2)`` of (row, col) cells."""
+        g, size = self.arena.grid_size, self.arena.cell_size_m
+        half = g / 2.0
+        x = (rowcol[..., 1] + 0.5 - half) * size
+        y = (half - rowcol[..., 0] - 0.5) * size
+        return np.stack([x, y], axis=-1)
+
+    def cell_indices(self, xy: np.ndarray) -> np.ndarray:
+        """Row-major cell index of each point in ``(..., 2)``."""
+        return xy_to_cell_index_array(xy, self.arena.grid_size, self.arena.cell_size_m)
+
+    def goal_cell_indices(self, order: tuple[str, ...]) -> list[int]:
+        """Cell index of each labelled object in ``order``."""
+        cells = self.task.object_cells
+        return [cell_index(cells[label], self.arena.grid_size) for label in order]
+
+    # ---- state ---------------------------------------------------------------------
+    def agent_xy(self) -> np.ndarray:
+        """The agent's current (x, y)."""
+        return self.data.qpos[:2].copy()
+
+    def agent_to_target_dist(self) -> float:
+        """Distance from the agent to its current position target, in metres."""
+        return float(np.linalg.norm(self.data.qpos[:2] - self.data.ctrl[:2]))
+
+    def place_agent(self, cell: Cell) -> None:
+        """Put the agent at rest at a cell centre, with the servo target there."""
+        xy = self.cell_xy(cell)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:2] = xy
+        self.data.ctrl[:2] = xy
+        mujoco.mj_forward(self.model, self.data)
+
+    def state_size(self) -> int:
+        """Length of a state vector under :data:`STATE_SPEC`."""
+        return mujoco.mj_stateSize(self.model, STATE_SPEC)
+
+    def get_state(self) -> np.ndarray:
+        """A copy of the live state under :data:`STATE_SPEC`."""
+        state = np.empty(self.state_size())
+        mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Overwrite the live state; the shape must match :meth:`state_size`."""
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (self.state_size(),):
+            raise ValueError(f"state must have shape ({self.state_size()},), got {state.shape}")
+        mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
+        mujoco.mj_forward(self.model, self.data)
+
+    def qpos_slice(self) -> slice:
+        """Where the agent's (x, y) sits inside a state vector."""
+        # FULLPHYSICS starts with time, then qpos.
+        return slice(1, 3)
+
+    # ---- execution -----------------------------------------------------------------
+    def shifted_state(self, base_state: np.ndarray, start_rowcol: np.ndarray) -> np.ndarray:
+        """``base_state`` with the agent moved by (perturbed start - nominal start) cells.
+
+        Velocities and any residual offset from the cell centre are kept, so the
+        perturbation acts on the MuJoCo state itself.
+        """
+        state = np.array(base_state, dtype=np.float64)
+        shift = self.cells_xy(np.asarray(start_rowcol)) - self.cell_xy(self.task.start)
+        state[self.qpos_slice()] += shift
+        return state
+
+    def run_targets(
+        self, base_state: np.ndarray, targets_rowcol: np.ndarray, data: mujoco.MjData | None = None
+    ) -> np.ndarray:
+        """Execute one open-loop rollout, one ``mj_step`` at a time.
+
+        Args:
+            base_state: The state to start from (before the start perturbation).
+            targets_rowcol: Shape (L + 1, 2): the perturbed start, then the cell target of
+                each action (see :func:`crux_mj.noise.target_cells`).
+            data: Where to simulate; the live data when omitted.
+
+        Returns:
+            Agent (x, y) at the start and after every physics step, shape (L * S + 1, 2).
+        """
+        data = self.data if data is None else data
+        state = self.shifted_state(base_state, targets_rowcol[0])
+        mujoco.mj_setState(self.model, data, state, STATE_SPEC)
+        mujoco.mj_forward(self.model, data)
+        targets_xy = self.cells_xy(np.asarray(targets_rowcol))
+        steps = self.arena.steps_per_action
+        out = np.empty(((len(targets_xy) - 1) * steps + 1, 2))
+        out[0] = data.qpos[:2]
+        k = 1
+        for target in targets_xy[1:]:
+            data.ctrl[:2] = target
+            for _ in range(steps):
+                mujoco.mj_step(self.model, data)
+                out[k] = data.qpos[:2]
+                k += 1
+        return out
