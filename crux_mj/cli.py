@@ -67,7 +67,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
         check_output_path(args.record, overwrite=args.force)
     world_model = make_world_model(args.world_model, nthread=args.threads)
     try:
-        result = run_episode(cfg, args.agent, args.seed, world_model)
+        result = run_episode(cfg, args.agent, args.seed, world_model, instruction=args.instruction)
     finally:
         world_model.close()
     if args.record:
@@ -107,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
     ep.add_argument("--force", action="store_true", help="overwrite an existing recording")
     ep.add_argument("--json", action="store_true", help="print one JSON object")
+    ep.add_argument("--instruction", default=None, help="use this instruction instead of the sampled one; it also sets the true goal")
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
     return parser

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -10,6 +10,7 @@ from .agents import AGENTS, Decision, decide_baseline, decide_crux
 from .config import RunConfig
 from .engine import WorldModel, trace_satisfies
 from .errors import ConfigError
+from .interpret import parse_instruction
 from .noise import draw_noise, draw_noise_batch, target_cells
 from .physics import Physics
 from .seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
@@ -110,10 +111,32 @@ def execute(physics: Physics, cfg: RunConfig, actions: tuple[int, ...], rng: np.
     return Execution(targets, positions, trace_satisfies(physics, positions, physics.task.true_order), settle)
 
 
-def run_episode(cfg: RunConfig, agent: str, seed: int, world_model: WorldModel) -> EpisodeResult:
-    """Sample the task for ``seed``, let ``agent`` decide, and execute its choice in MuJoCo."""
+def with_instruction(task: Task, instruction: str) -> Task:
+    """The task with a user's instruction; its true goal becomes the instruction's parse.
+
+    Raises:
+        InstructionError: If the instruction is empty or names an object not in the arena.
+    """
+    order = parse_instruction(instruction, task.labels)
+    return replace(task, instruction=instruction, true_order=order)
+
+
+def run_episode(
+    cfg: RunConfig, agent: str, seed: int, world_model: WorldModel, instruction: str | None = None
+) -> EpisodeResult:
+    """Sample the task for ``seed``, let ``agent`` decide, and execute its choice in MuJoCo.
+
+    Args:
+        cfg: The run configuration.
+        agent: ``baseline`` or ``crux``.
+        seed: Fixes the task, the candidates and all noise.
+        world_model: Where CRUX's counterfactual rollouts run.
+        instruction: Replaces the sampled instruction (and so the true goal) when given.
+    """
     streams = root(seed)
     task = sample_task(cfg.arena, cfg.task, generator(streams, STREAM_TASK))
+    if instruction is not None:
+        task = with_instruction(task, instruction)
     physics = Physics(cfg.arena, task)
     decision = decide(agent, physics, cfg, world_model, streams)
     execution = execute(physics, cfg, decision.chosen.plan.actions, generator(streams, STREAM_EXECUTION))

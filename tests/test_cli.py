@@ -1,0 +1,75 @@
+"""The command line: bad input is one line on stderr and exit 2; --json carries the documented keys."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+CMD = [sys.executable, "-m", "crux_mj"]
+
+
+def run(*args, cwd=None):
+    return subprocess.run([*CMD, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["episode", "--instruction", "Please visit D, then A."],
+        ["episode", "--instruction", ""],
+        ["episode", "--p-slip", "1.5"],
+        ["episode", "--p-slip", "-0.1"],
+        ["episode", "--start-radius", "-1"],
+        ["episode", "--candidates", "0"],
+        ["episode", "--rollouts", "0"],
+        ["episode", "--grid-size", "1"],
+        ["episode", "--grid-size", "2", "--objects", "4"],
+        ["episode", "--noise", "extreme"],
+        ["episode", "--record", "/nonexistent-dir/ep.rrd"],
+        ["episode", "--agent", "oracle"],
+        ["episode", "--p-slip", "abc"],
+        ["no-such-command"],
+    ],
+)
+def test_bad_input_exits_2_with_one_line(args):
+    r = run(*args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr and lines[0].startswith("crux-mj: error:")
+
+
+def test_record_path_under_a_file_or_onto_a_folder(tmp_path):
+    # (a read-only folder cannot be tested here: CI runs as root, who may write anywhere)
+    blocker = tmp_path / "plain-file"
+    blocker.write_text("x")
+    for target in (blocker / "x.rrd", tmp_path):
+        r = run("episode", "--record", str(target))
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_episode_json_keys_and_recording(tmp_path):
+    out = tmp_path / "ep7.rrd"
+    r = run("episode", "--agent", "crux", "--noise", "moderate", "--seed", "7", "--rollouts", "40", "--record", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    for key in ("instruction", "true_goal", "agent", "candidates", "chosen", "hoeffding_gap", "success", "seed"):
+        assert key in s
+    assert s["agent"] == "crux" and s["seed"] == 7
+    for c in s["candidates"]:
+        assert set(c) >= {"goal", "plan_length", "robust_success_estimate", "rollouts"}
+        assert c["rollouts"] == 40 and 0.0 <= c["robust_success_estimate"] <= 1.0
+    assert s["candidates"][0]["goal"] == s["true_goal"]
+    assert out.stat().st_size > 0
+    # an existing recording is not overwritten silently
+    again = run("episode", "--seed", "7", "--rollouts", "5", "--record", str(out))
+    assert again.returncode == 2 and "exists" in again.stderr
+
+
+def test_baseline_episode_json():
+    r = run("episode", "--agent", "baseline", "--seed", "3", "--noise", "clean", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert len(s["candidates"]) == 1 and s["candidates"][0]["rollouts"] == 0
+    assert s["hoeffding_gap"] is None and s["success"] is True

@@ -1,0 +1,46 @@
+import numpy as np
+
+from crux_mj.grid import (
+    ACTION_DELTAS,
+    OTHER_ACTIONS,
+    Action,
+    Cell,
+    cell_rowcol_to_xy,
+    cell_xy_to_rowcol,
+    step_cell,
+    xy_to_rowcol_array,
+)
+
+
+def test_cell_world_round_trip_every_cell_and_interior_points():
+    rng = np.random.default_rng(0)
+    for grid in (2, 5, 6):
+        for size in (0.3, 1.0):
+            for r in range(grid):
+                for c in range(grid):
+                    xy = cell_rowcol_to_xy(Cell(r, c), grid, size)
+                    assert cell_xy_to_rowcol(xy, grid, size) == Cell(r, c)
+                    jitter = rng.uniform(-0.49, 0.49, size=2) * size
+                    assert cell_xy_to_rowcol(xy + jitter, grid, size) == Cell(r, c)
+
+
+def test_up_is_plus_y_and_right_is_plus_x():
+    a = cell_rowcol_to_xy(Cell(3, 3), 6, 1.0)
+    up = cell_rowcol_to_xy(step_cell(Cell(3, 3), Action.UP, 6), 6, 1.0)
+    right = cell_rowcol_to_xy(step_cell(Cell(3, 3), Action.RIGHT, 6), 6, 1.0)
+    np.testing.assert_allclose(up - a, [0.0, 1.0])
+    np.testing.assert_allclose(right - a, [1.0, 0.0])
+
+
+def test_clamping_at_borders():
+    assert step_cell(Cell(0, 0), Action.UP, 4) == Cell(0, 0)
+    assert step_cell(Cell(0, 0), Action.LEFT, 4) == Cell(0, 0)
+    assert step_cell(Cell(3, 3), Action.DOWN, 4) == Cell(3, 3)
+    rows, cols = xy_to_rowcol_array(np.array([[100.0, -100.0]]), 4, 1.0)
+    assert (rows[0], cols[0]) == (3, 3)
+
+
+def test_other_actions_exclude_the_action():
+    for a in range(4):
+        assert a not in OTHER_ACTIONS[a] and len(set(OTHER_ACTIONS[a])) == 3
+    assert np.abs(ACTION_DELTAS).sum(axis=1).tolist() == [1, 1, 1, 1]

@@ -1,0 +1,48 @@
+import math
+
+import numpy as np
+import pytest
+
+from crux_mj.errors import ConfigError, InstructionError
+from crux_mj.interpret import generate_candidates, parse_instruction
+from crux_mj.tasks import INSTRUCTION_TEMPLATES, render_instruction
+
+
+def test_parser_orders_by_first_occurrence_for_every_template():
+    for i in range(len(INSTRUCTION_TEMPLATES)):
+        text = render_instruction(("C", "A", "B"), i)
+        assert parse_instruction(text, "ABC") == ("C", "A", "B")
+    assert parse_instruction("Visit B, then A, then B again, then C.", "ABC") == ("B", "A", "C")
+
+
+@pytest.mark.parametrize("text", ["", "   ", "Please go somewhere nice.", "Visit D then A."])
+def test_parser_rejects_bad_instructions(text):
+    with pytest.raises(InstructionError):
+        parse_instruction(text, "ABC")
+
+
+def test_candidates_base_first_distinct_capped_and_complete():
+    rng = np.random.default_rng(0)
+    base = ("A", "B", "C")
+    cands = generate_candidates(base, 8, rng)
+    orders = [c.order for c in cands]
+    assert orders[0] == base and cands[0].origin == "base"
+    assert orders[1] == ("C", "B", "A")
+    assert ("A", "B") in orders and ("A",) in orders
+    assert len(set(orders)) == len(orders) == 8  # 6 permutations + 2 truncations
+    for k in (1, 2, 5):  # a smaller cap keeps a prefix of the same list
+        assert [c.order for c in generate_candidates(base, k, np.random.default_rng(0))] == orders[:k]
+    with pytest.raises(ConfigError):
+        generate_candidates(base, 0, rng)
+
+
+def test_candidates_for_many_objects_are_distinct_permutations():
+    base = tuple("ABCDEFGH")
+    cands = generate_candidates(base, 20, np.random.default_rng(1))
+    assert len(cands) == 20 and len({c.order for c in cands}) == 20
+    assert all(sorted(c.order) == sorted(base) for c in cands if c.origin == "shuffled")
+    assert math.factorial(8) > 20
+
+
+def test_single_label_instruction_has_one_candidate():
+    assert [c.order for c in generate_candidates(("A",), 8, np.random.default_rng(0))] == [("A",)]
