@@ -102,11 +102,11 @@ def decide_crux(
     base = parse_instruction(task.instruction, task.labels)
     candidates = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
     base_state = physics.get_state()
-    scores = []
-    for cand in candidates:
-        plan = _truncate(plan_for(cand.goal, task.start, task.object_cells, task.grid_size), horizon)
-        ok = world_model.success(physics, base_state, np.array(plan.actions, dtype=np.int64), task.true_order, noise, rollouts)
-        scores.append(CandidateScore(cand, plan, int(ok.sum()), rollouts.size))
+    plans = [_truncate(plan_for(c.goal, task.start, task.object_cells, task.grid_size), horizon) for c in candidates]
+    ok = world_model.evaluate(
+        physics, base_state, [np.array(p.actions, dtype=np.int64) for p in plans], task.true_order, noise, rollouts
+    )
+    scores = [CandidateScore(c, p, int(row.sum()), rollouts.size) for c, p, row in zip(candidates, plans, ok)]
     chosen = select_index(np.array([s.successes for s in scores]))
     gap = hoeffding_gap(len(scores), rollouts.size, agent_cfg.delta)
     return Decision("crux", tuple(scores), chosen, gap, agent_cfg.delta)

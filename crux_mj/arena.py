@@ -3,6 +3,7 @@
 A G x G grid of cells on a floor with visible cell lines and boundary walls, a
 point-mass agent on two slide joints driven by critically damped position servos,
 and one site per object at its cell centre carrying a visual mesh (no collisions).
+The walls are where the joint limits are: the agent cannot pass them.
 Every element has a name.
 """
 
@@ -16,8 +17,6 @@ from .grid import cell_rowcol_to_xy
 from .meshes import object_mesh
 from .tasks import Task
 
-#: Contact bits: the agent collides with walls only; floor, lines and objects are visual.
-_AGENT_BITS = 1
 _LINE_WIDTH_FRAC = 0.02
 
 
@@ -34,6 +33,10 @@ def build_spec(arena: ArenaConfig, task: Task) -> mujoco.MjSpec:
     spec.modelname = "crux_arena"
     spec.option.timestep = arena.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # No geom pair can collide: the arena boundary is enforced by the slide joints'
+    # limits, and everything else is visual. Skipping collision detection saves about
+    # a quarter of each step.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     world = spec.worldbody
@@ -80,8 +83,7 @@ def build_spec(arena: ArenaConfig, task: Task) -> mujoco.MjSpec:
         wall.pos = pos
         wall.size = size
         wall.rgba = [0.45, 0.4, 0.35, 1.0]
-        wall.contype = _AGENT_BITS
-        wall.conaffinity = _AGENT_BITS
+        _visual(wall)
 
     agent = world.add_body()
     agent.name = "agent"
@@ -92,14 +94,16 @@ def build_spec(arena: ArenaConfig, task: Task) -> mujoco.MjSpec:
         joint.type = mujoco.mjtJoint.mjJNT_SLIDE
         joint.axis = axis
         joint.damping = [arena.servo_damping, 0.0, 0.0]
+        # The walls' inner faces, less the agent's radius: the boundary is a joint limit.
+        joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        joint.range = [-half + arena.agent_radius_m, half - arena.agent_radius_m]
     sphere = agent.add_geom()
     sphere.name = "agent_sphere"
     sphere.type = mujoco.mjtGeom.mjGEOM_SPHERE
     sphere.size = [arena.agent_radius_m, 0.0, 0.0]
     sphere.mass = arena.agent_mass_kg
     sphere.rgba = [0.1, 0.3, 0.9, 1.0]
-    sphere.contype = _AGENT_BITS
-    sphere.conaffinity = _AGENT_BITS
+    _visual(sphere)
     agent_site = agent.add_site()
     agent_site.name = "agent_site"
     agent_site.size = [0.2 * arena.agent_radius_m, 0.0, 0.0]

@@ -10,9 +10,11 @@ from .config import ArenaConfig
 from .grid import Cell, cell_index, cell_rowcol_to_xy, xy_to_cell_index_array
 from .tasks import Task
 
-#: The state that defines a rollout's start: time, qpos, qvel, act, and the rest of
-#: the physics state. Counterfactual rollouts copy exactly this from the live data.
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+#: The state that defines a rollout's start: everything ``mj_step`` integrates from
+#: (time, qpos, qvel, act, warm start, controls, applied forces, ...). It is also
+#: what ``mujoco.batch.Batch`` keeps per simulation, so counterfactual rollouts copy
+#: exactly this from the live data.
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class Physics:
@@ -90,7 +92,7 @@ class Physics:
 
     def qpos_slice(self) -> slice:
         """Where the agent's (x, y) sits inside a state vector."""
-        # FULLPHYSICS starts with time, then qpos.
+        # Every state spec that holds time and qpos lays them out first: time, then qpos.
         return slice(1, 3)
 
     # ---- execution -----------------------------------------------------------------

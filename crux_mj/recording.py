@@ -26,11 +26,11 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .engine import MujocoRolloutEngine
+from .engine import MujocoBatchEngine
 from .errors import OutputPathError
 from .formal import ordered_visit_satisfied
 from .meshes import object_mesh
-from .noise import draw_noise_batch, target_cells
+from .noise import draw_noise_batch
 from .physics import Physics
 from .seeding import STREAM_SELECTION, child, root
 
@@ -279,10 +279,9 @@ def record_episode(result, path: Path, rollout_sample: int = 16) -> Path:
             batch = draw_noise_batch(child(root(result.seed), STREAM_SELECTION), min(rollout_sample, d.chosen.rollouts), horizon)
             base = physics.get_state()
             goal_cells = physics.goal_cell_indices(result.task.true_order)
-            with MujocoRolloutEngine(nthread=1) as engine:
+            with MujocoBatchEngine(nthread=1) as engine:
                 for k, s in enumerate(d.scores):
-                    targets = target_cells(cfg.noise, batch, result.task.start, np.array(s.plan.actions, dtype=np.int64), cfg.arena.grid_size)
-                    xy = engine.positions(physics, base, targets)
+                    xy = engine.trajectories(physics, base, np.array(s.plan.actions, dtype=np.int64), cfg.noise, batch)
                     ok = ordered_visit_satisfied(physics.cell_indices(xy), goal_cells)
                     rec.log_rollouts(k, xy, ok, z * 0.5)
             rec.log_estimates([s.estimate for s in d.scores], d.hoeffding_gap)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from crux_mj.config import ArenaConfig, TaskConfig
-from crux_mj.engine import MujocoRolloutEngine
+from crux_mj.engine import MujocoBatchEngine
 from crux_mj.physics import Physics
 from crux_mj.tasks import sample_task
 
@@ -18,7 +18,7 @@ def arena() -> ArenaConfig:
 
 @pytest.fixture(scope="session")
 def engine():
-    eng = MujocoRolloutEngine(nthread=2)
+    eng = MujocoBatchEngine(nthread=2)
     yield eng
     eng.close()
 

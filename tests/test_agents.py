@@ -34,11 +34,10 @@ class KnownRobustness:
         self.p_by_order = p_by_order
         self.calls = 0
 
-    def success(self, physics, base_state, actions, goal_order, noise, batch):
+    def evaluate(self, physics, base_state, plans, goal_order, noise, batch):
         self.calls += 1
-        # the candidate is identified by its plan; the batch's own uniforms decide
-        p = self.p_by_order[tuple(actions)]
-        return batch.start_u < p
+        # a candidate is identified by its plan; the batch's own uniforms decide
+        return np.stack([batch.start_u < self.p_by_order[tuple(p)] for p in plans])
 
     def close(self):
         pass
@@ -59,7 +58,7 @@ def test_crux_picks_the_candidate_known_to_be_more_robust(arena):
     wm = KnownRobustness(p)
     batch = draw_noise_batch(np.random.SeedSequence(1), cfg.rollouts, 30)
     d = decide_crux(ph, wm, NoiseConfig(0.3, 1), cfg, np.random.default_rng(0), batch, 30)
-    assert d.chosen_index == best and wm.calls == len(cands)
+    assert d.chosen_index == best and wm.calls == 1
     assert abs(d.chosen.estimate - 0.7) < hoeffding_gap(len(cands), cfg.rollouts, 0.05)
 
 
@@ -69,10 +68,10 @@ def test_ties_go_to_the_base_interpretation():
 
 
 def test_same_seed_same_episode_whatever_the_threads():
-    from crux_mj.engine import MujocoRolloutEngine
+    from crux_mj.engine import MujocoBatchEngine
 
     cfg = replace(RunConfig(), noise=NoiseConfig(0.3, 1), agent=AgentConfig(rollouts=50))
-    with MujocoRolloutEngine(nthread=1) as one, MujocoRolloutEngine(nthread=2, chunk_rollouts=13) as two:
+    with MujocoBatchEngine(nthread=1) as one, MujocoBatchEngine(nthread=2, max_sims=13) as two:
         a = run_episode(cfg, "crux", 7, one)
         b = run_episode(cfg, "crux", 7, two)
         c = run_episode(cfg, "crux", 8, two)
