@@ -95,6 +95,20 @@ def _print_episode(s: dict) -> None:
     print(f"success     : {s['success']}")
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import BenchConfig, run_bench
+
+    cfg = BenchConfig.smoke() if args.smoke else BenchConfig(seed=args.seed)
+    figures = run_bench(cfg)
+    if args.json:
+        json.dump(figures, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        for key, value in figures.items():
+            print(f"{key:>34}: {value}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full ``crux-mj`` parser."""
     parser = _Parser(prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts.")
@@ -110,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--instruction", default=None, help="use this instruction instead of the sampled one; it also sets the true goal")
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
+
+    bench = sub.add_parser("bench", help="measure the rollout engine against MuJoCo's own speed")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--smoke", action="store_true", help="a tiny workload (for tests): keys, not figures")
+    bench.add_argument("--seed", type=int, default=0)
+    bench.set_defaults(func=_cmd_bench)
     return parser
 
 

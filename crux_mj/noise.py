@@ -55,11 +55,9 @@ class NoiseBatch:
 
 
 def draw_noise(rng: np.random.Generator, horizon: int) -> NoiseBatch:
-    """Draw the uniforms of one rollout (a batch of size 1)."""
-    start_u = rng.random(1)
-    slip_u = rng.random((1, horizon))
-    choice_u = rng.random((1, horizon))
-    return NoiseBatch(start_u, slip_u, choice_u)
+    """Draw the uniforms of one rollout (a batch of size 1), in one call to ``rng``."""
+    u = rng.random(1 + 2 * horizon)
+    return NoiseBatch(u[:1], u[None, 1 : 1 + horizon], u[None, 1 + horizon :])
 
 
 def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:

@@ -1,0 +1,180 @@
+"""``crux-mj bench``: the rollout engine against MuJoCo's own speed and the naive loop.
+
+All figures come from one run on one machine, so compare the ratios, not the
+absolute numbers (machines here are shared and noisy).
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import threading
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from .agents import decide_crux
+from .config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig, noise_preset
+from .engine import MujocoBatchEngine, ReferenceWorldModel
+from .interpret import generate_candidates
+from .noise import draw_noise_batch
+from .physics import Physics
+from .planner import plan_for
+from .seeding import STREAM_SELECTION, child, generator, root
+from .tasks import sample_task
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """The benchmark workload.
+
+    Attributes:
+        tasks: Sampled tasks the workload cycles through.
+        candidates: K.
+        rollouts: N.
+        naive_rollouts: Rollouts per candidate for the (slow) naive loop.
+        limit_steps: Physics steps per thread for the C-loop limit.
+        memory_candidates: K of the memory check (needs enough objects for K candidates).
+        memory_rollouts: N of the memory check.
+        seed: Fixes tasks and noise.
+        noise: Regime name.
+    """
+
+    tasks: int = 4
+    candidates: int = 8
+    rollouts: int = 200
+    naive_rollouts: int = 10
+    limit_steps: int = 400_000
+    memory_candidates: int = 10
+    memory_rollouts: int = 1000
+    seed: int = 0
+    noise: str = "moderate"
+
+    @classmethod
+    def smoke(cls) -> "BenchConfig":
+        """A tiny workload for tests: correct keys and types, meaningless numbers."""
+        return cls(tasks=1, candidates=2, rollouts=10, naive_rollouts=2, limit_steps=2000, memory_candidates=3, memory_rollouts=20)
+
+
+def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
+    out = []
+    streams = root(cfg.seed)
+    for i in range(cfg.tasks):
+        task = sample_task(arena, TaskConfig(n_objects=n_objects), generator(streams, i, 0))
+        ph = Physics(arena, task)
+        cands = generate_candidates(task.true_order, k, generator(streams, i, 1))
+        plans = [np.array(plan_for(c.goal, task.start, task.object_cells, arena.grid_size).actions) for c in cands]
+        out.append((ph, plans, child(streams, i, STREAM_SELECTION)))
+    return out
+
+
+def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
+    """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps)."""
+    datas = [mujoco.MjData(model) for _ in range(nthread)]
+    for d in datas:
+        mujoco.mj_step(model, d, nstep=100)
+    threads = [threading.Thread(target=mujoco.mj_step, args=(model, d), kwargs={"nstep": steps}) for d in datas]
+    t0 = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return nthread * steps / (time.perf_counter() - t0)
+
+
+def _engine_pass(work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096):
+    """One full evaluation pass: noise sampling, controls, stepping, judging. Returns (seconds, steps, results)."""
+    results = []
+    with MujocoBatchEngine(nthread=nthread, max_sims=max_sims) as eng:
+        t0 = time.perf_counter()
+        for ph, plans, stream in work:
+            batch = draw_noise_batch(stream, rollouts, horizon)
+            results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch))
+        seconds = time.perf_counter() - t0
+        return seconds, eng.steps_simulated, results
+
+
+def run_bench(cfg: BenchConfig | None = None) -> dict:
+    """Measure the engine; returns the figures ``crux-mj bench --json`` prints."""
+    cfg = cfg or BenchConfig()
+    arena = ArenaConfig()
+    noise = noise_preset(cfg.noise)
+    task_cfg = TaskConfig()
+    horizon = task_cfg.horizon(arena)
+    nthread = min(2, os.cpu_count() or 1)
+    work = _workload(cfg, arena, task_cfg.n_objects, cfg.candidates)
+    full_steps = sum(len(p) for _, plans, _ in work for p in plans) * cfg.rollouts * arena.steps_per_action
+    n_rollouts = cfg.tasks * len(work[0][1]) * cfg.rollouts
+
+    _engine_pass(work[:1], noise, min(cfg.rollouts, 20), horizon, nthread)  # warm up
+    sec2, steps2, res2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
+    sec1, steps1, res1 = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
+    _, _, res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
+    identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
+
+    limit = _limit(work[0][0].model, nthread, cfg.limit_steps)
+    limit1 = _limit(work[0][0].model, 1, cfg.limit_steps)
+
+    # the naive loop on a subset, scaled per rollout
+    naive = ReferenceWorldModel()
+    t0 = time.perf_counter()
+    naive_steps = 0
+    for ph, plans, stream in work:
+        batch = draw_noise_batch(stream, cfg.naive_rollouts, horizon)
+        naive.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch)
+        naive_steps += sum(len(p) for p in plans) * cfg.naive_rollouts * arena.steps_per_action
+    naive_sec = time.perf_counter() - t0
+    naive_rollouts = cfg.tasks * len(work[0][1]) * cfg.naive_rollouts
+
+    # a whole decision, as CRUX makes it (candidates, plans, noise, rollouts, selection)
+    agent_cfg = AgentConfig(max_candidates=cfg.candidates, rollouts=cfg.rollouts)
+    with MujocoBatchEngine(nthread=nthread) as eng:
+        t0 = time.perf_counter()
+        for ph, _, stream in work:
+            batch = draw_noise_batch(stream, cfg.rollouts, horizon)
+            decide_crux(ph, eng, noise, agent_cfg, generator(stream, 99), batch, horizon)
+        ms_decision = (time.perf_counter() - t0) * 1e3 / len(work)
+
+    # memory of a large decision: K candidates need more objects than the default three
+    mem_objects = 4 if cfg.memory_candidates > 8 else 3
+    rss_before = _peak_rss_mb()
+    big = _workload(BenchConfig(tasks=1, seed=cfg.seed + 1), arena, mem_objects, cfg.memory_candidates)
+    big_horizon = TaskConfig(n_objects=mem_objects).horizon(arena)
+    with MujocoBatchEngine(nthread=nthread) as eng:
+        ph, plans, stream = big[0]
+        eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, draw_noise_batch(stream, cfg.memory_rollouts, big_horizon))
+    return {
+        "workload": {
+            "grid_size": arena.grid_size,
+            "tasks": cfg.tasks,
+            "candidates": len(work[0][1]),
+            "rollouts": cfg.rollouts,
+            "steps_per_action": arena.steps_per_action,
+            "timestep_s": arena.timestep_s,
+            "noise": cfg.noise,
+            "threads": nthread,
+            "mujoco": mujoco.__version__,
+        },
+        "steps_per_s_engine": steps2 / sec2,
+        "steps_per_s_limit": limit,
+        "steps_per_s_limit_1thread": limit1,
+        "steps_per_s_naive": naive_steps / naive_sec,
+        "ratio_to_limit": (steps2 / sec2) / limit,
+        "effective_steps_per_s": full_steps / sec2,
+        "early_stop_saving": 1.0 - steps2 / full_steps,
+        "speedup_vs_naive": (n_rollouts / sec2) / (naive_rollouts / naive_sec),
+        "thread_scaling": sec1 / sec2,
+        "rollouts_per_s": n_rollouts / sec2,
+        "ms_per_decision": ms_decision,
+        "peak_rss_mb": _peak_rss_mb(),
+        "peak_rss_mb_before_large_decision": rss_before,
+        "large_decision": {"candidates": len(plans), "rollouts": cfg.memory_rollouts, "objects": mem_objects},
+        "identical_across_threads": bool(identical),
+    }
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set size of this process in MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -1,0 +1,30 @@
+"""The bench command in smoke mode: the documented keys with the right types (no thresholds)."""
+
+import json
+import subprocess
+import sys
+
+KEYS = {
+    "steps_per_s_engine": float,
+    "steps_per_s_limit": float,
+    "steps_per_s_naive": float,
+    "ratio_to_limit": float,
+    "speedup_vs_naive": float,
+    "thread_scaling": float,
+    "rollouts_per_s": float,
+    "ms_per_decision": float,
+    "peak_rss_mb": float,
+    "identical_across_threads": bool,
+}
+
+
+def test_bench_smoke_json():
+    r = subprocess.run([sys.executable, "-m", "crux_mj", "bench", "--smoke", "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    figures = json.loads(r.stdout)
+    for key, kind in KEYS.items():
+        assert isinstance(figures[key], kind), (key, figures[key])
+        if kind is float:
+            assert figures[key] > 0
+    # determinism is a property, not a timing: it must hold even on the smoke workload
+    assert figures["identical_across_threads"] is True
