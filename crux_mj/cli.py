@@ -109,6 +109,28 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import load_config_file, run_reproduction
+
+    cfg = load_config_file(args.config, quick=args.quick, overrides={
+        "tasks": args.tasks,
+        "selection_rollouts": args.selection_rollouts,
+        "eval_rollouts": args.eval_rollouts,
+        "candidates": args.candidates,
+        "seed": args.seed,
+        "world_model": args.world_model,
+    })
+    timing = run_reproduction(
+        cfg, args.out, resume=args.resume, force=args.force, workers=args.workers, progress=not args.no_progress
+    )
+    rate = timing.get("rollouts_per_s")
+    rate_txt = f"{rate:,.0f} rollouts/s" if rate else "no new rollouts"
+    sys.stderr.write(
+        f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s, {rate_txt}\n"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full ``crux-mj`` parser."""
     parser = _Parser(prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts.")
@@ -124,6 +146,22 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--instruction", default=None, help="use this instruction instead of the sampled one; it also sets the true goal")
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
+
+    rep = sub.add_parser("reproduce", help="reproduce the paper's Table 1, Table 2 and Figure 1")
+    rep.add_argument("--out", default="results", help="results folder (default results/)")
+    rep.add_argument("--quick", action="store_true", help="a small budget (smoke test, well under a minute)")
+    rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    rep.add_argument("--force", action="store_true", help="replace results already in --out")
+    rep.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it (default: all cores)")
+    rep.add_argument("--config", default=None, help="JSON file of ReproduceConfig fields")
+    rep.add_argument("--tasks", type=int, default=None, help="tasks per regime")
+    rep.add_argument("--selection-rollouts", type=int, default=None, help="N, CRUX's rollouts per candidate")
+    rep.add_argument("--eval-rollouts", type=int, default=None, help="M, fresh rollouts per task for robust success")
+    rep.add_argument("--candidates", type=int, default=None, help="K, CRUX's candidate cap")
+    rep.add_argument("--seed", type=int, default=None, help="root seed")
+    rep.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
+    rep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rep.set_defaults(func=_cmd_reproduce)
 
     bench = sub.add_parser("bench", help="measure the rollout engine against MuJoCo's own speed")
     bench.add_argument("--json", action="store_true", help="print one JSON object")

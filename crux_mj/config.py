@@ -134,8 +134,8 @@ class NoiseConfig:
 #: lands near the paper's Table 1 column (see README, "Presets"); CRUX was not consulted.
 NOISE_PRESETS: dict[str, NoiseConfig] = {
     "clean": NoiseConfig(p_slip=0.0, start_radius=0),
-    "moderate": NoiseConfig(p_slip=0.3, start_radius=1),
-    "more": NoiseConfig(p_slip=0.4, start_radius=2),
+    "moderate": NoiseConfig(p_slip=0.2, start_radius=3),
+    "more": NoiseConfig(p_slip=0.3, start_radius=3),
 }
 
 

@@ -44,6 +44,9 @@ class EpisodeResult:
     task: Task
     decision: Decision
     execution: Execution
+    #: The root of this episode's streams (``root(seed)`` for a stand-alone episode,
+    #: a per-task child in experiment runs); recordings re-draw rollouts from it.
+    streams: np.random.SeedSequence | None = None
 
     def summary(self) -> dict:
         """The episode as plain JSON-ready data (the keys ``crux-mj episode --json`` prints)."""
@@ -133,11 +136,22 @@ def run_episode(
         world_model: Where CRUX's counterfactual rollouts run.
         instruction: Replaces the sampled instruction (and so the true goal) when given.
     """
-    streams = root(seed)
+    return run_episode_from_streams(cfg, agent, root(seed), world_model, seed, instruction)
+
+
+def run_episode_from_streams(
+    cfg: RunConfig,
+    agent: str,
+    streams: np.random.SeedSequence,
+    world_model: WorldModel,
+    seed: int,
+    instruction: str | None = None,
+) -> EpisodeResult:
+    """:func:`run_episode` on an explicit stream root (e.g. task i of an experiment)."""
     task = sample_task(cfg.arena, cfg.task, generator(streams, STREAM_TASK))
     if instruction is not None:
         task = with_instruction(task, instruction)
     physics = Physics(cfg.arena, task)
     decision = decide(agent, physics, cfg, world_model, streams)
     execution = execute(physics, cfg, decision.chosen.plan.actions, generator(streams, STREAM_EXECUTION))
-    return EpisodeResult(seed, cfg, world_model.name, task, decision, execution)
+    return EpisodeResult(seed, cfg, world_model.name, task, decision, execution, streams)

@@ -1,0 +1,303 @@
+"""Tables, paired differences, Figure 1 and recordings from a reproduction's ``tasks.jsonl``."""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import recording
+from .engine import make_world_model
+from .episode import run_episode_from_streams
+from .files import dumps, write_atomic
+from .seeding import child, root
+from .stats import MeanCI, hoeffding_gap, mean_ci95
+
+#: The paper's Table 1: regime -> (baseline robust, CRUX robust); clean success is 1.000 for both.
+PAPER_TABLE1 = {"moderate": (0.032, 0.054), "more": (0.011, 0.019)}
+#: The paper's 95 % CIs of Table 1, moderate regime only.
+PAPER_TABLE1_CI = {"moderate": ((0.024, 0.039), (0.042, 0.065))}
+#: The paper's Table 2: p_slip -> (baseline robust, CRUX robust).
+PAPER_TABLE2 = {0.0: (0.340, 0.412), 0.1: (0.150, 0.160), 0.2: (0.074, 0.076), 0.3: (0.040, 0.056), 0.4: (0.022, 0.024)}
+
+AGENTS = ("baseline", "crux")
+
+
+@dataclass(frozen=True)
+class RegimeSummary:
+    """Per-regime aggregates over tasks."""
+
+    name: str
+    p_slip: float
+    start_radius: int
+    clean: dict[str, MeanCI]
+    robust: dict[str, MeanCI]
+    paired: MeanCI
+    non_base_rate: float
+    selection_estimate_chosen: float
+    regret: MeanCI
+    regret_above_gap: float
+    gap: float
+    tasks: int
+
+
+def summarise(cfg, rows: list[dict]) -> dict[str, RegimeSummary]:
+    """Aggregate every regime over the finished tasks."""
+    m, n = cfg.eval_rollouts, cfg.selection_rollouts
+    out = {}
+    for name, noise in cfg.regimes().items():
+        per = [r["regimes"][name] for r in rows]
+        fresh = [np.array(p["fresh_successes"]) / m for p in per]
+        chosen = np.array([p["chosen"] for p in per])
+        base = np.array([f[0] for f in fresh])
+        crux = np.array([f[c] for f, c in zip(fresh, chosen)])
+        best = np.array([f.max() for f in fresh])
+        gaps = np.array([hoeffding_gap(len(f), n, cfg.delta) for f in fresh])
+        sel = np.array([p["selection_successes"][p["chosen"]] / n for p in per])
+        out[name] = RegimeSummary(
+            name=name,
+            p_slip=noise.p_slip,
+            start_radius=noise.start_radius,
+            clean={
+                "baseline": mean_ci95([float(p["baseline_clean"]) for p in per]),
+                "crux": mean_ci95([float(p["crux_clean"]) for p in per]),
+            },
+            robust={"baseline": mean_ci95(base), "crux": mean_ci95(crux)},
+            paired=mean_ci95(crux - base),
+            non_base_rate=float(np.mean(chosen != 0)),
+            selection_estimate_chosen=float(sel.mean()),
+            regret=mean_ci95(best - crux),
+            regret_above_gap=float(np.mean(best - crux > gaps)),
+            gap=float(gaps.max()),
+            tasks=len(per),
+        )
+    return out
+
+
+def _r(x: float) -> float:
+    """Round for the results files (stable text, no float noise)."""
+    return round(float(x), 6)
+
+
+def table1_rows(s: dict[str, RegimeSummary]) -> list[dict]:
+    """Table 1 as JSON rows."""
+    rows = []
+    for regime in ("moderate", "more"):
+        r = s[regime]
+        for agent in AGENTS:
+            ci = r.robust[agent]
+            rows.append(
+                {
+                    "regime": regime,
+                    "agent": agent,
+                    "p_slip": r.p_slip,
+                    "start_radius": r.start_radius,
+                    "clean_success": _r(r.clean[agent].mean),
+                    "robust_success": _r(ci.mean),
+                    "ci95": [_r(ci.lo), _r(ci.hi)],
+                    "tasks": r.tasks,
+                }
+            )
+    return rows
+
+
+def table2_rows(cfg, s: dict[str, RegimeSummary]) -> list[dict]:
+    """Table 2 as JSON rows."""
+    rows = []
+    for p in cfg.sweep_p_slips:
+        r = s[f"sweep_{p:.2f}"]
+        for agent in AGENTS:
+            ci = r.robust[agent]
+            rows.append(
+                {
+                    "p_slip": p,
+                    "start_radius": r.start_radius,
+                    "agent": agent,
+                    "robust_success": _r(ci.mean),
+                    "ci95": [_r(ci.lo), _r(ci.hi)],
+                    "tasks": r.tasks,
+                }
+            )
+    return rows
+
+
+def paired_rows(s: dict[str, RegimeSummary]) -> list[dict]:
+    """CRUX - baseline per regime, with CRUX's selection diagnostics."""
+    return [
+        {
+            "regime": r.name,
+            "p_slip": r.p_slip,
+            "start_radius": r.start_radius,
+            "difference": _r(r.paired.mean),
+            "ci95": [_r(r.paired.lo), _r(r.paired.hi)],
+            "crux_chose_non_base": _r(r.non_base_rate),
+            "selection_estimate_of_chosen": _r(r.selection_estimate_chosen),
+            "fresh_estimate_of_chosen": _r(r.robust["crux"].mean),
+            "regret_vs_best_candidate": _r(r.regret.mean),
+            "regret_above_theorem3_gap": _r(r.regret_above_gap),
+            "theorem3_gap": _r(r.gap),
+            "tasks": r.tasks,
+        }
+        for r in s.values()
+    ]
+
+
+def _csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    flat = [{k: (f"{v[0]};{v[1]}" if isinstance(v, list) else v) for k, v in row.items()} for row in rows]
+    writer = csv.DictWriter(buf, fieldnames=list(flat[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(flat)
+    return buf.getvalue()
+
+
+def _ci(ci: list[float]) -> str:
+    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
+def table1_md(rows: list[dict], paired: list[dict]) -> str:
+    """Table 1 laid out like the paper's, with the paper's values beside ours."""
+    by = {(r["regime"], r["agent"]): r for r in rows}
+    pd = {p["regime"]: p for p in paired}
+    lines = [
+        "# Table 1: clean and robust success",
+        "",
+        "| Regime | p_slip, r | Clean baseline | Clean CRUX | Robust baseline | Robust CRUX | CRUX - baseline (paired) | Paper robust baseline / CRUX |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for regime in ("moderate", "more"):
+        b, c, p = by[(regime, "baseline")], by[(regime, "crux")], pd[regime]
+        paper = PAPER_TABLE1[regime]
+        paper_ci = PAPER_TABLE1_CI.get(regime)
+        paper_txt = f"{paper[0]:.3f} / {paper[1]:.3f}"
+        if paper_ci:
+            paper_txt = f"{paper[0]:.3f} {_ci(list(paper_ci[0]))} / {paper[1]:.3f} {_ci(list(paper_ci[1]))}"
+        lines.append(
+            f"| {regime} | {b['p_slip']}, {b['start_radius']} | {b['clean_success']:.3f} | {c['clean_success']:.3f} | "
+            f"{b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
+            f"{p['difference']:+.4f} {_ci(p['ci95'])} | {paper_txt} |"
+        )
+    lines += ["", f"Tasks per regime: {rows[0]['tasks']}. 95 % CIs: normal approximation over tasks (as in the paper)."]
+    return "\n".join(lines) + "\n"
+
+
+def table2_md(rows: list[dict], paired: list[dict]) -> str:
+    """Table 2 with the paper's values beside ours."""
+    by = {(r["p_slip"], r["agent"]): r for r in rows}
+    pd = {p["p_slip"]: p for p in paired if p["regime"].startswith("sweep_")}
+    radius = rows[0]["start_radius"]
+    lines = [
+        f"# Table 2: robust success against p_slip (start radius {radius})",
+        "",
+        "| p_slip | Baseline robust | CRUX robust | CRUX - baseline (paired) | Paper baseline | Paper CRUX |",
+        "|---|---|---|---|---|---|",
+    ]
+    for p in sorted({r["p_slip"] for r in rows}):
+        b, c, d = by[(p, "baseline")], by[(p, "crux")], pd[p]
+        paper = PAPER_TABLE2.get(round(p, 2), (float("nan"), float("nan")))
+        lines.append(
+            f"| {p:.1f} | {b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
+            f"{d['difference']:+.4f} {_ci(d['ci95'])} | {paper[0]:.3f} | {paper[1]:.3f} |"
+        )
+    lines += ["", f"Tasks per point: {rows[0]['tasks']}."]
+    return "\n".join(lines) + "\n"
+
+
+def paired_md(paired: list[dict]) -> str:
+    """CRUX's selection diagnostics per regime."""
+    lines = [
+        "# CRUX - baseline, paired over tasks, and CRUX's selection",
+        "",
+        "| Regime | p_slip, r | CRUX - baseline | chose non-base | p-hat of chosen (selection) | fresh p of chosen | regret vs best candidate | regret > Thm 3 gap |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for p in paired:
+        lines.append(
+            f"| {p['regime']} | {p['p_slip']}, {p['start_radius']} | {p['difference']:+.4f} {_ci(p['ci95'])} | "
+            f"{p['crux_chose_non_base']:.3f} | {p['selection_estimate_of_chosen']:.4f} | {p['fresh_estimate_of_chosen']:.4f} | "
+            f"{p['regret_vs_best_candidate']:.4f} | {p['regret_above_theorem3_gap']:.3f} (gap {p['theorem3_gap']:.3f}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def figure1(path: Path, t1: list[dict], t2: list[dict]) -> None:
+    """Figure 1: (a) robust success against p_slip with CI bands, (b) moderate regime bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    colours = {"baseline": "#1f77b4", "crux": "#ff7f0e"}
+    for agent in AGENTS:
+        rows = sorted((r for r in t2 if r["agent"] == agent), key=lambda r: r["p_slip"])
+        x = [r["p_slip"] for r in rows]
+        y = [r["robust_success"] for r in rows]
+        ax_a.plot(x, y, "o-", color=colours[agent], label=f"{agent} (crux-mj)")
+        ax_a.fill_between(x, [r["ci95"][0] for r in rows], [r["ci95"][1] for r in rows], color=colours[agent], alpha=0.2)
+        px = sorted(PAPER_TABLE2)
+        ax_a.plot(px, [PAPER_TABLE2[p][AGENTS.index(agent)] for p in px], "x--", color=colours[agent], alpha=0.6, label=f"{agent} (paper)")
+    ax_a.set_xlabel("action slip probability p_slip")
+    ax_a.set_ylabel("robust success")
+    ax_a.set_title(f"(a) robust success vs p_slip (start radius {t2[0]['start_radius']})")
+    ax_a.legend(fontsize=8)
+    ax_a.grid(alpha=0.3)
+
+    mod = {r["agent"]: r for r in t1 if r["regime"] == "moderate"}
+    xs = np.arange(2)
+    width = 0.38
+    for i, agent in enumerate(AGENTS):
+        r = mod[agent]
+        vals = [r["clean_success"], r["robust_success"]]
+        err = [[0.0, r["robust_success"] - r["ci95"][0]], [0.0, r["ci95"][1] - r["robust_success"]]]
+        ax_b.bar(xs + (i - 0.5) * width, vals, width, yerr=err, capsize=4, color=colours[agent], label=agent)
+        for x, v in zip(xs + (i - 0.5) * width, vals):
+            ax_b.text(x, v + 0.02, f"{v:.3f}", ha="center", fontsize=8)
+    ax_b.set_xticks(xs, ["clean success", "robust success"])
+    ax_b.set_ylim(0, 1.12)
+    ax_b.set_title(f"(b) moderate regime (p_slip {mod['baseline']['p_slip']}, r {mod['baseline']['start_radius']})")
+    ax_b.legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+
+
+def write_reports(out: Path, cfg, rows: list[dict]) -> dict[str, RegimeSummary]:
+    """Write every table, the figure and the recordings into ``out``."""
+    out = Path(out)
+    s = summarise(cfg, rows)
+    t1, t2, pd = table1_rows(s), table2_rows(cfg, s), paired_rows(s)
+    for name, rows_, md in (("table1", t1, table1_md(t1, pd)), ("table2", t2, table2_md(t2, pd)), ("paired", pd, paired_md(pd))):
+        write_atomic(out / f"{name}.json", dumps(rows_))
+        write_atomic(out / f"{name}.csv", _csv(rows_))
+        write_atomic(out / f"{name}.md", md)
+    figure1(out / "figure1.png", t1, t2)
+    write_recordings(out, cfg, t2)
+    return s
+
+
+def write_recordings(out: Path, cfg, t2: list[dict]) -> None:
+    """A few episode recordings per agent and Table 1 regime, and one sweep summary."""
+    folder = out / "episodes"
+    folder.mkdir(exist_ok=True)
+    if cfg.episodes_recorded:
+        world_model = make_world_model(cfg.world_model)
+        try:
+            for index in range(min(cfg.episodes_recorded, cfg.tasks)):
+                for regime in ("moderate", "more"):
+                    run_cfg = cfg.run_config(cfg.regimes()[regime])
+                    for agent in AGENTS:
+                        result = run_episode_from_streams(run_cfg, agent, child(root(cfg.seed), index), world_model, cfg.seed)
+                        recording.record_episode(result, folder / f"task{index:03d}_{regime}_{agent}.rrd")
+        finally:
+            world_model.close()
+    if hasattr(recording, "record_sweep"):
+        points = [
+            recording.SweepPoint(r["p_slip"], r["agent"], r["robust_success"], r["ci95"][0], r["ci95"][1]) for r in t2
+        ]
+        recording.record_sweep(out / "sweep.rrd", points)

@@ -1,0 +1,119 @@
+"""The reproduction pipeline: files and schema, resume, determinism across workers, bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from crux_mj.errors import ConfigError, OutputPathError, ResultsMismatchError
+from crux_mj.reproduce import TASKS_FILE, ReproduceConfig, load_config_file, read_tasks, run_reproduction
+
+DETERMINISTIC = ["tasks.jsonl", "table1.json", "table1.csv", "table1.md", "table2.json", "table2.csv", "table2.md", "paired.json", "paired.csv"]
+
+
+def tiny(**kw):
+    base = dict(tasks=4, selection_rollouts=12, eval_rollouts=12, episodes_recorded=0)
+    base.update(kw)
+    return ReproduceConfig.quick(**base)
+
+
+def _files(folder):
+    return {name: (folder / name).read_bytes() for name in DETERMINISTIC}
+
+
+def test_quick_end_to_end_in_a_subprocess(tmp_path):
+    out = tmp_path / "results"
+    r = subprocess.run(
+        [sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True, timeout=600
+    )
+    assert r.returncode == 0, r.stderr
+    assert "task/s" in r.stderr or "task" in r.stderr  # the progress bar went to stderr
+    t1 = json.loads((out / "table1.json").read_text())
+    assert {(row["regime"], row["agent"]) for row in t1} == {(g, a) for g in ("moderate", "more") for a in ("baseline", "crux")}
+    for row in t1:
+        assert set(row) >= {"regime", "agent", "clean_success", "robust_success", "ci95", "tasks"}
+        lo, hi = row["ci95"]
+        assert lo <= row["robust_success"] <= hi and 0 <= row["clean_success"] <= 1
+        assert row["tasks"] == ReproduceConfig.quick().tasks
+    t2 = json.loads((out / "table2.json").read_text())
+    assert sorted({row["p_slip"] for row in t2}) == [0.0, 0.1, 0.2, 0.3, 0.4]
+    for row in t2:
+        assert set(row) >= {"p_slip", "start_radius", "agent", "robust_success", "ci95", "tasks"}
+    # robust success falls with p_slip (the runs share tasks and noise draws, so this is exact)
+    base = [r_["robust_success"] for r_ in sorted((r_ for r_ in t2 if r_["agent"] == "baseline"), key=lambda r_: r_["p_slip"])]
+    assert all(a >= b for a, b in zip(base, base[1:])) and base[0] > base[-1]
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["config"]["seed"] == 0 and cfg["timing"]["wall_time_s"] > 0
+    assert (out / "figure1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Table 1" in (out / "table1.md").read_text()
+    assert list((out / "episodes").glob("*.rrd"))
+    # an existing non-empty results folder is an error without --resume or --force
+    again = subprocess.run([sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True)
+    assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
+
+
+def test_resume_after_interruption_gives_identical_files(tmp_path):
+    cfg = tiny()
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    run_reproduction(cfg, whole, workers=1, progress=False)
+    run_reproduction(cfg, part, workers=1, progress=False, stop_after=2)
+    assert len(read_tasks(part / TASKS_FILE)) == 2
+    # a run killed mid-write leaves half a line behind
+    with open(part / TASKS_FILE, "ab") as f:
+        f.write(b'{"task": 2, "instr')
+    with pytest.raises(OutputPathError):
+        run_reproduction(cfg, part, progress=False)  # neither --resume nor --force
+    run_reproduction(cfg, part, resume=True, workers=1, progress=False)
+    assert _files(part) == _files(whole)
+
+
+def test_identical_for_one_and_two_workers(tmp_path):
+    cfg = tiny(tasks=3)
+    run_reproduction(cfg, tmp_path / "w1", workers=1, progress=False)
+    run_reproduction(cfg, tmp_path / "w2", workers=2, progress=False)
+    assert _files(tmp_path / "w1") == _files(tmp_path / "w2")
+
+
+def test_resume_refuses_other_parameters(tmp_path):
+    run_reproduction(tiny(tasks=2), tmp_path, progress=False, workers=1)
+    with pytest.raises(ResultsMismatchError):
+        run_reproduction(tiny(tasks=2, seed=1), tmp_path, resume=True, progress=False)
+    run_reproduction(tiny(tasks=2, seed=1), tmp_path, force=True, progress=False, workers=1)
+    assert json.loads((tmp_path / "config.json").read_text())["config"]["seed"] == 1
+
+
+def test_config_file_errors(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ConfigError):
+        load_config_file(bad)
+    bad.write_text(json.dumps({"taskz": 3}))
+    with pytest.raises(ConfigError):
+        load_config_file(bad)
+    bad.write_text(json.dumps({"moderate": {"p_slip": 2.0, "start_radius": 1}}))
+    with pytest.raises(ConfigError):
+        load_config_file(bad)
+    with pytest.raises(ConfigError):
+        load_config_file(tmp_path / "missing.json")
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"tasks": 7, "moderate": {"p_slip": 0.25, "start_radius": 1}}))
+    cfg = load_config_file(good, overrides={"seed": 3, "tasks": None})
+    assert cfg.tasks == 7 and cfg.seed == 3 and cfg.moderate.p_slip == 0.25
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["reproduce", "--quick", "--out", "/nonexistent-parent/results"],
+        ["reproduce", "--quick", "--tasks", "0", "--out", "OUT"],
+        ["reproduce", "--quick", "--config", "CFG", "--out", "OUT"],
+        ["reproduce", "--quick", "--workers", "0", "--out", "OUT"],
+    ],
+)
+def test_cli_bad_input(tmp_path, args):
+    cfg = tmp_path / "cfg.json"
+    cfg.write_text("[1, 2")
+    args = [a.replace("OUT", str(tmp_path / "o")).replace("CFG", str(cfg)) for a in args]
+    r = subprocess.run([sys.executable, "-m", "crux_mj", *args], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
