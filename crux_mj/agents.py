@@ -103,9 +103,7 @@ def decide_crux(
     candidates = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
     base_state = physics.get_state()
     plans = [_truncate(plan_for(c.goal, task.start, task.object_cells, task.grid_size), horizon) for c in candidates]
-    ok = world_model.evaluate(
-        physics, base_state, [np.array(p.actions, dtype=np.int64) for p in plans], task.true_order, noise, rollouts
-    )
+    ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, rollouts, closed_loop=agent_cfg.closed_loop)
     scores = [CandidateScore(c, p, int(row.sum()), rollouts.size) for c, p, row in zip(candidates, plans, ok)]
     chosen = select_index(np.array([s.successes for s in scores]))
     gap = hoeffding_gap(len(scores), rollouts.size, agent_cfg.delta)

@@ -65,7 +65,7 @@ def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
         task = sample_task(arena, TaskConfig(n_objects=n_objects), generator(streams, i, 0))
         ph = Physics(arena, task)
         cands = generate_candidates(task.true_order, k, generator(streams, i, 1))
-        plans = [np.array(plan_for(c.goal, task.start, task.object_cells, arena.grid_size).actions) for c in cands]
+        plans = [plan_for(c.goal, task.start, task.object_cells, arena.grid_size) for c in cands]
         out.append((ph, plans, child(streams, i, STREAM_SELECTION)))
     return out
 
@@ -84,14 +84,14 @@ def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
     return nthread * steps / (time.perf_counter() - t0)
 
 
-def _engine_pass(work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096):
+def _engine_pass(work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096, closed_loop: bool = False):
     """One full evaluation pass: noise sampling, controls, stepping, judging. Returns (seconds, steps, results)."""
     results = []
     with MujocoBatchEngine(nthread=nthread, max_sims=max_sims) as eng:
         t0 = time.perf_counter()
         for ph, plans, stream in work:
             batch = draw_noise_batch(stream, rollouts, horizon)
-            results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch))
+            results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
         seconds = time.perf_counter() - t0
         return seconds, eng.steps_simulated, results
 
@@ -105,7 +105,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     horizon = task_cfg.horizon(arena)
     nthread = min(2, os.cpu_count() or 1)
     work = _workload(cfg, arena, task_cfg.n_objects, cfg.candidates)
-    full_steps = sum(len(p) for _, plans, _ in work for p in plans) * cfg.rollouts * arena.steps_per_action
+    full_steps = sum(p.length for _, plans, _ in work for p in plans) * cfg.rollouts * arena.steps_per_action
     n_rollouts = cfg.tasks * len(work[0][1]) * cfg.rollouts
 
     _engine_pass(work[:1], noise, min(cfg.rollouts, 20), horizon, nthread)  # warm up
@@ -114,6 +114,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     _, _, res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
 
+    sec_cl, steps_cl, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
     limit = _limit(work[0][0].model, nthread, cfg.limit_steps)
     limit1 = _limit(work[0][0].model, 1, cfg.limit_steps)
 
@@ -124,7 +125,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     for ph, plans, stream in work:
         batch = draw_noise_batch(stream, cfg.naive_rollouts, horizon)
         naive.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch)
-        naive_steps += sum(len(p) for p in plans) * cfg.naive_rollouts * arena.steps_per_action
+        naive_steps += sum(p.length for p in plans) * cfg.naive_rollouts * arena.steps_per_action
     naive_sec = time.perf_counter() - t0
     naive_rollouts = cfg.tasks * len(work[0][1]) * cfg.naive_rollouts
 
@@ -163,6 +164,8 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "steps_per_s_naive": naive_steps / naive_sec,
         "ratio_to_limit": (steps2 / sec2) / limit,
         "effective_steps_per_s": full_steps / sec2,
+        "steps_per_s_engine_closed_loop": steps_cl / sec_cl,
+        "ratio_to_limit_closed_loop": (steps_cl / sec_cl) / limit,
         "early_stop_saving": 1.0 - steps2 / full_steps,
         "speedup_vs_naive": (n_rollouts / sec2) / (naive_rollouts / naive_sec),
         "thread_scaling": sec1 / sec2,

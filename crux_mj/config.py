@@ -196,11 +196,15 @@ class AgentConfig:
         max_candidates: K, the largest candidate set CRUX keeps.
         rollouts: N, counterfactual rollouts per candidate.
         delta: Confidence parameter of Theorem 3's gap.
+        closed_loop: Execute (and roll out) plans closed loop, re-planning from the
+            agent's physical cell before every action, instead of the paper's open-loop
+            action sequences. An extension; off by default.
     """
 
     max_candidates: int = 8
     rollouts: int = 200
     delta: float = 0.05
+    closed_loop: bool = False
 
     def __post_init__(self) -> None:
         _check_int("max_candidates (K)", self.max_candidates, 1)

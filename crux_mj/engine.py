@@ -1,9 +1,10 @@
 """World models for counterfactual rollouts, behind one small interface.
 
 A world model answers: starting from ``base_state`` (a copy of the live MuJoCo state),
-if each of the open-loop ``plans`` is executed under the noise of each rollout in
-``batch``, does the trace satisfy the ordered visit of ``goal_order``? All plans are
-scored on the same draws (common random numbers).
+if each of the ``plans`` is executed (open loop, as in the paper, or closed loop; see
+:mod:`crux_mj.policies`) under the noise of each rollout in ``batch``, does the trace
+satisfy the ordered visit of ``goal_order``? All plans are scored on the same draws
+(common random numbers).
 
 * ``mujoco`` - :class:`MujocoBatchEngine`: real physics for every rollout, many
   simulations stepped together by ``mujoco.batch.Batch`` on C++ threads without the
@@ -28,9 +29,11 @@ import numpy as np
 
 from .config import NoiseConfig
 from .errors import ConfigError
-from .formal import compress_trace, holds, ordered_visit, ordered_visit_satisfied
-from .noise import NoiseBatch, target_cells
-from .physics import Physics
+from .formal import compress_trace, holds, ordered_visit
+from .noise import NoiseBatch
+from .physics import STATE_SPEC, Physics
+from .planner import Plan
+from .policies import VisitProgress, make_controller
 
 
 class WorldModel(Protocol):
@@ -42,10 +45,11 @@ class WorldModel(Protocol):
         self,
         physics: Physics,
         base_state: np.ndarray,
-        plans: Sequence[np.ndarray],
+        plans: Sequence[Plan],
         goal_order: tuple[str, ...],
         noise: NoiseConfig,
         batch: NoiseBatch,
+        closed_loop: bool = False,
     ) -> np.ndarray:
         """Success of each plan under each rollout's noise, shape (K, B) bool."""
         ...
@@ -65,18 +69,70 @@ def trace_satisfies(physics: Physics, positions: np.ndarray, goal_order: tuple[s
     return holds(ordered_visit(goal_order), compress_trace(labels))
 
 
+def _controller(physics, plans, plan_of, draw_of, noise, batch, closed_loop):
+    return make_controller(
+        plans, plan_of, draw_of, physics.task.start, noise, batch, physics.arena.grid_size, closed_loop, batch.horizon
+    )
+
+
+def simulate_single(
+    physics: Physics, base_state: np.ndarray, controller, data: mujoco.MjData | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run the one rollout of ``controller`` with one ``mj_step`` at a time.
+
+    Args:
+        physics: The arena.
+        base_state: The state to start from (before the start perturbation).
+        controller: A controller of a single rollout.
+        data: Where to simulate; the live data when omitted.
+
+    Returns:
+        Agent (x, y) at the start and after every physics step, shape (T, 2), and the
+        cell targets, shape (actions + 1, 2): the perturbed start, then one per action.
+    """
+    data = physics.data if data is None else data
+    start = controller.start_cells()
+    mujoco.mj_setState(physics.model, data, physics.shifted_state(base_state, start[0]), STATE_SPEC)
+    mujoco.mj_forward(physics.model, data)
+    steps = physics.arena.steps_per_action
+    ids = np.zeros(1, dtype=np.int64)
+    out = [data.qpos[:2].copy()]
+    controller.observe(ids, physics.cell_indices(out[0])[None, None])
+    here = start.copy()
+    targets = [start[0]]
+    t = 0
+    while t < controller.max_actions and controller.running(t, ids)[0]:
+        targets.append(controller.targets(t, ids, here)[0])
+        data.ctrl[:2] = physics.cells_xy(targets[-1])
+        seg = np.empty((steps, 2))
+        for s in range(steps):
+            mujoco.mj_step(physics.model, data)
+            seg[s] = data.qpos[:2]
+        out.extend(seg)
+        controller.observe(ids, physics.cell_indices(seg)[None, :])
+        here = np.array([xy_to_rowcol(seg[-1], physics)])
+        t += 1
+    return np.array(out), np.array(targets)
+
+
+def xy_to_rowcol(xy: np.ndarray, physics: Physics) -> tuple[int, int]:
+    """The (row, col) of the cell containing ``xy``."""
+    idx = int(physics.cell_indices(np.asarray(xy)))
+    g = physics.arena.grid_size
+    return idx // g, idx % g
+
+
 class ReferenceWorldModel:
     """One rollout at a time in Python on a copy of the live data (the naive reference)."""
 
     name = "mujoco-reference"
 
-    def evaluate(self, physics, base_state, plans, goal_order, noise, batch):  # noqa: D102 - see WorldModel
+    def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):  # noqa: D102
         out = np.empty((len(plans), batch.size), dtype=bool)
-        for k, actions in enumerate(plans):
-            targets = target_cells(noise, batch, physics.task.start, np.asarray(actions, dtype=np.int64), physics.arena.grid_size)
+        for k in range(len(plans)):
             for b in range(batch.size):
-                scratch = copy.copy(physics.data)
-                positions = physics.run_targets(base_state, targets[b], data=scratch)
+                ctl = _controller(physics, plans, np.array([k]), np.array([b]), noise, batch, closed_loop)
+                positions, _ = simulate_single(physics, base_state, ctl, data=copy.copy(physics.data))
                 out[k, b] = trace_satisfies(physics, positions, goal_order)
         return out
 
@@ -89,48 +145,27 @@ class GridWorldModel:
 
     name = "grid"
 
-    def evaluate(self, physics, base_state, plans, goal_order, noise, batch):  # noqa: D102
+    def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):  # noqa: D102
         g = physics.arena.grid_size
-        goal_cells = physics.goal_cell_indices(goal_order)
-        out = np.empty((len(plans), batch.size), dtype=bool)
-        for k, actions in enumerate(plans):
-            targets = target_cells(noise, batch, physics.task.start, np.asarray(actions, dtype=np.int64), g)
-            out[k] = ordered_visit_satisfied(targets[..., 0] * g + targets[..., 1], goal_cells)
-        return out
+        k, b = len(plans), batch.size
+        sims = np.arange(k * b)
+        ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
+        here = ctl.start_cells().copy()
+        truth = VisitProgress([physics.goal_cell_indices(goal_order)] * len(sims), g)
+        truth.observe(sims, (here[:, 0] * g + here[:, 1])[:, None])
+        ctl.observe(sims, (here[:, 0] * g + here[:, 1])[:, None])
+        for t in range(ctl.max_actions):
+            ids = sims[ctl.running(t, sims)]
+            if ids.size == 0:
+                break
+            here[ids] = ctl.targets(t, ids, here[ids])
+            cells = (here[ids, 0] * g + here[ids, 1])[:, None]
+            truth.observe(ids, cells)
+            ctl.observe(ids, cells)
+        return truth.complete().reshape(k, b)
 
     def close(self) -> None:  # noqa: D102
         pass
-
-
-class _Progress:
-    """Step-by-step ordered-visit progress of many simulations against one goal."""
-
-    def __init__(self, physics: Physics, goal_order: tuple[str, ...], n: int) -> None:
-        g = physics.arena.grid_size
-        self.goal_cells = np.array(physics.goal_cell_indices(goal_order), dtype=np.int64)
-        self.goal_rc = np.stack([self.goal_cells // g, self.goal_cells % g], axis=1)
-        m = len(self.goal_cells)
-        # moves still needed after goal j is reached: sum of L1 legs j -> j+1 -> ... -> m-1
-        legs = np.abs(np.diff(self.goal_rc, axis=0)).sum(axis=1)
-        self.tail = np.zeros(m + 1, dtype=np.int64)
-        self.tail[: m - 1] = np.cumsum(legs[::-1])[::-1] if m > 1 else 0
-        self.m = m
-        self.done = np.zeros(n, dtype=np.int64)  # goals reached so far
-        self._padded = np.append(self.goal_cells, -1)  # index m -> no further goal
-
-    def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
-        """Advance progress of simulations ``ids`` through cells (n_ids, steps) in time order."""
-        done = self.done[ids]
-        for s in range(cells.shape[1]):
-            done += cells[:, s] == self._padded[done]
-        self.done[ids] = done
-
-    def min_moves(self, ids: np.ndarray, rowcol: np.ndarray) -> np.ndarray:
-        """Fewest one-cell moves that could still finish the task from cells ``rowcol``."""
-        done = self.done[ids]
-        nxt = self.goal_rc[np.minimum(done, self.m - 1)]
-        first = np.abs(rowcol - nxt).sum(axis=1)
-        return np.where(done >= self.m, 0, first + self.tail[np.minimum(done, self.m)])
 
 
 class MujocoBatchEngine:
@@ -138,16 +173,18 @@ class MujocoBatchEngine:
 
     All K x B rollouts of a decision are simulations of one ``mujoco.batch.Batch``.
     Each starts from a copy of ``base_state`` with the start perturbation applied to
-    qpos; before each action the position targets of the still-running simulations
-    are written with numpy, then the batch runs one action's physics steps on its
-    threads and records qpos at every step, from which visits are judged.
+    qpos; before each action the controller gives the position targets of the
+    still-running simulations, written with numpy, then the batch runs one action's
+    physics steps on its threads and records qpos at every step, from which visits
+    are judged.
 
     A simulation stops costing physics once its outcome is decided: the true goal
-    has been satisfied; its open-loop plan has ended; or the agent is settled in a
-    cell from which the remaining actions (each moves the target one cell at most)
-    are fewer than the moves the unvisited goals still need. Outcomes are the same as
-    running every rollout to the end (tested against the reference), and depend only
-    on each rollout's own noise, never on the thread count or chunk size.
+    has been satisfied; its policy has ended (open-loop plan done, closed-loop
+    subgoals done, or the horizon reached); or the agent is settled in a cell from
+    which the actions left (each moves the target one cell at most) are fewer than
+    the moves the unvisited goals still need. Outcomes are the same as running every
+    rollout to the end (tested against the reference), and depend only on each
+    rollout's own noise, never on the thread count or chunk size.
 
     Args:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
@@ -174,84 +211,75 @@ class MujocoBatchEngine:
             self._cache = (model, nsim, mujoco.batch.Batch(model, nsim, nthread=self.nthread))
         return self._cache[2]
 
-    def evaluate(self, physics, base_state, plans, goal_order, noise, batch):  # noqa: D102
+    def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):  # noqa: D102
         if self._closed:
             raise RuntimeError("the rollout engine was closed")
-        g = physics.arena.grid_size
-        k_plans = len(plans)
-        targets = [target_cells(noise, batch, physics.task.start, np.asarray(p, dtype=np.int64), g) for p in plans]
-        lengths = np.array([len(p) for p in plans], dtype=np.int64)
-        out = np.empty(k_plans * batch.size, dtype=bool)
+        total = len(plans) * batch.size
+        out = np.empty(total, dtype=bool)
         # simulation i is rollout i % B of plan i // B
-        total = k_plans * batch.size
         for lo in range(0, total, self.max_sims):
-            hi = min(lo + self.max_sims, total)
-            sims = np.arange(lo, hi)
-            plan_of, draw_of = sims // batch.size, sims % batch.size
-            out[lo:hi] = self._run(physics, base_state, targets, lengths, plan_of, draw_of, goal_order)[0]
-        return out.reshape(k_plans, batch.size)
+            sims = np.arange(lo, min(lo + self.max_sims, total))
+            ctl = _controller(physics, plans, sims // batch.size, sims % batch.size, noise, batch, closed_loop)
+            out[sims] = self._run(physics, base_state, ctl, goal_order, self.early_stop)[0]
+        return out.reshape(len(plans), batch.size)
 
-    def trajectories(self, physics: Physics, base_state: np.ndarray, actions: np.ndarray, noise: NoiseConfig, batch: NoiseBatch) -> np.ndarray:
+    def trajectories(
+        self, physics: Physics, base_state: np.ndarray, plan: Plan, noise: NoiseConfig, batch: NoiseBatch, closed_loop: bool = False
+    ) -> np.ndarray:
         """Agent (x, y) at the start and after every step of each rollout of one plan, no early stop.
 
         Returns:
-            Shape (B, L * S + 1, 2).
+            Shape (B, T, 2); rows of rollouts that ended early are padded with NaN.
         """
-        targets = [target_cells(noise, batch, physics.task.start, np.asarray(actions, dtype=np.int64), physics.arena.grid_size)]
         sims = np.arange(batch.size)
-        return self._run(
-            physics, base_state, targets, np.array([len(actions)]), np.zeros_like(sims), sims,
-            physics.task.true_order, record=True, early_stop=False,
-        )[1]
+        ctl = _controller(physics, [plan], np.zeros_like(sims), sims, noise, batch, closed_loop)
+        return self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=True)[1]
 
-    def _run(self, physics, base_state, targets, lengths, plan_of, draw_of, goal_order, record=False, early_stop=None):
-        early_stop = self.early_stop if early_stop is None else early_stop
-        model, arena = physics.model, physics.arena
-        n = len(plan_of)
+    def _run(self, physics, base_state, ctl, goal_order, early_stop, record=False):
+        arena = physics.arena
+        g = arena.grid_size
         steps = arena.steps_per_action
-        sim = self._batch_for(model, n)
+        start = ctl.start_cells()
+        n = len(start)
+        sim = self._batch_for(physics.model, n)
         sim.state[:] = np.asarray(base_state, dtype=np.float64)[None, :]
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        # per-simulation target cells, padded to the longest plan with the last target
-        l_max = int(lengths.max())
-        cells = np.empty((n, l_max + 1, 2), dtype=np.int64)
-        for k, t in enumerate(targets):
-            mine = plan_of == k
-            cells[mine, : t.shape[1]] = t[draw_of[mine]]
-            cells[mine, t.shape[1] :] = t[draw_of[mine], -1:]
-        length = lengths[plan_of]
-        qpos[:, :2] += physics.cells_xy(cells[:, 0]) - physics.cell_xy(physics.task.start)
-        progress = _Progress(physics, goal_order, n)
+        qpos[:, :2] += physics.cells_xy(start) - physics.cell_xy(physics.task.start)
         everyone = np.arange(n)
-        progress.observe(everyone, physics.cell_indices(qpos[:, :2])[:, None])
+        truth = VisitProgress([physics.goal_cell_indices(goal_order)] * n, g)
+        first = physics.cell_indices(qpos[:, :2])
+        truth.observe(everyone, first[:, None])
+        ctl.observe(everyone, first[:, None])
+        here = np.stack([first // g, first % g], axis=1)
         positions = None
         if record:
-            positions = np.full((n, l_max * steps + 1, 2), np.nan)
+            positions = np.full((n, ctl.max_actions * steps + 1, 2), np.nan)
             positions[:, 0] = qpos[:, :2]
-        active = length > 0
+        active = ctl.running(0, everyone)
         if early_stop:
-            active &= progress.done < progress.m
+            active &= ~truth.complete()
         tol = arena.settle_tolerance_m
-        for t in range(l_max):
+        for t in range(ctl.max_actions):
             ids = np.flatnonzero(active)
             if ids.size == 0:
                 break
-            goal_xy = physics.cells_xy(cells[ids, t + 1])
+            goal_xy = physics.cells_xy(ctl.targets(t, ids, here[ids]))
             ctrl[ids, :2] = goal_xy
             rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
             self.steps_simulated += ids.size * steps
-            progress.observe(ids, physics.cell_indices(rec))
+            cells = physics.cell_indices(rec)
+            truth.observe(ids, cells)
+            ctl.observe(ids, cells)
+            here[ids, 0], here[ids, 1] = cells[:, -1] // g, cells[:, -1] % g
             if record:
                 positions[ids, 1 + t * steps : 1 + (t + 1) * steps] = rec
-            still = length[ids] > t + 1
+            still = ctl.running(t + 1, ids)
             if early_stop:
-                end_xy = rec[:, -1]
-                settled = np.linalg.norm(end_xy - goal_xy, axis=1) <= tol
-                here = cells[ids, t + 1]
-                hopeless = settled & (progress.min_moves(ids, here) > length[ids] - (t + 1))
-                still &= (progress.done[ids] < progress.m) & ~hopeless
+                settled = np.linalg.norm(rec[:, -1] - goal_xy, axis=1) <= tol
+                hopeless = settled & (truth.min_moves(ids, here[ids]) > ctl.actions_left(t, ids))
+                still &= ~truth.complete(ids) & ~hopeless
             active[ids] = still
-        return progress.done >= progress.m, positions
+        return truth.complete(), positions
 
     def close(self) -> None:
         """Release the batch and its threads."""

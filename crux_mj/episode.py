@@ -8,11 +8,13 @@ import numpy as np
 
 from .agents import AGENTS, Decision, decide_baseline, decide_crux
 from .config import RunConfig
-from .engine import WorldModel, trace_satisfies
+from .engine import WorldModel, simulate_single, trace_satisfies
 from .errors import ConfigError
 from .interpret import parse_instruction
-from .noise import draw_noise, draw_noise_batch, target_cells
+from .noise import draw_noise, draw_noise_batch
 from .physics import Physics
+from .planner import Plan
+from .policies import make_controller
 from .seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
 from .tasks import Task, sample_task
 
@@ -102,12 +104,18 @@ def decide(
     raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(AGENTS)}")
 
 
-def execute(physics: Physics, cfg: RunConfig, actions: tuple[int, ...], rng: np.random.Generator) -> Execution:
-    """Execute an open-loop plan in the live simulation under one draw of the episode's noise."""
+def execute(physics: Physics, cfg: RunConfig, plan: Plan, rng: np.random.Generator) -> Execution:
+    """Execute a plan in the live simulation under one draw of the episode's noise.
+
+    The plan runs open loop, as in the paper, unless ``cfg.agent.closed_loop`` is set.
+    """
     horizon = cfg.task.horizon(cfg.arena)
     draw = draw_noise(rng, horizon)
-    targets = target_cells(cfg.noise, draw, physics.task.start, np.array(actions, dtype=np.int64), cfg.arena.grid_size)[0]
-    positions = physics.run_targets(physics.get_state(), targets)
+    one = np.zeros(1, dtype=np.int64)
+    controller = make_controller(
+        [plan], one, one, physics.task.start, cfg.noise, draw, cfg.arena.grid_size, cfg.agent.closed_loop, horizon
+    )
+    positions, targets = simulate_single(physics, physics.get_state(), controller)
     steps = cfg.arena.steps_per_action
     ends = positions[steps::steps]
     settle = float(np.max(np.linalg.norm(ends - physics.cells_xy(targets[1:]), axis=1))) if len(ends) else 0.0
@@ -153,5 +161,5 @@ def run_episode_from_streams(
         task = with_instruction(task, instruction)
     physics = Physics(cfg.arena, task)
     decision = decide(agent, physics, cfg, world_model, streams)
-    execution = execute(physics, cfg, decision.chosen.plan.actions, generator(streams, STREAM_EXECUTION))
+    execution = execute(physics, cfg, decision.chosen.plan, generator(streams, STREAM_EXECUTION))
     return EpisodeResult(seed, cfg, world_model.name, task, decision, execution, streams)

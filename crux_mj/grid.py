@@ -80,10 +80,8 @@ def xy_to_rowcol_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -> tu
         Two integer arrays ``(rows, cols)`` of shape ``xy.shape[:-1]``.
     """
     half = grid_size / 2.0
-    cols = np.floor(xy[..., 0] / cell_size_m + half).astype(np.int64)
-    rows = np.floor(half - xy[..., 1] / cell_size_m).astype(np.int64)
-    np.clip(cols, 0, grid_size - 1, out=cols)
-    np.clip(rows, 0, grid_size - 1, out=rows)
+    cols = np.clip(np.floor(xy[..., 0] / cell_size_m + half).astype(np.int64), 0, grid_size - 1)
+    rows = np.clip(np.floor(half - xy[..., 1] / cell_size_m).astype(np.int64), 0, grid_size - 1)
     return rows, cols
 
 

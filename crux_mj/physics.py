@@ -106,34 +106,3 @@ class Physics:
         shift = self.cells_xy(np.asarray(start_rowcol)) - self.cell_xy(self.task.start)
         state[self.qpos_slice()] += shift
         return state
-
-    def run_targets(
-        self, base_state: np.ndarray, targets_rowcol: np.ndarray, data: mujoco.MjData | None = None
-    ) -> np.ndarray:
-        """Execute one open-loop rollout, one ``mj_step`` at a time.
-
-        Args:
-            base_state: The state to start from (before the start perturbation).
-            targets_rowcol: Shape (L + 1, 2): the perturbed start, then the cell target of
-                each action (see :func:`crux_mj.noise.target_cells`).
-            data: Where to simulate; the live data when omitted.
-
-        Returns:
-            Agent (x, y) at the start and after every physics step, shape (L * S + 1, 2).
-        """
-        data = self.data if data is None else data
-        state = self.shifted_state(base_state, targets_rowcol[0])
-        mujoco.mj_setState(self.model, data, state, STATE_SPEC)
-        mujoco.mj_forward(self.model, data)
-        targets_xy = self.cells_xy(np.asarray(targets_rowcol))
-        steps = self.arena.steps_per_action
-        out = np.empty(((len(targets_xy) - 1) * steps + 1, 2))
-        out[0] = data.qpos[:2]
-        k = 1
-        for target in targets_xy[1:]:
-            data.ctrl[:2] = target
-            for _ in range(steps):
-                mujoco.mj_step(self.model, data)
-                out[k] = data.qpos[:2]
-                k += 1
-        return out

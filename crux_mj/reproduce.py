@@ -168,24 +168,23 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
     fresh = draw_noise_batch(child(streams, STREAM_EVALUATION), cfg.eval_rollouts, horizon)
     clean_cache: dict[tuple[int, ...], bool] = {}
 
-    def clean_success(actions: tuple[int, ...]) -> bool:
-        if actions not in clean_cache:
+    def clean_success(plan) -> bool:
+        if plan.actions not in clean_cache:
             physics.set_state(base_state)
-            run_cfg = cfg.run_config(NoiseConfig())
-            clean_cache[actions] = execute(physics, run_cfg, actions, np.random.default_rng(0)).success
+            clean_cache[plan.actions] = execute(physics, cfg.run_config(NoiseConfig()), plan, np.random.default_rng(0)).success
             physics.set_state(base_state)
-        return clean_cache[actions]
+        return clean_cache[plan.actions]
 
     regimes = {}
     for name, noise in cfg.regimes().items():
         crux = decide_crux(physics, world_model, noise, agent_cfg, generator(streams, STREAM_CANDIDATES), selection, horizon)
-        plans = [np.array(s.plan.actions, dtype=np.int64) for s in crux.scores]
+        plans = [s.plan for s in crux.scores]
         if crux.scores[0].plan.actions != baseline.chosen.plan.actions:
             raise AssertionError("the base candidate must be the baseline's plan")
         ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, fresh)
         regimes[name] = RegimeOutcome(
-            baseline_clean=clean_success(baseline.chosen.plan.actions),
-            crux_clean=clean_success(crux.chosen.plan.actions),
+            baseline_clean=clean_success(baseline.chosen.plan),
+            crux_clean=clean_success(crux.chosen.plan),
             chosen=crux.chosen_index,
             chosen_origin=crux.chosen.candidate.origin,
             selection_successes=tuple(s.successes for s in crux.scores),

@@ -34,10 +34,10 @@ class KnownRobustness:
         self.p_by_order = p_by_order
         self.calls = 0
 
-    def evaluate(self, physics, base_state, plans, goal_order, noise, batch):
+    def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):
         self.calls += 1
         # a candidate is identified by its plan; the batch's own uniforms decide
-        return np.stack([batch.start_u < self.p_by_order[tuple(p)] for p in plans])
+        return np.stack([batch.start_u < self.p_by_order[p.actions] for p in plans])
 
     def close(self):
         pass

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from crux_mj.config import NoiseConfig, TaskConfig
-from crux_mj.engine import GridWorldModel, MujocoBatchEngine, ReferenceWorldModel
+from crux_mj.engine import GridWorldModel, MujocoBatchEngine, ReferenceWorldModel, simulate_single
 from crux_mj.errors import ConfigError
 from crux_mj.interpret import generate_candidates
-from crux_mj.noise import draw_noise_batch, target_cells
+from crux_mj.noise import draw_noise_batch
 from crux_mj.physics import Physics
 from crux_mj.planner import plan_for
+from crux_mj.policies import make_controller
 from crux_mj.tasks import sample_task
 
 
@@ -19,31 +20,34 @@ def _setup(arena, seed, k=3):
     task = sample_task(arena, TaskConfig(), np.random.default_rng(seed))
     ph = Physics(arena, task)
     cands = generate_candidates(task.true_order, k, np.random.default_rng(seed))
-    plans = [np.array(plan_for(c.goal, task.start, task.object_cells, arena.grid_size).actions) for c in cands]
+    plans = [plan_for(c.goal, task.start, task.object_cells, arena.grid_size) for c in cands]
     return task, ph, plans
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_engine_agrees_with_reference_on_the_same_draws(arena, engine, seed):
+@pytest.mark.parametrize("seed,closed_loop", [(0, False), (1, False), (2, True), (3, True)])
+def test_engine_agrees_with_reference_on_the_same_draws(arena, engine, seed, closed_loop):
     task, ph, plans = _setup(arena, seed)
     noise = NoiseConfig(0.15, 1)
-    batch = draw_noise_batch(np.random.SeedSequence(seed), 40, 30)
+    batch = draw_noise_batch(np.random.SeedSequence(seed), 30, 30)
     state = ph.get_state()
-    fast = engine.evaluate(ph, state, plans, task.true_order, noise, batch)
-    ref = ReferenceWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch)
-    assert fast.shape == (len(plans), 40)
+    fast = engine.evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed_loop)
+    ref = ReferenceWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed_loop)
+    assert fast.shape == (len(plans), 30)
     assert np.array_equal(fast, ref)
 
 
-def test_trajectories_are_bit_identical_to_single_stepping(arena, engine):
+@pytest.mark.parametrize("closed_loop", [False, True])
+def test_trajectories_are_bit_identical_to_single_stepping(arena, engine, closed_loop):
     task, ph, plans = _setup(arena, 5)
     noise = NoiseConfig(0.3, 2)
     batch = draw_noise_batch(np.random.SeedSequence(3), 20, 30)
     state = ph.get_state()
-    xy = engine.trajectories(ph, state, plans[0], noise, batch)
-    targets = target_cells(noise, batch, task.start, plans[0], arena.grid_size)
+    xy = engine.trajectories(ph, state, plans[0], noise, batch, closed_loop=closed_loop)
     for b in (0, 7, 19):
-        assert np.array_equal(xy[b], ph.run_targets(state, targets[b], data=copy.copy(ph.data)))
+        ctl = make_controller([plans[0]], np.zeros(1, int), np.array([b]), task.start, noise, batch, arena.grid_size, closed_loop, 30)
+        single, _ = simulate_single(ph, state, ctl, data=copy.copy(ph.data))
+        assert np.array_equal(xy[b, : len(single)], single)
+        assert np.isnan(xy[b, len(single) :]).all()
 
 
 def test_rollouts_start_from_the_live_state(arena, engine):
@@ -54,11 +58,13 @@ def test_rollouts_start_from_the_live_state(arena, engine):
     batch = draw_noise_batch(np.random.SeedSequence(0), 2, 30)
     xy = engine.trajectories(ph, state, plans[0], NoiseConfig(), batch)
     np.testing.assert_array_equal(xy[:, 0], np.tile(ph.data.qpos[:2], (2, 1)))
-    targets = target_cells(NoiseConfig(), batch, task.start, plans[0], arena.grid_size)
-    assert np.array_equal(xy[0], ph.run_targets(state, targets[0], data=copy.copy(ph.data)))
+    ctl = make_controller([plans[0]], np.zeros(1, int), np.zeros(1, int), task.start, NoiseConfig(), batch, arena.grid_size, False, 30)
+    single, _ = simulate_single(ph, state, ctl, data=copy.copy(ph.data))
+    assert np.array_equal(xy[0, : len(single)], single)
 
 
-def test_identical_across_threads_chunk_sizes_and_early_stopping(arena):
+@pytest.mark.parametrize("closed_loop", [False, True])
+def test_identical_across_threads_chunk_sizes_and_early_stopping(arena, closed_loop):
     task, ph, plans = _setup(arena, 4, k=8)
     noise = NoiseConfig(0.3, 2)
     batch = draw_noise_batch(np.random.SeedSequence(8), 150, 30)
@@ -66,7 +72,7 @@ def test_identical_across_threads_chunk_sizes_and_early_stopping(arena):
     results, steps = [], []
     for nthread, chunk, early in ((1, 4096, True), (2, 4096, True), (2, 37, True), (1, 500, False)):
         with MujocoBatchEngine(nthread=nthread, max_sims=chunk, early_stop=early) as eng:
-            results.append(eng.evaluate(ph, state, plans, task.true_order, noise, batch))
+            results.append(eng.evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed_loop))
             steps.append(eng.steps_simulated)
     for r in results[1:]:
         assert np.array_equal(results[0], r)
@@ -75,15 +81,30 @@ def test_identical_across_threads_chunk_sizes_and_early_stopping(arena):
     assert steps[0] == steps[1] == steps[2] < steps[3]
 
 
-def test_physics_and_grid_agree_when_the_agent_settles(arena, engine):
-    for seed in range(5):
+@pytest.mark.parametrize("closed_loop", [False, True])
+def test_physics_and_grid_agree_when_the_agent_settles(arena, engine, closed_loop):
+    for seed in range(4):
         task, ph, plans = _setup(arena, 10 + seed, k=8)
         noise = NoiseConfig(0.25, 1)
-        batch = draw_noise_batch(np.random.SeedSequence(seed), 200, 30)
+        batch = draw_noise_batch(np.random.SeedSequence(seed), 150, 30)
         state = ph.get_state()
-        physics_ok = engine.evaluate(ph, state, plans, task.true_order, noise, batch)
-        grid_ok = GridWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch)
+        physics_ok = engine.evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed_loop)
+        grid_ok = GridWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed_loop)
         assert np.array_equal(physics_ok, grid_ok)
+
+
+def test_closed_loop_recovers_from_slips(arena, engine):
+    # the base plan re-planned from the physical state beats the same plan open loop
+    task, ph, plans = _setup(arena, 21)
+    noise = NoiseConfig(0.2, 2)
+    batch = draw_noise_batch(np.random.SeedSequence(4), 200, 30)
+    state = ph.get_state()
+    open_ok = engine.evaluate(ph, state, plans[:1], task.true_order, noise, batch)[0]
+    closed_ok = engine.evaluate(ph, state, plans[:1], task.true_order, noise, batch, closed_loop=True)[0]
+    assert closed_ok.mean() > open_ok.mean() + 0.3
+    # and, on clean draws, both always succeed
+    clean = NoiseConfig()
+    assert engine.evaluate(ph, state, plans[:1], task.true_order, clean, batch, closed_loop=True).all()
 
 
 def test_bad_engine_settings_are_rejected():

@@ -1,0 +1,212 @@
+"""Controllers: how a plan turns into a position target before each action, for many rollouts at once.
+
+Every world model (batched physics, the one-step reference, the abstract grid) drives
+its rollouts through the same controllers, so they differ only in how targets become
+motion and how visits are read.
+
+* :class:`OpenLoopController` - the paper's protocol: the action sequence planned from
+  the nominal start; each target is one executed move from the previous *target*.
+* :class:`ClosedLoopController` - an extension: before each action the policy reads the
+  agent's *physical* cell and commands the first BFS move towards the next subgoal of
+  its candidate not yet visited, so slips and start offsets are corrected as they happen.
+
+Both apply the same action-slip noise, drawn per action index from each rollout's
+own stream.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import lru_cache
+
+import numpy as np
+
+from .config import NoiseConfig
+from .grid import ACTION_DELTAS, OTHER_ACTIONS, Cell
+from .noise import NoiseBatch, start_offsets, target_cells
+from .planner import Plan, bfs_actions
+
+
+@lru_cache(maxsize=8)
+def first_move_table(grid_size: int) -> np.ndarray:
+    """``table[a, b]``: the first action of the BFS plan from cell index a to b (-1 when a == b)."""
+    n = grid_size * grid_size
+    table = np.full((n, n), -1, dtype=np.int64)
+    for a in range(n):
+        for b in range(n):
+            if a != b:
+                table[a, b] = bfs_actions(Cell(a // grid_size, a % grid_size), Cell(b // grid_size, b % grid_size), grid_size)[0]
+    return table
+
+
+class VisitProgress:
+    """Ordered-visit progress of many rollouts, each against its own goal sequence.
+
+    Args:
+        goals: Per rollout, the goal cell indices in order (rows may differ in length).
+        grid_size: Cells per side.
+    """
+
+    def __init__(self, goals: Sequence[Sequence[int]], grid_size: int) -> None:
+        n = len(goals)
+        self.m = np.array([len(g) for g in goals], dtype=np.int64)
+        width = int(self.m.max()) if n else 0
+        self.cells = np.full((n, width + 1), -1, dtype=np.int64)  # column m_i: no further goal
+        for i, g in enumerate(goals):
+            self.cells[i, : len(g)] = g
+        self.grid_size = grid_size
+        rc = np.stack([self.cells // grid_size, self.cells % grid_size], axis=2)
+        legs = np.abs(np.diff(rc, axis=1)).sum(axis=2)  # (n, width)
+        valid = np.arange(width)[None, :] < (self.m - 1)[:, None]
+        legs = np.where(valid, legs, 0)
+        # tail[i, j]: moves still needed after goal j is reached, sum of legs j .. m_i - 2
+        self.tail = np.zeros((n, width + 1), dtype=np.int64)
+        self.tail[:, :width] = np.cumsum(legs[:, ::-1], axis=1)[:, ::-1]
+        self.done = np.zeros(n, dtype=np.int64)
+        self._rc = rc
+
+    def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
+        """Advance rollouts ``ids`` through the cells (len(ids), steps) they occupied, in time order."""
+        done = self.done[ids]
+        goal_cells = self.cells[ids]
+        rows = np.arange(len(ids))
+        for s in range(cells.shape[1]):
+            done += cells[:, s] == goal_cells[rows, done]
+        self.done[ids] = done
+
+    def complete(self, ids: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Whether each rollout has visited all its goals."""
+        return self.done[ids] >= self.m[ids]
+
+    def next_goal(self, ids: np.ndarray) -> np.ndarray:
+        """Cell index of each rollout's next unvisited goal (-1 when complete)."""
+        return self.cells[ids, self.done[ids]]
+
+    def min_moves(self, ids: np.ndarray, rowcol: np.ndarray) -> np.ndarray:
+        """Fewest one-cell moves that could still complete the goals from cells ``rowcol``."""
+        done = np.minimum(self.done[ids], self.m[ids] - 1)
+        nxt = self._rc[ids, done]
+        first = np.abs(rowcol - nxt).sum(axis=1)
+        return np.where(self.complete(ids), 0, first + self.tail[ids, done])
+
+
+class OpenLoopController:
+    """The paper's open-loop policies: every target is known before the rollout starts.
+
+    Args:
+        plans: One plan per candidate.
+        plan_of: For each rollout, which plan it runs.
+        draw_of: For each rollout, which noise draw of ``batch`` it uses.
+        start: The nominal start cell.
+        noise: The noise model.
+        batch: The noise draws.
+        grid_size: Cells per side.
+    """
+
+    def __init__(self, plans, plan_of, draw_of, start, noise: NoiseConfig, batch: NoiseBatch, grid_size: int) -> None:
+        n = len(plan_of)
+        self.lengths = np.array([plans[k].length for k in plan_of], dtype=np.int64)
+        self.max_actions = int(self.lengths.max()) if n else 0
+        self.cells = np.empty((n, self.max_actions + 1, 2), dtype=np.int64)
+        for k, plan in enumerate(plans):
+            mine = plan_of == k
+            if not mine.any():
+                continue
+            t = target_cells(noise, batch.subset(draw_of[mine]), start, np.array(plan.actions, dtype=np.int64), grid_size)
+            self.cells[mine, : t.shape[1]] = t
+            self.cells[mine, t.shape[1] :] = t[:, -1:]
+
+    def start_cells(self) -> np.ndarray:
+        """Perturbed start cell of each rollout, (n, 2)."""
+        return self.cells[:, 0]
+
+    def targets(self, t: int, ids: np.ndarray, here: np.ndarray) -> np.ndarray:
+        """Target cells of action t for rollouts ``ids`` (``here`` is ignored: open loop)."""
+        return self.cells[ids, t + 1]
+
+    def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
+        """Open-loop policies do not look."""
+
+    def running(self, t: int, ids: np.ndarray) -> np.ndarray:
+        """Whether rollouts ``ids`` have an action t."""
+        return self.lengths[ids] > t
+
+    def actions_left(self, t: int, ids: np.ndarray) -> np.ndarray:
+        """Actions rollouts ``ids`` still have after action t."""
+        return self.lengths[ids] - (t + 1)
+
+
+class ClosedLoopController:
+    """Closed-loop policies: re-plan from the agent's physical cell before each action.
+
+    Args:
+        plans: One plan per candidate (its subgoals are pursued in order).
+        plan_of: For each rollout, which plan it runs.
+        draw_of: For each rollout, which noise draw of ``batch`` it uses.
+        start: The nominal start cell.
+        noise: The noise model.
+        batch: The noise draws (``batch.horizon`` actions each).
+        grid_size: Cells per side.
+        horizon: The episode horizon in actions.
+    """
+
+    def __init__(self, plans, plan_of, draw_of, start, noise: NoiseConfig, batch: NoiseBatch, grid_size: int, horizon: int) -> None:
+        if horizon > batch.horizon:
+            raise ValueError(f"the noise draws cover {batch.horizon} actions, fewer than the horizon {horizon}")
+        g = grid_size
+        self.grid_size = g
+        self.noise = noise
+        self.horizon = horizon
+        self.slip_u = batch.slip_u[draw_of]
+        self.choice_u = batch.choice_u[draw_of]
+        start_rc = np.array(start, dtype=np.int64)[None, :] + start_offsets(noise, batch.subset(draw_of))
+        self._start = np.clip(start_rc, 0, g - 1)
+        self.progress = VisitProgress(
+            [[sg.cell.row * g + sg.cell.col for sg in plans[k].subgoals] for k in plan_of], g
+        )
+        self.table = first_move_table(g)
+        self.max_actions = horizon
+
+    def start_cells(self) -> np.ndarray:
+        """Perturbed start cell of each rollout, (n, 2)."""
+        return self._start
+
+    def targets(self, t: int, ids: np.ndarray, here: np.ndarray) -> np.ndarray:
+        """Target cells of action t: one executed move from the physical cell ``here``, (len(ids), 2)."""
+        g = self.grid_size
+        here_idx = here[:, 0] * g + here[:, 1]
+        commanded = self.table[here_idx, self.progress.next_goal(ids)]
+        commanded = np.where(commanded < 0, 0, commanded)  # only for finished rollouts, which do not run
+        slip = self.slip_u[ids, t] < self.noise.p_slip
+        choice = np.minimum((self.choice_u[ids, t] * 3).astype(np.int64), 2)
+        executed = np.where(slip, OTHER_ACTIONS[commanded, choice], commanded)
+        return np.clip(here + ACTION_DELTAS[executed], 0, g - 1)
+
+    def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
+        """Track which of its own subgoals each rollout has reached."""
+        self.progress.observe(ids, cells)
+
+    def running(self, t: int, ids: np.ndarray) -> np.ndarray:
+        """Whether rollouts ``ids`` act at step t: within the horizon and subgoals left."""
+        return (t < self.horizon) & ~self.progress.complete(ids)
+
+    def actions_left(self, t: int, ids: np.ndarray) -> np.ndarray:
+        """Actions rollouts ``ids`` may still take after action t."""
+        return np.full(len(ids), self.horizon - (t + 1), dtype=np.int64)
+
+
+def make_controller(
+    plans: Sequence[Plan],
+    plan_of: np.ndarray,
+    draw_of: np.ndarray,
+    start: Cell,
+    noise: NoiseConfig,
+    batch: NoiseBatch,
+    grid_size: int,
+    closed_loop: bool,
+    horizon: int,
+):
+    """The controller for rollouts ``(plan_of[i], draw_of[i])``."""
+    if closed_loop:
+        return ClosedLoopController(plans, plan_of, draw_of, start, noise, batch, grid_size, horizon)
+    return OpenLoopController(plans, plan_of, draw_of, start, noise, batch, grid_size)
