@@ -41,6 +41,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delta", type=float, default=AgentConfig.delta, help="delta of Theorem 3's gap (default 0.05)")
     p.add_argument("--world-model", default="mujoco", choices=WORLD_MODELS, help="where counterfactual rollouts run (default mujoco)")
     p.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    p.add_argument("--closed-loop", action="store_true", help="execute plans closed loop, re-planning from the physical cell (extension)")
 
 
 def run_config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -54,7 +55,7 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
         arena=replace(ArenaConfig(), grid_size=args.grid_size),
         task=TaskConfig(n_objects=args.objects, horizon_actions=args.horizon),
         noise=noise,
-        agent=AgentConfig(max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta),
+        agent=AgentConfig(max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta, closed_loop=args.closed_loop),
     )
 
 

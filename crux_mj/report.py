@@ -42,6 +42,7 @@ class RegimeSummary:
     regret_above_gap: float
     gap: float
     tasks: int
+    closed_loop: MeanCI | None
 
 
 def summarise(cfg, rows: list[dict]) -> dict[str, RegimeSummary]:
@@ -57,6 +58,7 @@ def summarise(cfg, rows: list[dict]) -> dict[str, RegimeSummary]:
         best = np.array([f.max() for f in fresh])
         gaps = np.array([hoeffding_gap(len(f), n, cfg.delta) for f in fresh])
         sel = np.array([p["selection_successes"][p["chosen"]] / n for p in per])
+        closed = [p.get("closed_loop_successes") for p in per]
         out[name] = RegimeSummary(
             name=name,
             p_slip=noise.p_slip,
@@ -73,6 +75,7 @@ def summarise(cfg, rows: list[dict]) -> dict[str, RegimeSummary]:
             regret_above_gap=float(np.mean(best - crux > gaps)),
             gap=float(gaps.max()),
             tasks=len(per),
+            closed_loop=None if any(c is None for c in closed) else mean_ci95(np.array(closed) / m),
         )
     return out
 
@@ -143,6 +146,49 @@ def paired_rows(s: dict[str, RegimeSummary]) -> list[dict]:
         }
         for r in s.values()
     ]
+
+
+def extension_rows(s: dict[str, RegimeSummary]) -> list[dict]:
+    """The baseline's plan open loop (paper) and closed loop (extension), per regime."""
+    rows = []
+    for r in s.values():
+        if r.closed_loop is None:
+            continue
+        for agent, ci in (("baseline (open loop)", r.robust["baseline"]), ("crux (open loop)", r.robust["crux"]), ("baseline (closed loop)", r.closed_loop)):
+            rows.append(
+                {
+                    "regime": r.name,
+                    "p_slip": r.p_slip,
+                    "start_radius": r.start_radius,
+                    "agent": agent,
+                    "robust_success": _r(ci.mean),
+                    "ci95": [_r(ci.lo), _r(ci.hi)],
+                    "tasks": r.tasks,
+                }
+            )
+    return rows
+
+
+def extension_md(rows: list[dict]) -> str:
+    """Open-loop agents against the closed-loop baseline."""
+    by = {(r["regime"], r["agent"]): r for r in rows}
+    lines = [
+        "# Extension: closing the loop",
+        "",
+        "The paper's policies are open-loop action sequences. Here the baseline's plan is also executed closed loop:",
+        "before every action it re-plans (BFS) from the agent's physical cell to its next unvisited subgoal,",
+        "under the same slip noise and on the same fresh noise draws.",
+        "",
+        "| Regime | p_slip, r | Baseline open loop | CRUX open loop | Baseline closed loop |",
+        "|---|---|---|---|---|",
+    ]
+    for regime in dict.fromkeys(r["regime"] for r in rows):
+        o, c, cl = by[(regime, "baseline (open loop)")], by[(regime, "crux (open loop)")], by[(regime, "baseline (closed loop)")]
+        lines.append(
+            f"| {regime} | {o['p_slip']}, {o['start_radius']} | {o['robust_success']:.3f} {_ci(o['ci95'])} | "
+            f"{c['robust_success']:.3f} {_ci(c['ci95'])} | {cl['robust_success']:.3f} {_ci(cl['ci95'])} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _csv(rows: list[dict]) -> str:
@@ -276,6 +322,11 @@ def write_reports(out: Path, cfg, rows: list[dict]) -> dict[str, RegimeSummary]:
         write_atomic(out / f"{name}.json", dumps(rows_))
         write_atomic(out / f"{name}.csv", _csv(rows_))
         write_atomic(out / f"{name}.md", md)
+    ext = extension_rows(s)
+    if ext:
+        write_atomic(out / "extension.json", dumps(ext))
+        write_atomic(out / "extension.csv", _csv(ext))
+        write_atomic(out / "extension.md", extension_md(ext))
     figure1(out / "figure1.png", t1, t2)
     write_recordings(out, cfg, t2)
     return s

@@ -60,6 +60,8 @@ class ReproduceConfig:
         sweep_p_slips: The p_slip values of Table 2.
         world_model: Where all rollouts run (``mujoco`` unless asked otherwise).
         episodes_recorded: Tasks whose episodes are written as ``.rrd`` (per agent and Table 1 regime).
+        closed_loop_extension: Also score the baseline's plan executed closed loop
+            (re-planned from the physical cell before every action) on the same fresh draws.
     """
 
     tasks: int = 500
@@ -76,6 +78,7 @@ class ReproduceConfig:
     sweep_p_slips: tuple[float, ...] = SWEEP_P_SLIPS
     world_model: str = "mujoco"
     episodes_recorded: int = 2
+    closed_loop_extension: bool = True
 
     def __post_init__(self) -> None:
         if self.tasks < 1:
@@ -142,10 +145,12 @@ class RegimeOutcome:
     chosen_origin: str
     selection_successes: tuple[int, ...]
     fresh_successes: tuple[int, ...]
+    closed_loop_successes: int | None
 
     def to_json(self) -> dict:
         """Plain data."""
         return {
+            "closed_loop_successes": self.closed_loop_successes,
             "baseline_clean": self.baseline_clean,
             "crux_clean": self.crux_clean,
             "chosen": self.chosen,
@@ -182,6 +187,9 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
         if crux.scores[0].plan.actions != baseline.chosen.plan.actions:
             raise AssertionError("the base candidate must be the baseline's plan")
         ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, fresh)
+        closed = None
+        if cfg.closed_loop_extension:
+            closed = int(world_model.evaluate(physics, base_state, plans[:1], task.true_order, noise, fresh, closed_loop=True).sum())
         regimes[name] = RegimeOutcome(
             baseline_clean=clean_success(baseline.chosen.plan),
             crux_clean=clean_success(crux.chosen.plan),
@@ -189,6 +197,7 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
             chosen_origin=crux.chosen.candidate.origin,
             selection_successes=tuple(s.successes for s in crux.scores),
             fresh_successes=tuple(int(v) for v in ok.sum(axis=1)),
+            closed_loop_successes=closed,
         ).to_json()
     return {
         "task": index,
