@@ -40,6 +40,7 @@ class BenchConfig:
         memory_rollouts: N of the memory check.
         seed: Fixes tasks and noise.
         noise: Regime name.
+        repeats: Interleaved repetitions; each figure is the best of them.
     """
 
     tasks: int = 4
@@ -51,11 +52,14 @@ class BenchConfig:
     memory_rollouts: int = 1000
     seed: int = 0
     noise: str = "moderate"
+    repeats: int = 3
 
     @classmethod
     def smoke(cls) -> "BenchConfig":
         """A tiny workload for tests: correct keys and types, meaningless numbers."""
-        return cls(tasks=1, candidates=2, rollouts=10, naive_rollouts=2, limit_steps=2000, memory_candidates=3, memory_rollouts=20)
+        return cls(
+            tasks=1, candidates=2, rollouts=10, naive_rollouts=2, limit_steps=2000, memory_candidates=3, memory_rollouts=20, repeats=1
+        )
 
 
 def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
@@ -109,14 +113,19 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     n_rollouts = cfg.tasks * len(work[0][1]) * cfg.rollouts
 
     _engine_pass(work[:1], noise, min(cfg.rollouts, 20), horizon, nthread)  # warm up
-    sec2, steps2, res2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
-    sec1, steps1, res1 = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
+    # Each figure is the best of ``repeats`` interleaved measurements: on a shared
+    # machine the best run is the one least disturbed by other load.
+    sec2 = sec1 = sec_cl = limit = limit1 = None
+    for _ in range(cfg.repeats):
+        s2, steps2, res2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
+        l2 = _limit(work[0][0].model, nthread, cfg.limit_steps)
+        s1, steps1, res1 = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
+        l1 = _limit(work[0][0].model, 1, cfg.limit_steps)
+        scl, steps_cl, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
+        sec2, sec1, sec_cl = _best(sec2, s2), _best(sec1, s1), _best(sec_cl, scl)
+        limit, limit1 = -_best(None if limit is None else -limit, -l2), -_best(None if limit1 is None else -limit1, -l1)
     _, _, res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
-
-    sec_cl, steps_cl, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
-    limit = _limit(work[0][0].model, nthread, cfg.limit_steps)
-    limit1 = _limit(work[0][0].model, 1, cfg.limit_steps)
 
     # the naive loop on a subset, scaled per rollout
     naive = ReferenceWorldModel()
@@ -156,6 +165,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
             "timestep_s": arena.timestep_s,
             "noise": cfg.noise,
             "threads": nthread,
+            "repeats": cfg.repeats,
             "mujoco": mujoco.__version__,
         },
         "steps_per_s_engine": steps2 / sec2,
@@ -176,6 +186,11 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "large_decision": {"candidates": len(plans), "rollouts": cfg.memory_rollouts, "objects": mem_objects},
         "identical_across_threads": bool(identical),
     }
+
+
+def _best(old: float | None, new: float) -> float:
+    """The smaller of two timings (None means no timing yet)."""
+    return new if old is None else min(old, new)
 
 
 def _peak_rss_mb() -> float:

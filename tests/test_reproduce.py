@@ -43,6 +43,10 @@ def test_quick_end_to_end_in_a_subprocess(tmp_path):
     # robust success falls with p_slip (the runs share tasks and noise draws, so this is exact)
     base = [r_["robust_success"] for r_ in sorted((r_ for r_ in t2 if r_["agent"] == "baseline"), key=lambda r_: r_["p_slip"])]
     assert all(a >= b for a, b in zip(base, base[1:])) and base[0] > base[-1]
+    ext = json.loads((out / "extension.json").read_text())
+    closed = {(r_["regime"]): r_["robust_success"] for r_ in ext if r_["agent"] == "baseline (closed loop)"}
+    # without slips, re-planning from the physical cell always finishes within the horizon
+    assert closed["sweep_0.00"] == 1.0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["config"]["seed"] == 0 and cfg["timing"]["wall_time_s"] > 0
     assert (out / "figure1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
