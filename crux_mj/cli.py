@@ -6,17 +6,25 @@ line on stderr and exit code 2, never a traceback.
 
 from __future__ import annotations
 
-import argparse
-import json
+import os
 import sys
-from collections.abc import Sequence
-from dataclasses import replace
 
-from . import __version__
-from .agents import AGENTS
-from .config import AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset, NOISE_PRESETS
-from .engine import WORLD_MODELS, make_world_model
-from .errors import CruxError
+# MuJoCo chooses its OpenGL backend when it is first imported, which the imports below
+# do. Offscreen rendering on a headless Linux machine needs EGL, but setting it where
+# libEGL is missing breaks ``import mujoco`` itself, so only --render asks for it.
+if "--render" in sys.argv[1:] and sys.platform.startswith("linux"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+from . import __version__  # noqa: E402
+from .agents import AGENTS  # noqa: E402
+from .config import NOISE_PRESETS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset  # noqa: E402
+from .engine import WORLD_MODELS, make_world_model  # noqa: E402
+from .errors import ConfigError, CruxError  # noqa: E402
 
 EXIT_USAGE = 2
 
@@ -61,18 +69,23 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
 
 def _cmd_episode(args: argparse.Namespace) -> int:
     from .episode import run_episode
-    from .recording import check_output_path, record_episode
 
     cfg = run_config_from_args(args)
     if args.record:
+        from .recording import check_output_path  # imports rerun: only when recording
+
         check_output_path(args.record, overwrite=args.force)
+    elif args.render:
+        raise ConfigError("--render draws camera frames into a recording; give --record PATH too")
     world_model = make_world_model(args.world_model, nthread=args.threads)
     try:
         result = run_episode(cfg, args.agent, args.seed, world_model, instruction=args.instruction)
     finally:
         world_model.close()
     if args.record:
-        record_episode(result, args.record)
+        from .recording import record_episode
+
+        record_episode(result, args.record, render=args.render)
     summary = result.summary()
     if args.record:
         summary["recording"] = str(args.record)
@@ -132,6 +145,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .viewer import view
+
+    return view(args.path)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full ``crux-mj`` parser."""
     parser = _Parser(prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts.")
@@ -143,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--seed", type=int, default=0, help="fixes the task, the candidates and all noise")
     ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
     ep.add_argument("--force", action="store_true", help="overwrite an existing recording")
+    ep.add_argument("--render", action="store_true", help="also log MuJoCo camera frames (offscreen, EGL on headless Linux)")
     ep.add_argument("--json", action="store_true", help="print one JSON object")
     ep.add_argument("--instruction", default=None, help="use this instruction instead of the sampled one; it also sets the true goal")
     _add_run_options(ep)
@@ -164,6 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)
 
+    vw = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer (or say how to)")
+    vw.add_argument("path", help="a .rrd file written by crux-mj")
+    vw.set_defaults(func=_cmd_view)
+
     bench = sub.add_parser("bench", help="measure the rollout engine against MuJoCo's own speed")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--smoke", action="store_true", help="a tiny workload (for tests): keys, not figures")
@@ -184,6 +208,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("crux-mj: interrupted\n")
         return 130
+    except BrokenPipeError:  # e.g. `crux-mj episode --json | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -347,8 +347,5 @@ def write_recordings(out: Path, cfg, t2: list[dict]) -> None:
                         recording.record_episode(result, folder / f"task{index:03d}_{regime}_{agent}.rrd")
         finally:
             world_model.close()
-    if hasattr(recording, "record_sweep"):
-        points = [
-            recording.SweepPoint(r["p_slip"], r["agent"], r["robust_success"], r["ci95"][0], r["ci95"][1]) for r in t2
-        ]
-        recording.record_sweep(out / "sweep.rrd", points)
+    points = [recording.SweepPoint(r["p_slip"], r["agent"], r["robust_success"], r["ci95"][0], r["ci95"][1]) for r in t2]
+    recording.record_sweep(out / "sweep.rrd", points)

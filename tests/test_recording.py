@@ -1,0 +1,425 @@
+"""Recordings read back with rerun.chunk.RrdReader: layout, time lines, blueprint, finalisation, viewer."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+import threading
+from collections import defaultdict
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from crux_mj import recording, viewer
+from crux_mj.config import AgentConfig, NoiseConfig, RunConfig
+from crux_mj.engine import MujocoBatchEngine
+from crux_mj.episode import run_episode
+from crux_mj.errors import ConfigError, OutputPathError
+from crux_mj.grid import cell_rowcol_to_xy
+from crux_mj.recording import (
+    APPLICATION_ID,
+    STATUS_COMPLETE,
+    SWEEP_APPLICATION_ID,
+    TIMELINE_P_SLIP,
+    TIMELINE_SIM,
+    TIMELINE_STEP,
+    Recorder,
+    RenderError,
+    SweepPoint,
+    record_episode,
+    record_sweep,
+)
+
+ROLLOUTS = 20
+#: Mild noise, so the rollouts of the base candidate both succeed and fail.
+CFG = RunConfig(noise=NoiseConfig(p_slip=0.15, start_radius=1), agent=AgentConfig(rollouts=ROLLOUTS))
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    """CRUX episodes by seed, and one baseline episode."""
+    with MujocoBatchEngine(nthread=1) as engine:
+        crux = {seed: run_episode(CFG, "crux", seed, engine) for seed in (3, 4, 7)}
+        baseline = run_episode(CFG, "baseline", 3, engine)
+    return crux, baseline
+
+
+class Rrd:
+    """The recording store of one file, by entity path, and the file's blueprint stores."""
+
+    def __init__(self, path):
+        reader = RrdReader(path)
+        self.recordings = reader.recordings()
+        self.blueprints = reader.blueprints()
+        self.chunks = defaultdict(list)
+        for chunk in reader.stream():
+            self.chunks[chunk.entity_path].append(chunk)
+        self.blueprint_chunks = [c for bp in self.blueprints for c in reader.stream(store=bp)]
+        self.manifest = reader.store()  # only a finalised file (with Rerun's footer) has one
+
+    def entities(self) -> set[str]:
+        return set(self.chunks)
+
+    def temporal(self, entity):
+        return [c for c in self.chunks[entity] if not c.is_static]
+
+    def column(self, entity, name, static=None):
+        """All values of a column of an entity's chunks, in file order."""
+        out = []
+        for c in self.chunks[entity]:
+            if static is not None and c.is_static != static:
+                continue
+            rb = c.to_record_batch()
+            if name in rb.schema.names:
+                col = rb.column(name)
+                if pa.types.is_duration(col.type):
+                    col = col.cast(pa.int64())
+                out.extend(col.to_pylist())
+        return out
+
+    def status(self):
+        return self.column("/__properties/status", "status")[-1][0]
+
+    def view_classes(self) -> list[str]:
+        classes = []
+        for c in self.blueprint_chunks:
+            rb = c.to_record_batch()
+            if "ViewBlueprint:class_identifier" in rb.schema.names:
+                classes += [v[0] for v in rb.column("ViewBlueprint:class_identifier").to_pylist()]
+        return classes
+
+
+def _cells_xy(cells, arena):
+    return np.array([cell_rowcol_to_xy(c, arena.grid_size, arena.cell_size_m) for c in cells])
+
+
+def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
+    result = episodes[0][3]
+    path = record_episode(result, tmp_path / "ep.rrd")
+    rrd = Rrd(path)
+    d = result.decision
+    k_all = range(len(d.scores))
+    expected = {"/world/floor", "/world/lines", "/world/walls", "/world/agent", "/world/trajectory", "/info/decision"}
+    expected |= {f"/world/objects/{label}" for label in result.task.labels}
+    expected |= {f"/world/objects/{label}/label" for label in result.task.labels}
+    expected |= {f"/plans/{k}" for k in k_all} | {f"/rollouts/{k}" for k in k_all}
+    expected |= {"/estimates/p_hat", "/estimates/chosen", "/estimates/hoeffding_lower", "/estimates/hoeffding_upper"}
+    expected |= {"/events/visits", "/events/verdict"}
+    assert expected <= rrd.entities()
+    assert not any(e.startswith("/camera") for e in rrd.entities())
+    assert len(rrd.recordings) == 1 and rrd.recordings[0].application_id == APPLICATION_ID
+    assert rrd.status() == STATUS_COMPLETE
+    # only the agent and the events live on the time lines; everything else is static
+    for entity, chunks in rrd.chunks.items():
+        timed = entity == "/world/agent" or entity.startswith("/events")
+        assert all(c.is_static for c in chunks if not timed), entity
+    # every candidate's plan passes through its planned cells; only the chosen one is marked
+    arena = result.config.arena
+    for k, s in enumerate(d.scores):
+        (strip,) = rrd.column(f"/plans/{k}", "LineStrips3D:strips")[0]
+        assert np.allclose(np.array(strip)[:, :2], _cells_xy(s.plan.cells, arena), atol=1e-6)
+        (label,) = rrd.column(f"/plans/{k}", "LineStrips3D:labels")[0]
+        assert ("(chosen)" in label) == (k == d.chosen_index)
+
+    # the bars: p-hat of the others, the chosen one apart, and each candidate's Hoeffding bounds
+    def bars(name):
+        (row,) = rrd.column(f"/estimates/{name}", "BarChart:values")
+        (x,) = rrd.column(f"/estimates/{name}", "BarChart:abscissa")
+        return np.array(x[0]["buffer"]), np.array(row[0]["buffer"])
+
+    p_hat = np.array([s.estimate for s in d.scores])
+    half = d.hoeffding_gap / 2.0
+    x, v = bars("chosen")
+    assert np.allclose(x, [d.chosen_index]) and np.allclose(v, p_hat[d.chosen_index])
+    x, v = bars("p_hat")
+    assert d.chosen_index not in x and np.allclose(v, p_hat[x.astype(int)])
+    assert np.allclose(bars("hoeffding_upper")[1], np.minimum(p_hat + half, 1.0))
+    assert np.allclose(bars("hoeffding_lower")[1], np.maximum(p_hat - half, 0.0))
+    text = rrd.column("/info/decision", "TextDocument:text")[0][0]
+    assert result.task.instruction in text and " -> ".join(result.task.true_order) in text
+
+
+def test_agent_has_one_row_per_physics_step_on_both_time_lines(episodes, tmp_path):
+    result = episodes[0][4]
+    rrd = Rrd(record_episode(result, tmp_path / "ep.rrd"))
+    positions = result.execution.positions
+    arena = result.config.arena
+    assert all(set(c.timeline_names) == {TIMELINE_STEP, TIMELINE_SIM} for c in rrd.temporal("/world/agent"))
+    assert sum(c.num_rows for c in rrd.temporal("/world/agent")) == len(positions)
+    centers = np.array([row[0] for row in rrd.column("/world/agent", "Ellipsoids3D:centers", static=False)])
+    steps = np.array(rrd.column("/world/agent", TIMELINE_STEP, static=False))
+    sim_ns = np.array(rrd.column("/world/agent", TIMELINE_SIM, static=False))
+    assert np.allclose(centers[:, :2], positions, atol=1e-6)
+    i = np.arange(len(positions))
+    assert np.allclose(sim_ns, i * arena.timestep_s * 1e9, atol=1.0)
+    # physics samples of action a are at step a + 1; at step a the agent has done a actions
+    assert np.array_equal(steps, np.ceil(i / arena.steps_per_action).astype(int))
+    assert steps[-1] == len(result.execution.targets) - 1
+    verdict_steps = rrd.column("/events/verdict", TIMELINE_STEP)
+    assert verdict_steps == [steps[-1]]
+
+
+def test_rollout_sample_colours_match_crux_counts(episodes, tmp_path):
+    # With the whole budget sampled, the green strips of each candidate are exactly the
+    # rollouts CRUX counted as successes in MuJoCo.
+    result = episodes[0][7]
+    rrd = Rrd(record_episode(result, tmp_path / "ep.rrd", rollout_sample=ROLLOUTS))
+    ok_rgba = int.from_bytes(bytes(recording._OK_RGBA), "big")
+    successes = []
+    for k, s in enumerate(result.decision.scores):
+        strips = rrd.column(f"/rollouts/{k}", "LineStrips3D:strips")[0]
+        colors = rrd.column(f"/rollouts/{k}", "LineStrips3D:colors")[0]
+        assert len(strips) == len(colors) == ROLLOUTS
+        successes.append(sum(c == ok_rgba for c in colors))
+    assert successes == [s.successes for s in result.decision.scores]
+    assert 0 < sum(successes) < ROLLOUTS * len(successes)  # the test would be weak otherwise
+    small = Rrd(record_episode(result, tmp_path / "small.rrd", rollout_sample=3))
+    assert len(small.column("/rollouts/0", "LineStrips3D:strips")[0]) == 3
+
+
+def test_blueprint_is_stored_in_the_file(episodes, tmp_path):
+    rrd = Rrd(record_episode(episodes[0][3], tmp_path / "ep.rrd"))
+    assert len(rrd.blueprints) == 1
+    assert rrd.blueprints[0].application_id == rrd.recordings[0].application_id == APPLICATION_ID
+    assert {"3D", "TextDocument", "BarChart", "TextLog"} <= set(rrd.view_classes())
+    queries = set()
+    for c in rrd.blueprint_chunks:
+        rb = c.to_record_batch()
+        if "ViewContents:query" in rb.schema.names:
+            queries.update(rb.column("ViewContents:query").to_pylist()[0])
+    assert {"+ /world/**", "+ /plans/**", "+ /rollouts/**"} <= queries
+
+
+def test_baseline_recording_has_no_rollouts_or_estimates(episodes, tmp_path):
+    result = episodes[1]
+    rrd = Rrd(record_episode(result, tmp_path / "base.rrd"))
+    assert "/plans/0" in rrd.entities()
+    assert not any(e.startswith(("/rollouts", "/estimates")) for e in rrd.entities())
+    assert "BarChart" not in rrd.view_classes()
+    assert sum(c.num_rows for c in rrd.temporal("/world/agent")) == len(result.execution.positions)
+
+
+def test_default_episode_file_is_small(tmp_path):
+    with MujocoBatchEngine(nthread=1) as engine:
+        result = run_episode(RunConfig(noise=NoiseConfig(0.3, 1)), "crux", 7, engine)
+    path = record_episode(result, tmp_path / "ep7.rrd")
+    assert path.stat().st_size < 5_000_000
+
+
+def test_concurrent_recordings_do_not_mix(episodes, tmp_path):
+    a, b = episodes[0][3], episodes[0][4]
+    assert len(a.execution.positions) != len(b.execution.positions) or not np.allclose(
+        a.execution.positions, b.execution.positions
+    )
+    barrier = threading.Barrier(2)
+    errors = []
+
+    def write(result, path):
+        try:
+            barrier.wait()
+            for _ in range(3):  # overwrite a few times so the writers overlap
+                record_episode(result, path)
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=write, args=(r, tmp_path / f"{r.seed}.rrd")) for r in (a, b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    ids = set()
+    for result in (a, b):
+        rrd = Rrd(tmp_path / f"{result.seed}.rrd")
+        assert len(rrd.recordings) == 1
+        ids.add(rrd.recordings[0].recording_id)
+        centers = np.array([row[0] for row in rrd.column("/world/agent", "Ellipsoids3D:centers", static=False)])
+        assert centers.shape[0] == len(result.execution.positions)
+        assert np.allclose(centers[:, :2], result.execution.positions, atol=1e-6)
+        text = rrd.column("/info/decision", "TextDocument:text")[0][0]
+        assert f"**Seed:** {result.seed}" in text
+    assert len(ids) == 2
+    assert not list(tmp_path.glob(".*.part"))
+
+
+def test_interrupted_writer_leaves_a_finalised_file(tmp_path):
+    path = tmp_path / "broken.rrd"
+    with pytest.raises(RuntimeError, match="boom"), Recorder(path, "interrupted") as rec:
+        assert not path.exists()  # nothing half-written ever sits at the target
+        rec.stream.log("world/thing", recording.rr.Points3D([[0.0, 0.0, 0.0]]), static=True)
+        raise RuntimeError("boom")
+    rrd = Rrd(path)  # reads the footer: the file was finalised
+    assert "/world/thing" in rrd.entities()
+    assert rrd.status() == "incomplete: RuntimeError: boom"
+    assert not list(tmp_path.glob(".*.part"))
+
+
+def test_ctrl_c_during_an_episode_recording_leaves_what_was_logged(episodes, tmp_path, monkeypatch):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recording, "_log_agent", interrupt)
+    path = tmp_path / "ctrl-c.rrd"
+    with pytest.raises(KeyboardInterrupt):
+        record_episode(episodes[0][3], path)
+    rrd = Rrd(path)
+    assert "/plans/0" in rrd.entities() and "/world/agent" not in rrd.entities()
+    assert rrd.status() == "incomplete: KeyboardInterrupt"
+    assert len(rrd.blueprints) == 1
+    assert not list(tmp_path.glob(".*.part"))
+
+
+def test_recorder_refuses_a_missing_folder(tmp_path):
+    with pytest.raises(OutputPathError):
+        Recorder(tmp_path / "no-such-folder" / "x.rrd", "x")
+    with pytest.raises(ConfigError):
+        record_episode(None, tmp_path / "x.rrd", rollout_sample=-1)
+
+
+def test_sweep_recording_has_the_series(tmp_path):
+    values = {"baseline": [0.9, 0.6, 0.3], "crux": [0.95, 0.8, 0.55]}
+    # given out of p_slip order; the series must come out sorted
+    points = [
+        SweepPoint(p, agent, vs[i], vs[i] - 0.05, vs[i] + 0.05)
+        for agent, vs in values.items()
+        for i, p in ((2, 0.2), (0, 0.0), (1, 0.1))
+    ]
+    rrd = Rrd(record_sweep(tmp_path / "sweep.rrd", points))
+    assert rrd.recordings[0].application_id == SWEEP_APPLICATION_ID
+    assert "TimeSeries" in rrd.view_classes()
+    for agent in values:
+        mine = sorted((p for p in points if p.agent == agent), key=lambda p: p.p_slip)
+        for field in ("robust_success", "ci_lo", "ci_hi"):
+            entity = f"/sweep/{agent}/{field}"
+            assert all(c.timeline_names == [TIMELINE_P_SLIP] for c in rrd.temporal(entity))
+            assert rrd.column(entity, TIMELINE_P_SLIP, static=False) == [0, 10, 20]
+            got = [v[0] for v in rrd.column(entity, "Scalars:scalars", static=False)]
+            assert np.allclose(got, [getattr(p, field) for p in mine])
+    assert "crux" in rrd.column("/info/table", "TextDocument:text")[0][0]
+
+
+def test_sweep_rejects_bad_points(tmp_path):
+    with pytest.raises(ConfigError):
+        SweepPoint(0.1, "crux", 0.5, 0.6, 0.7)  # interval does not hold the estimate
+    with pytest.raises(ConfigError):
+        SweepPoint(1.5, "crux", 0.5, 0.4, 0.6)
+    with pytest.raises(ConfigError):
+        record_sweep(tmp_path / "s.rrd", [SweepPoint(0.125, "crux", 0.5, 0.4, 0.6)])
+    with pytest.raises(ConfigError):
+        record_sweep(tmp_path / "s.rrd", [])
+    assert not (tmp_path / "s.rrd").exists()
+
+
+# ---- rendering ---------------------------------------------------------------------
+def test_render_without_an_opengl_context_raises_before_writing(episodes, tmp_path, monkeypatch):
+    import mujoco
+
+    path = tmp_path / "r.rrd"
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    glfw_context = type("GLContext", (), {"__module__": "mujoco.glfw"})
+    monkeypatch.setattr(mujoco, "GLContext", glfw_context, raising=False)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    with pytest.raises(RenderError, match="no display"):
+        record_episode(episodes[0][3], path, render=True)
+    monkeypatch.setenv("MUJOCO_GL", "egl")  # too late: mujoco has chosen glfw already
+    with pytest.raises(RenderError, match="set after mujoco"):
+        record_episode(episodes[0][3], path, render=True)
+
+    def no_context(*args, **kwargs):
+        raise mujoco.FatalError("an OpenGL platform library has not been loaded")
+
+    monkeypatch.setattr(mujoco, "GLContext", type("GLContext", (), {"__module__": "mujoco.egl"}))
+    monkeypatch.setattr(mujoco, "Renderer", no_context)
+    with pytest.raises(RenderError, match="OpenGL platform library"):
+        record_episode(episodes[0][3], path, render=True)
+    assert not path.exists()
+
+
+_RENDER_SCRIPT = textwrap.dedent(
+    """
+    import json, os, sys
+    os.environ["MUJOCO_GL"] = "egl"  # before mujoco is imported
+    try:
+        import mujoco  # with MUJOCO_GL=egl this import itself fails where libEGL is missing
+        probe = mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8)
+        probe.close()
+    except Exception as exc:
+        print(json.dumps({"skip": f"no EGL here: {exc}"}))
+        sys.exit(0)
+    from crux_mj.config import AgentConfig, RunConfig
+    from crux_mj.engine import MujocoBatchEngine
+    from crux_mj.episode import run_episode
+    from crux_mj.recording import record_episode
+    with MujocoBatchEngine(nthread=1) as engine:
+        result = run_episode(RunConfig(agent=AgentConfig(rollouts=5)), "crux", 3, engine)
+    record_episode(result, sys.argv[1], render=True)
+    print(json.dumps({"actions": len(result.execution.targets) - 1}))
+    """
+)
+
+
+@pytest.mark.slow
+def test_render_logs_one_jpeg_per_action(tmp_path):
+    path = tmp_path / "render.rrd"
+    r = subprocess.run([sys.executable, "-c", _RENDER_SCRIPT, str(path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    if "skip" in out:
+        pytest.skip(out["skip"])
+    rrd = Rrd(path)
+    assert "2D" in rrd.view_classes()
+    steps = rrd.column("/camera/top", TIMELINE_STEP)
+    assert steps == list(range(out["actions"] + 1))
+    for c in rrd.chunks["/camera/top"]:
+        rb = c.to_record_batch()
+        assert rb.column("EncodedImage:media_type").to_pylist()[0] == ["image/jpeg"]
+        blob = rb.column("EncodedImage:blob")[0].values[0].values.to_numpy().tobytes()
+        assert blob[:2] == b"\xff\xd8"  # a JPEG
+
+
+# ---- the viewer ----------------------------------------------------------------------
+def test_view_missing_file_raises(tmp_path):
+    with pytest.raises(OutputPathError, match="does not exist"):
+        viewer.view(tmp_path / "nope.rrd")
+    with pytest.raises(OutputPathError):
+        viewer.view(tmp_path)
+
+
+def test_view_without_a_viewer_says_how(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "ep.rrd"
+    path.write_bytes(b"RRF2")
+    monkeypatch.setattr(viewer.shutil, "which", lambda *a, **k: None)
+    assert viewer.view(path) == viewer.EXIT_NO_VIEWER
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install rerun-sdk" in err[0] and str(path) in err[0]
+
+
+def test_view_without_a_display_says_how(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "ep.rrd"
+    path.write_bytes(b"RRF2")
+    monkeypatch.setattr(viewer.shutil, "which", lambda *a, **k: "/opt/bin/rerun")
+    monkeypatch.setattr(viewer.sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert viewer.view(path) == viewer.EXIT_NO_VIEWER
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--serve-web" in err[0] and str(path) in err[0]
+
+
+def test_view_starts_the_viewer_on_the_file(tmp_path, monkeypatch):
+    path = tmp_path / "ep.rrd"
+    path.write_bytes(b"RRF2")
+    args_file = tmp_path / "args.txt"
+    fake = tmp_path / "rerun"
+    fake.write_text(f'#!/bin/sh\necho "$@" > {args_file}\nexit 3\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert viewer.find_viewer() == str(fake)
+    assert viewer.view(path) == 3  # the viewer's own exit code
+    assert args_file.read_text().strip() == str(path)
