@@ -54,6 +54,11 @@ class Decision:
     chosen_index: int
     hoeffding_gap: float | None
     delta: float | None
+    #: Physics paths (K, n, T, 2) of the first n counterfactual rollouts of every
+    #: candidate, kept for recordings (NaN after a rollout's outcome was decided).
+    rollout_paths: np.ndarray | None = None
+    #: Their outcomes against the true task, shape (K, n).
+    rollout_ok: np.ndarray | None = None
 
     @property
     def chosen(self) -> CandidateScore:
@@ -83,6 +88,7 @@ def decide_crux(
     candidate_rng: np.random.Generator,
     rollouts: NoiseBatch,
     horizon: int,
+    keep_paths: int = 0,
 ) -> Decision:
     """CRUX: K candidates, a BFS plan each, N counterfactual rollouts each, execute the argmax.
 
@@ -97,17 +103,26 @@ def decide_crux(
         candidate_rng: Source of the shuffled candidates.
         rollouts: N noise draws, one per rollout.
         horizon: Episode horizon in actions; plans are cut to it.
+        keep_paths: Keep the physics paths of this many rollouts per candidate (for a
+            recording), where the world model can.
     """
     task = physics.task
     base = parse_instruction(task.instruction, task.labels)
     candidates = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
     base_state = physics.get_state()
     plans = [_truncate(plan_for(c.goal, task.start, task.object_cells, task.grid_size), horizon) for c in candidates]
-    ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, rollouts, closed_loop=agent_cfg.closed_loop)
+    paths = None
+    if keep_paths and hasattr(world_model, "evaluate_keeping_paths"):
+        ok, paths = world_model.evaluate_keeping_paths(
+            physics, base_state, plans, task.true_order, noise, rollouts, keep_paths, closed_loop=agent_cfg.closed_loop
+        )
+    else:
+        ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, rollouts, closed_loop=agent_cfg.closed_loop)
     scores = [CandidateScore(c, p, int(row.sum()), rollouts.size) for c, p, row in zip(candidates, plans, ok)]
     chosen = select_index(np.array([s.successes for s in scores]))
     gap = hoeffding_gap(len(scores), rollouts.size, agent_cfg.delta)
-    return Decision("crux", tuple(scores), chosen, gap, agent_cfg.delta)
+    kept_ok = None if paths is None else ok[:, : paths.shape[1]].copy()
+    return Decision("crux", tuple(scores), chosen, gap, agent_cfg.delta, paths, kept_ok)
 
 
 def _truncate(plan: Plan, horizon: int) -> Plan:

@@ -69,7 +69,7 @@ def build_spec(arena: ArenaConfig, task: Task) -> mujoco.MjSpec:
             line.rgba = [0.35, 0.35, 0.35, 1.0]
             _visual(line)
 
-    thick = 0.05
+    thick = arena.wall_half_thickness_m
     h = arena.wall_height_m
     for name, pos, size in (
         ("wall_north", [0.0, half + thick, h / 2], [half + 2 * thick, thick, h / 2]),
@@ -119,7 +119,7 @@ def build_spec(arena: ArenaConfig, task: Task) -> mujoco.MjSpec:
         act.ctrlrange = [-reach, reach]
 
     n = len(task.objects)
-    scale = 0.45 * cell
+    scale = arena.object_size_m
     for index, (label, obj_cell) in enumerate(task.objects):
         mesh_info = object_mesh(index, n)
         mesh = spec.add_mesh()

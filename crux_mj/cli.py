@@ -27,6 +27,8 @@ from .engine import WORLD_MODELS, make_world_model  # noqa: E402
 from .errors import ConfigError, CruxError  # noqa: E402
 
 EXIT_USAGE = 2
+#: Counterfactual rollouts per candidate whose physics paths a recording shows.
+ROLLOUT_SAMPLE = 16
 
 
 class _Parser(argparse.ArgumentParser):
@@ -79,13 +81,15 @@ def _cmd_episode(args: argparse.Namespace) -> int:
         raise ConfigError("--render draws camera frames into a recording; give --record PATH too")
     world_model = make_world_model(args.world_model, nthread=args.threads)
     try:
-        result = run_episode(cfg, args.agent, args.seed, world_model, instruction=args.instruction)
+        result = run_episode(
+            cfg, args.agent, args.seed, world_model, instruction=args.instruction, keep_paths=ROLLOUT_SAMPLE if args.record else 0
+        )
     finally:
         world_model.close()
     if args.record:
         from .recording import record_episode
 
-        record_episode(result, args.record, render=args.render)
+        record_episode(result, args.record, rollout_sample=ROLLOUT_SAMPLE, render=args.render)
     summary = result.summary()
     if args.record:
         summary["recording"] = str(args.record)

@@ -51,6 +51,8 @@ class ArenaConfig:
     (continuous response ``(1 + omega t) exp(-omega t)`` of 0.6 %), both inside the 10 mm
     tolerance; see tests/test_physics.py.
         wall_height_m: Height of the boundary walls.
+        wall_half_thickness_m: Half the thickness of the boundary walls.
+        object_size_frac: Size of an object's mesh as a fraction of the cell size.
     """
 
     grid_size: int = 6
@@ -62,6 +64,8 @@ class ArenaConfig:
     natural_frequency_rad_s: float = 30.0
     settle_tolerance_m: float = 0.01
     wall_height_m: float = 0.15
+    wall_half_thickness_m: float = 0.05
+    object_size_frac: float = 0.45
 
     def __post_init__(self) -> None:
         _check_int("grid_size", self.grid_size, 2)
@@ -78,6 +82,8 @@ class ArenaConfig:
                 f"action_duration_s ({self.action_duration_s}) must be at least one "
                 f"timestep ({self.timestep_s})"
             )
+        if self.object_size_frac >= 1.0:
+            raise ConfigError("object_size_frac must be below 1 so an object fits in its cell")
         if self.settle_tolerance_m >= self.cell_size_m / 2:
             raise ConfigError("settle_tolerance_m must be less than half a cell")
 
@@ -85,6 +91,11 @@ class ArenaConfig:
     def steps_per_action(self) -> int:
         """Physics steps for which one action's target is held."""
         return max(1, round(self.action_duration_s / self.timestep_s))
+
+    @property
+    def object_size_m(self) -> float:
+        """Edge of the cube an object's mesh fits in."""
+        return self.object_size_frac * self.cell_size_m
 
     @property
     def n_cells(self) -> int:

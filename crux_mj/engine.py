@@ -212,16 +212,49 @@ class MujocoBatchEngine:
         return self._cache[2]
 
     def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):  # noqa: D102
+        return self.evaluate_keeping_paths(physics, base_state, plans, goal_order, noise, batch, 0, closed_loop)[0]
+
+    def evaluate_keeping_paths(
+        self,
+        physics: Physics,
+        base_state: np.ndarray,
+        plans: Sequence[Plan],
+        goal_order: tuple[str, ...],
+        noise: NoiseConfig,
+        batch: NoiseBatch,
+        keep: int,
+        closed_loop: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`evaluate`, also returning the paths of the first ``keep`` rollouts of each plan.
+
+        The paths are the physics the engine ran anyway, so keeping them costs memory,
+        not simulation. Each holds NaN after the step its outcome was decided.
+
+        Returns:
+            Success, shape (K, B), and paths, shape (K, keep, T, 2), or None when ``keep`` is 0.
+        """
         if self._closed:
             raise RuntimeError("the rollout engine was closed")
-        total = len(plans) * batch.size
+        k_plans, b = len(plans), batch.size
+        keep = min(keep, b)
+        total = k_plans * b
         out = np.empty(total, dtype=bool)
+        kept: dict[int, np.ndarray] = {}
         # simulation i is rollout i % B of plan i // B
         for lo in range(0, total, self.max_sims):
             sims = np.arange(lo, min(lo + self.max_sims, total))
-            ctl = _controller(physics, plans, sims // batch.size, sims % batch.size, noise, batch, closed_loop)
-            out[sims] = self._run(physics, base_state, ctl, goal_order, self.early_stop)[0]
-        return out.reshape(len(plans), batch.size)
+            ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
+            record = np.flatnonzero(sims % b < keep) if keep else None
+            out[sims], xy = self._run(physics, base_state, ctl, goal_order, self.early_stop, record=record)
+            if keep:
+                kept.update(zip(sims[record].tolist(), xy))
+        if not keep:
+            return out.reshape(k_plans, b), None
+        width = max(len(p) for p in kept.values())
+        paths = np.full((k_plans, keep, width, 2), np.nan)
+        for i, xy in kept.items():
+            paths[i // b, i % b, : len(xy)] = xy
+        return out.reshape(k_plans, b), paths
 
     def trajectories(
         self, physics: Physics, base_state: np.ndarray, plan: Plan, noise: NoiseConfig, batch: NoiseBatch, closed_loop: bool = False
@@ -231,11 +264,31 @@ class MujocoBatchEngine:
         Returns:
             Shape (B, T, 2); rows of rollouts that ended early are padded with NaN.
         """
-        sims = np.arange(batch.size)
-        ctl = _controller(physics, [plan], np.zeros_like(sims), sims, noise, batch, closed_loop)
-        return self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=True)[1]
+        return self.rollouts_with_paths(physics, base_state, [plan], noise, batch, closed_loop)[1][0]
 
-    def _run(self, physics, base_state, ctl, goal_order, early_stop, record=False):
+    def rollouts_with_paths(
+        self,
+        physics: Physics,
+        base_state: np.ndarray,
+        plans: Sequence[Plan],
+        noise: NoiseConfig,
+        batch: NoiseBatch,
+        closed_loop: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Run every plan on every draw to its end, keeping the paths (for recordings).
+
+        Returns:
+            Success against the true task, shape (K, B), and agent (x, y) paths, shape
+            (K, B, T, 2), padded with NaN after a rollout's policy ended.
+        """
+        k, b = len(plans), batch.size
+        sims = np.arange(k * b)
+        ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
+        ok, xy = self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=sims)
+        return ok.reshape(k, b), xy.reshape(k, b, *xy.shape[1:])
+
+    def _run(self, physics, base_state, ctl, goal_order, early_stop, record=None):
+        """Simulate the controller's rollouts; ``record`` lists the simulations whose paths to return."""
         arena = physics.arena
         g = arena.grid_size
         steps = arena.steps_per_action
@@ -252,9 +305,11 @@ class MujocoBatchEngine:
         ctl.observe(everyone, first[:, None])
         here = np.stack([first // g, first % g], axis=1)
         positions = None
-        if record:
-            positions = np.full((n, ctl.max_actions * steps + 1, 2), np.nan)
-            positions[:, 0] = qpos[:, :2]
+        if record is not None:
+            row_of = np.full(n, -1, dtype=np.int64)
+            row_of[record] = np.arange(len(record))
+            positions = np.full((len(record), ctl.max_actions * steps + 1, 2), np.nan)
+            positions[:, 0] = qpos[record, :2]
         active = ctl.running(0, everyone)
         if early_stop:
             active &= ~truth.complete()
@@ -271,8 +326,10 @@ class MujocoBatchEngine:
             truth.observe(ids, cells)
             ctl.observe(ids, cells)
             here[ids, 0], here[ids, 1] = cells[:, -1] // g, cells[:, -1] % g
-            if record:
-                positions[ids, 1 + t * steps : 1 + (t + 1) * steps] = rec
+            if record is not None:
+                rows = row_of[ids]
+                mine = rows >= 0
+                positions[rows[mine], 1 + t * steps : 1 + (t + 1) * steps] = rec[mine]
             still = ctl.running(t + 1, ids)
             if early_stop:
                 settled = np.linalg.norm(rec[:, -1] - goal_xy, axis=1) <= tol

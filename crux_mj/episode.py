@@ -86,9 +86,14 @@ class EpisodeResult:
 
 
 def decide(
-    agent: str, physics: Physics, cfg: RunConfig, world_model: WorldModel, streams: np.random.SeedSequence
+    agent: str,
+    physics: Physics,
+    cfg: RunConfig,
+    world_model: WorldModel,
+    streams: np.random.SeedSequence,
+    keep_paths: int = 0,
 ) -> Decision:
-    """Run one agent's decision on the live simulation.
+    """Run one agent's decision on the live simulation (``keep_paths``: see :func:`decide_crux`).
 
     Raises:
         ConfigError: If the agent name is unknown.
@@ -99,7 +104,7 @@ def decide(
     if agent == "crux":
         rollouts = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.agent.rollouts, horizon)
         return decide_crux(
-            physics, world_model, cfg.noise, cfg.agent, generator(streams, STREAM_CANDIDATES), rollouts, horizon
+            physics, world_model, cfg.noise, cfg.agent, generator(streams, STREAM_CANDIDATES), rollouts, horizon, keep_paths
         )
     raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(AGENTS)}")
 
@@ -133,7 +138,7 @@ def with_instruction(task: Task, instruction: str) -> Task:
 
 
 def run_episode(
-    cfg: RunConfig, agent: str, seed: int, world_model: WorldModel, instruction: str | None = None
+    cfg: RunConfig, agent: str, seed: int, world_model: WorldModel, instruction: str | None = None, keep_paths: int = 0
 ) -> EpisodeResult:
     """Sample the task for ``seed``, let ``agent`` decide, and execute its choice in MuJoCo.
 
@@ -143,8 +148,9 @@ def run_episode(
         seed: Fixes the task, the candidates and all noise.
         world_model: Where CRUX's counterfactual rollouts run.
         instruction: Replaces the sampled instruction (and so the true goal) when given.
+        keep_paths: Keep the physics paths of this many rollouts per candidate, for a recording.
     """
-    return run_episode_from_streams(cfg, agent, root(seed), world_model, seed, instruction)
+    return run_episode_from_streams(cfg, agent, root(seed), world_model, seed, instruction, keep_paths)
 
 
 def run_episode_from_streams(
@@ -154,12 +160,13 @@ def run_episode_from_streams(
     world_model: WorldModel,
     seed: int,
     instruction: str | None = None,
+    keep_paths: int = 0,
 ) -> EpisodeResult:
     """:func:`run_episode` on an explicit stream root (e.g. task i of an experiment)."""
     task = sample_task(cfg.arena, cfg.task, generator(streams, STREAM_TASK))
     if instruction is not None:
         task = with_instruction(task, instruction)
     physics = Physics(cfg.arena, task)
-    decision = decide(agent, physics, cfg, world_model, streams)
+    decision = decide(agent, physics, cfg, world_model, streams, keep_paths)
     execution = execute(physics, cfg, decision.chosen.plan, generator(streams, STREAM_EXECUTION))
     return EpisodeResult(seed, cfg, world_model.name, task, decision, execution, streams)

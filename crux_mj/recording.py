@@ -242,7 +242,7 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
         [[-half, t, 0.002], [half, t, 0.002]] for t in ticks
     ]
     stream.log("world/lines", rr.LineStrips3D(lines, colors=[(90, 90, 90)], radii=0.004), static=True)
-    w, h = 0.05, arena.wall_height_m / 2.0
+    w, h = arena.wall_half_thickness_m, arena.wall_height_m / 2.0
     stream.log(
         "world/walls",
         rr.Boxes3D(
@@ -253,7 +253,7 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
         ),
         static=True,
     )
-    scale = 0.45 * cell  # as in arena.build_spec, so the meshes match what MuJoCo renders
+    scale = arena.object_size_m  # as in arena.build_spec, so the meshes match what MuJoCo renders
     for index, (label, obj_cell) in enumerate(objects):
         mesh = object_mesh(index, len(objects))
         rgba = tuple(int(255 * c) for c in mesh.rgba)
@@ -300,6 +300,10 @@ def _rollout_sample(result, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     counterfactual rollouts, not a grid sketch of them. Outcomes are the engine's
     own verdicts. Paths of rollouts whose policy ended early hold their last position.
     """
+    d = result.decision
+    if d.rollout_paths is not None and d.rollout_paths.shape[1] >= n:
+        # the physics the engine ran for the decision, up to each outcome
+        return [(_hold_last(d.rollout_paths[k, :n]), d.rollout_ok[k, :n]) for k in range(len(d.scores))]
     cfg, task = result.config, result.task
     streams = result.streams if result.streams is not None else root(result.seed)
     batch = draw_noise_batch(child(streams, STREAM_SELECTION), n, cfg.task.horizon(cfg.arena))
@@ -307,22 +311,17 @@ def _rollout_sample(result, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     base = physics.get_state()
     plans = [s.plan for s in result.decision.scores]
     closed = cfg.agent.closed_loop
-    out = []
-    with MujocoBatchEngine(nthread=2) as engine:
-        ok = engine.evaluate(physics, base, plans, task.true_order, cfg.noise, batch, closed_loop=closed)
-        for k, plan in enumerate(plans):
-            xy = engine.trajectories(physics, base, plan, cfg.noise, batch, closed_loop=closed)
-            out.append((_hold_last(xy), ok[k]))
-    return out
+    with MujocoBatchEngine() as engine:
+        ok, xy = engine.rollouts_with_paths(physics, base, plans, cfg.noise, batch, closed_loop=closed)
+    return [(_hold_last(xy[k]), ok[k]) for k in range(len(plans))]
 
 
 def _hold_last(xy: np.ndarray) -> np.ndarray:
     """Replace the NaN padding after a rollout's end with its last position."""
-    xy = xy.copy()
-    for t in range(1, xy.shape[1]):
-        gone = np.isnan(xy[:, t, 0])
-        xy[gone, t] = xy[gone, t - 1]
-    return xy
+    n, t = xy.shape[:2]
+    valid = ~np.isnan(xy[:, :, 0])
+    last = np.maximum.accumulate(np.where(valid, np.arange(t)[None, :], 0), axis=1)
+    return xy[np.arange(n)[:, None], last]
 
 
 def _log_rollouts(

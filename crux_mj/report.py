@@ -24,6 +24,8 @@ PAPER_TABLE1_CI = {"moderate": ((0.024, 0.039), (0.042, 0.065))}
 PAPER_TABLE2 = {0.0: (0.340, 0.412), 0.1: (0.150, 0.160), 0.2: (0.074, 0.076), 0.3: (0.040, 0.056), 0.4: (0.022, 0.024)}
 
 AGENTS = ("baseline", "crux")
+#: Counterfactual rollouts per candidate shown in each episode recording.
+ROLLOUT_SAMPLE = 16
 
 
 @dataclass(frozen=True)
@@ -343,8 +345,10 @@ def write_recordings(out: Path, cfg, t2: list[dict]) -> None:
                 for regime in ("moderate", "more"):
                     run_cfg = cfg.run_config(cfg.regimes()[regime])
                     for agent in AGENTS:
-                        result = run_episode_from_streams(run_cfg, agent, child(root(cfg.seed), index), world_model, cfg.seed)
-                        recording.record_episode(result, folder / f"task{index:03d}_{regime}_{agent}.rrd")
+                        result = run_episode_from_streams(
+                            run_cfg, agent, child(root(cfg.seed), index), world_model, cfg.seed, keep_paths=ROLLOUT_SAMPLE
+                        )
+                        recording.record_episode(result, folder / f"task{index:03d}_{regime}_{agent}.rrd", ROLLOUT_SAMPLE)
         finally:
             world_model.close()
     points = [recording.SweepPoint(r["p_slip"], r["agent"], r["robust_success"], r["ci95"][0], r["ci95"][1]) for r in t2]
