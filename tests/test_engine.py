@@ -112,3 +112,18 @@ def test_bad_engine_settings_are_rejected():
         MujocoBatchEngine(nthread=0)
     with pytest.raises(ConfigError):
         MujocoBatchEngine(max_sims=0)
+
+
+def test_kept_paths_are_the_physics_that_ran(arena, engine):
+    task, ph, plans = _setup(arena, 6, k=4)
+    noise = NoiseConfig(0.3, 2)
+    batch = draw_noise_batch(np.random.SeedSequence(2), 40, 30)
+    state = ph.get_state()
+    ok, paths = engine.evaluate_keeping_paths(ph, state, plans, task.true_order, noise, batch, keep=5)
+    assert np.array_equal(ok, engine.evaluate(ph, state, plans, task.true_order, noise, batch))
+    assert paths.shape[:2] == (len(plans), 5)
+    for k, plan in enumerate(plans):
+        full = engine.trajectories(ph, state, plan, noise, batch.subset(slice(0, 5)))
+        for j in range(5):
+            n = int((~np.isnan(paths[k, j, :, 0])).sum())
+            assert n >= 1 and np.array_equal(paths[k, j, :n], full[j, :n])
