@@ -151,7 +151,7 @@ class GridWorldModel:
         sims = np.arange(k * b)
         ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
         here = ctl.start_cells().copy()
-        truth = VisitProgress([physics.goal_cell_indices(goal_order)] * len(sims), g)
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), len(sims), g)
         truth.observe(sims, (here[:, 0] * g + here[:, 1])[:, None])
         ctl.observe(sims, (here[:, 0] * g + here[:, 1])[:, None])
         for t in range(ctl.max_actions):
@@ -299,7 +299,7 @@ class MujocoBatchEngine:
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
         qpos[:, :2] += physics.cells_xy(start) - physics.cell_xy(physics.task.start)
         everyone = np.arange(n)
-        truth = VisitProgress([physics.goal_cell_indices(goal_order)] * n, g)
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), n, g)
         first = physics.cell_indices(qpos[:, :2])
         truth.observe(everyone, first[:, None])
         ctl.observe(everyone, first[:, None])

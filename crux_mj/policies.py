@@ -40,38 +40,53 @@ def first_move_table(grid_size: int) -> np.ndarray:
 
 
 class VisitProgress:
-    """Ordered-visit progress of many rollouts, each against its own goal sequence.
+    """Ordered-visit progress of many rollouts, each against one of a few goal sequences.
 
     Args:
-        goals: Per rollout, the goal cell indices in order (rows may differ in length).
+        goals: The distinct goal sequences (cell indices, in order; lengths may differ).
+        goal_of: For each rollout, the index of its goal sequence.
         grid_size: Cells per side.
     """
 
-    def __init__(self, goals: Sequence[Sequence[int]], grid_size: int) -> None:
-        n = len(goals)
-        self.m = np.array([len(g) for g in goals], dtype=np.int64)
-        width = int(self.m.max()) if n else 0
-        self.cells = np.full((n, width + 1), -1, dtype=np.int64)  # column m_i: no further goal
+    def __init__(self, goals: Sequence[Sequence[int]], goal_of: np.ndarray, grid_size: int) -> None:
+        width = max(len(g) for g in goals)
+        table = np.full((len(goals), width + 1), -1, dtype=np.int64)  # column m: no further goal
         for i, g in enumerate(goals):
-            self.cells[i, : len(g)] = g
+            table[i, : len(g)] = g
+        m = np.array([len(g) for g in goals], dtype=np.int64)
+        rc = np.stack([table // grid_size, table % grid_size], axis=2)
+        legs = np.abs(np.diff(rc, axis=1)).sum(axis=2)  # (G, width)
+        legs = np.where(np.arange(width)[None, :] < (m - 1)[:, None], legs, 0)
+        # tail[g, j]: moves still needed after goal j is reached, sum of legs j .. m_g - 2
+        tail = np.zeros((len(goals), width + 1), dtype=np.int64)
+        tail[:, :width] = np.cumsum(legs[:, ::-1], axis=1)[:, ::-1]
+        goal_of = np.asarray(goal_of, dtype=np.int64)
+        self.cells, self.m, self.tail, self._rc = table[goal_of], m[goal_of], tail[goal_of], rc[goal_of]
+        self.done = np.zeros(len(goal_of), dtype=np.int64)
         self.grid_size = grid_size
-        rc = np.stack([self.cells // grid_size, self.cells % grid_size], axis=2)
-        legs = np.abs(np.diff(rc, axis=1)).sum(axis=2)  # (n, width)
-        valid = np.arange(width)[None, :] < (self.m - 1)[:, None]
-        legs = np.where(valid, legs, 0)
-        # tail[i, j]: moves still needed after goal j is reached, sum of legs j .. m_i - 2
-        self.tail = np.zeros((n, width + 1), dtype=np.int64)
-        self.tail[:, :width] = np.cumsum(legs[:, ::-1], axis=1)[:, ::-1]
-        self.done = np.zeros(n, dtype=np.int64)
-        self._rc = rc
+        # one goal sequence for every rollout (the true task) allows a 1-D lookup
+        self._shared = table[0] if len(goals) == 1 else None
+
+    @classmethod
+    def shared(cls, goal: Sequence[int], n: int, grid_size: int) -> "VisitProgress":
+        """``n`` rollouts that all pursue ``goal``."""
+        return cls([goal], np.zeros(n, dtype=np.int64), grid_size)
 
     def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
         """Advance rollouts ``ids`` through the cells (len(ids), steps) they occupied, in time order."""
         done = self.done[ids]
-        goal_cells = self.cells[ids]
+        goal_rows = self.cells[ids] if self._shared is None else None
         rows = np.arange(len(ids))
+        prev = None
         for s in range(cells.shape[1]):
-            done += cells[:, s] == goal_cells[rows, done]
+            col = cells[:, s]
+            # Where no rollout changed cell since the last check there is nothing new to
+            # count: a goal just reached is followed by a goal in another cell.
+            if prev is not None and np.array_equal(col, prev):
+                continue
+            nxt = self._shared[done] if goal_rows is None else goal_rows[rows, done]
+            done += col == nxt
+            prev = col
         self.done[ids] = done
 
     def complete(self, ids: np.ndarray | slice = slice(None)) -> np.ndarray:
@@ -105,7 +120,7 @@ class OpenLoopController:
 
     def __init__(self, plans, plan_of, draw_of, start, noise: NoiseConfig, batch: NoiseBatch, grid_size: int) -> None:
         n = len(plan_of)
-        self.lengths = np.array([plans[k].length for k in plan_of], dtype=np.int64)
+        self.lengths = np.array([p.length for p in plans], dtype=np.int64)[plan_of]
         self.max_actions = int(self.lengths.max()) if n else 0
         self.cells = np.empty((n, self.max_actions + 1, 2), dtype=np.int64)
         for k, plan in enumerate(plans):
@@ -161,9 +176,7 @@ class ClosedLoopController:
         self.choice_u = batch.choice_u[draw_of]
         start_rc = np.array(start, dtype=np.int64)[None, :] + start_offsets(noise, batch.subset(draw_of))
         self._start = np.clip(start_rc, 0, g - 1)
-        self.progress = VisitProgress(
-            [[sg.cell.row * g + sg.cell.col for sg in plans[k].subgoals] for k in plan_of], g
-        )
+        self.progress = VisitProgress([[sg.cell.row * g + sg.cell.col for sg in p.subgoals] for p in plans], plan_of, g)
         self.table = first_move_table(g)
         self.max_actions = horizon
 
