@@ -88,10 +88,12 @@ def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
     return nthread * steps / (time.perf_counter() - t0)
 
 
-def _engine_pass(work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096, closed_loop: bool = False):
+def _engine_pass(
+    work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096, closed_loop: bool = False, early_stop: bool = True
+):
     """One full evaluation pass: noise sampling, controls, stepping, judging. Returns (seconds, steps, results)."""
     results = []
-    with MujocoBatchEngine(nthread=nthread, max_sims=max_sims) as eng:
+    with MujocoBatchEngine(nthread=nthread, max_sims=max_sims, early_stop=early_stop) as eng:
         t0 = time.perf_counter()
         for ph, plans, stream in work:
             batch = draw_noise_batch(stream, rollouts, horizon)
@@ -115,14 +117,15 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     _engine_pass(work[:1], noise, min(cfg.rollouts, 20), horizon, nthread)  # warm up
     # Each figure is the best of ``repeats`` interleaved measurements: on a shared
     # machine the best run is the one least disturbed by other load.
-    sec2 = sec1 = sec_cl = limit = limit1 = None
+    sec2 = sec1 = sec_cl = sec_full = limit = limit1 = None
     for _ in range(cfg.repeats):
         s2, steps2, res2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
         l2 = _limit(work[0][0].model, nthread, cfg.limit_steps)
         s1, steps1, res1 = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
         l1 = _limit(work[0][0].model, 1, cfg.limit_steps)
         scl, steps_cl, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
-        sec2, sec1, sec_cl = _best(sec2, s2), _best(sec1, s1), _best(sec_cl, scl)
+        sfull, steps_full, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
+        sec2, sec1, sec_cl, sec_full = _best(sec2, s2), _best(sec1, s1), _best(sec_cl, scl), _best(sec_full, sfull)
         limit, limit1 = -_best(None if limit is None else -limit, -l2), -_best(None if limit1 is None else -limit1, -l1)
     _, _, res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
@@ -174,6 +177,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "steps_per_s_naive": naive_steps / naive_sec,
         "ratio_to_limit": (steps2 / sec2) / limit,
         "effective_steps_per_s": full_steps / sec2,
+        "ratio_to_limit_without_early_stop": (steps_full / sec_full) / limit,
         "steps_per_s_engine_closed_loop": steps_cl / sec_cl,
         "ratio_to_limit_closed_loop": (steps_cl / sec_cl) / limit,
         "early_stop_saving": 1.0 - steps2 / full_steps,
