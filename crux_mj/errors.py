@@ -30,3 +30,7 @@ class OutputPathError(CruxError, OSError):
 
 class ResultsMismatchError(CruxError):
     """Existing results on disk were produced by a different configuration."""
+
+
+class RenderError(CruxError, RuntimeError):
+    """Offscreen rendering is not possible here (no OpenGL context); the message says how to fix it."""

@@ -37,9 +37,7 @@ one time line ``p_slip_percent`` (see :func:`record_sweep`).
 
 from __future__ import annotations
 
-import io
 import os
-import sys
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,12 +48,13 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .config import ArenaConfig
-from .errors import ConfigError, CruxError, OutputPathError
+from .engine import MujocoBatchEngine
+from .errors import ConfigError, OutputPathError
 from .grid import ACTION_DELTAS, Action, Cell, cell_index, cell_rowcol_to_xy, xy_to_cell_index_array
 from .meshes import object_mesh
-from .engine import MujocoBatchEngine
 from .noise import draw_noise_batch
 from .physics import Physics
+from .render import render_frames
 from .seeding import STREAM_SELECTION, child, root
 
 APPLICATION_ID = "crux_mj"
@@ -73,12 +72,6 @@ TIMELINE_P_SLIP = "p_slip_percent"
 STATUS_COMPLETE = "complete"
 STATUS_PROPERTY = "status"
 
-#: Offscreen frames are JPEG-compressed at this quality (about 20 kB per 640x480 frame).
-JPEG_QUALITY = 85
-#: The frames' free camera looks down at this elevation from this many half-arena
-#: widths away, which frames the whole arena with MuJoCo's default 45 degree field of view.
-FRAME_ELEVATION_DEG = -60.0
-FRAME_DISTANCE_HALF_WIDTHS = 3.0
 #: Faint rollout strips are fanned out by up to this much so overlapping paths stay visible.
 ROLLOUT_FAN_M = 0.06
 
@@ -92,10 +85,6 @@ _LOWER_RGBA = (150, 150, 150, 255)
 _UPPER_RGBA = (200, 200, 200, 255)
 _P_HAT_RGBA = (90, 90, 90, 255)
 _SWEEP_RGBA = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189))
-
-
-class RenderError(CruxError, RuntimeError):
-    """Offscreen rendering is not available in this process (no OpenGL context)."""
 
 
 def check_output_path(path: Path, overwrite: bool = True) -> Path:
@@ -470,65 +459,6 @@ def _decision_markdown(result, sample: list[tuple[np.ndarray, np.ndarray]] | Non
 
 
 # ---- offscreen frames ---------------------------------------------------------------------
-def _render_frames(result) -> tuple[np.ndarray, list[bytes]]:
-    """JPEG frames of the arena at the start and after every action.
-
-    Returns:
-        The physics step index of each frame, and the encoded frames.
-
-    Raises:
-        RenderError: If MuJoCo cannot create an offscreen OpenGL context.
-    """
-    import mujoco  # only here: the rest of this module never touches the physics
-    from PIL import Image
-
-    from .physics import Physics
-
-    # MuJoCo binds its OpenGL backend (glfw, egl, osmesa) from MUJOCO_GL when first imported.
-    backend = getattr(getattr(mujoco, "GLContext", None), "__module__", "none").rpartition(".")[2]
-    hint = (
-        "set MUJOCO_GL=egl in the environment before crux-mj starts (mujoco reads it when first imported) "
-        "and install the EGL libraries (Debian/Ubuntu: libegl1 libegl-mesa0 libopengl0 libgl1-mesa-dri)"
-    )
-    wanted = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if wanted in ("egl", "osmesa") and backend != wanted:
-        raise RenderError(
-            f"cannot render: MUJOCO_GL={wanted} was set after mujoco had loaded its {backend} backend; {hint}"
-        )
-    headless = sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    if headless and backend == "glfw":
-        raise RenderError(f"cannot render: no display, and mujoco was loaded with its glfw backend; {hint}")
-    physics = Physics(result.config.arena, result.task)
-    model, data = physics.model, physics.data
-    try:
-        renderer = mujoco.Renderer(model, model.vis.global_.offheight, model.vis.global_.offwidth)
-    except Exception as exc:
-        raise RenderError(f"cannot render with MuJoCo backend {backend}: {exc}; {hint}") from exc
-    arena = result.config.arena
-    camera = mujoco.MjvCamera()
-    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    half = arena.grid_size * arena.cell_size_m / 2.0
-    camera.lookat[:] = [0.0, -0.1 * half, 0.0]
-    camera.distance = FRAME_DISTANCE_HALF_WIDTHS * half
-    camera.elevation = FRAME_ELEVATION_DEG
-    camera.azimuth = 90.0  # looking along +y, so rows run across the frame as in the 3D view
-    steps = arena.steps_per_action
-    positions = result.execution.positions
-    index = np.arange(0, len(positions), steps)
-    frames = []
-    with renderer:
-        for i in index:
-            # The agent is a point mass on two slide joints and the objects never move,
-            # so its (x, y) is the whole configuration the camera sees.
-            data.qpos[:2] = positions[i]
-            mujoco.mj_kinematics(model, data)
-            renderer.update_scene(data, camera=camera)
-            buf = io.BytesIO()
-            Image.fromarray(renderer.render()).save(buf, format="JPEG", quality=JPEG_QUALITY)
-            frames.append(buf.getvalue())
-    return index, frames
-
-
 def _log_frames(stream: rr.RecordingStream, arena: ArenaConfig, sample: np.ndarray, frames: list[bytes]) -> None:
     """The camera frames on both time lines, in one batch."""
     stream.send_columns(
@@ -606,7 +536,7 @@ def record_episode(result, path: Path, rollout_sample: int = 16, render: bool = 
     """
     if rollout_sample < 0:
         raise ConfigError(f"rollout_sample must not be negative, got {rollout_sample}")
-    frames = _render_frames(result) if render else None
+    frames = render_frames(result) if render else None
     cfg, d = result.config, result.decision
     has_estimates = d.hoeffding_gap is not None
     z = cfg.arena.agent_radius_m

@@ -18,7 +18,7 @@ from crux_mj import recording, viewer
 from crux_mj.config import AgentConfig, NoiseConfig, RunConfig
 from crux_mj.engine import MujocoBatchEngine
 from crux_mj.episode import run_episode
-from crux_mj.errors import ConfigError, OutputPathError
+from crux_mj.errors import ConfigError, OutputPathError, RenderError
 from crux_mj.grid import cell_rowcol_to_xy
 from crux_mj.recording import (
     APPLICATION_ID,
@@ -28,7 +28,6 @@ from crux_mj.recording import (
     TIMELINE_SIM,
     TIMELINE_STEP,
     Recorder,
-    RenderError,
     SweepPoint,
     record_episode,
     record_sweep,
