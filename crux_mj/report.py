@@ -109,24 +109,26 @@ def table1_rows(s: dict[str, RegimeSummary]) -> list[dict]:
     return rows
 
 
+def _robust_row(r: RegimeSummary, agent: str, ci: MeanCI, **leading) -> dict:
+    """One (regime, agent) row of robust success with its CI."""
+    return {
+        **leading,
+        "p_slip": r.p_slip,
+        "start_radius": r.start_radius,
+        "agent": agent,
+        "robust_success": _r(ci.mean),
+        "ci95": [_r(ci.lo), _r(ci.hi)],
+        "tasks": r.tasks,
+    }
+
+
 def table2_rows(cfg, s: dict[str, RegimeSummary]) -> list[dict]:
     """Table 2 as JSON rows."""
-    rows = []
-    for p in cfg.sweep_p_slips:
-        r = s[f"sweep_{p:.2f}"]
-        for agent in AGENTS:
-            ci = r.robust[agent]
-            rows.append(
-                {
-                    "p_slip": p,
-                    "start_radius": r.start_radius,
-                    "agent": agent,
-                    "robust_success": _r(ci.mean),
-                    "ci95": [_r(ci.lo), _r(ci.hi)],
-                    "tasks": r.tasks,
-                }
-            )
-    return rows
+    return [
+        _robust_row(s[f"sweep_{p:.2f}"], agent, s[f"sweep_{p:.2f}"].robust[agent])
+        for p in cfg.sweep_p_slips
+        for agent in AGENTS
+    ]
 
 
 def paired_rows(s: dict[str, RegimeSummary]) -> list[dict]:
@@ -156,18 +158,12 @@ def extension_rows(s: dict[str, RegimeSummary]) -> list[dict]:
     for r in s.values():
         if r.closed_loop is None:
             continue
-        for agent, ci in (("baseline (open loop)", r.robust["baseline"]), ("crux (open loop)", r.robust["crux"]), ("baseline (closed loop)", r.closed_loop)):
-            rows.append(
-                {
-                    "regime": r.name,
-                    "p_slip": r.p_slip,
-                    "start_radius": r.start_radius,
-                    "agent": agent,
-                    "robust_success": _r(ci.mean),
-                    "ci95": [_r(ci.lo), _r(ci.hi)],
-                    "tasks": r.tasks,
-                }
-            )
+        variants = (
+            ("baseline (open loop)", r.robust["baseline"]),
+            ("crux (open loop)", r.robust["crux"]),
+            ("baseline (closed loop)", r.closed_loop),
+        )
+        rows += [_robust_row(r, agent, ci, regime=r.name) for agent, ci in variants]
     return rows
 
 
