@@ -15,6 +15,8 @@ last complete line. Tables, figures and recordings are made from that file.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -38,6 +40,7 @@ from .tasks import sample_task
 
 TASKS_FILE = "tasks.jsonl"
 CONFIG_FILE = "config.json"
+LOCK_FILE = ".crux-mj.lock"
 SWEEP_P_SLIPS = (0.0, 0.1, 0.2, 0.3, 0.4)
 
 
@@ -250,8 +253,10 @@ def load_config_file(path: str | Path | None, quick: bool = False, overrides: di
 # ---- the results folder -------------------------------------------------------------
 
 
-def prepare_output(out: Path, cfg: ReproduceConfig, resume: bool, force: bool) -> list[dict]:
+def prepare_output(out: Path, cfg: ReproduceConfig, resume: bool, force: bool, ignore: tuple[str, ...] = ()) -> list[dict]:
     """Check the folder and return the tasks already finished (when resuming).
+
+    Files named in ``ignore`` do not count as results.
 
     Raises:
         OutputPathError: If the folder cannot be used, or holds results and neither
@@ -259,19 +264,10 @@ def prepare_output(out: Path, cfg: ReproduceConfig, resume: bool, force: bool) -
         ResultsMismatchError: If resuming results made with other parameters.
     """
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutputPathError(f"{out} exists and is not a folder")
-    if not out.exists():
-        parent = out.parent if str(out.parent) else Path(".")
-        if not parent.is_dir():
-            raise OutputPathError(f"cannot create {out}: folder {parent} does not exist")
-        try:
-            out.mkdir()
-        except OSError as exc:
-            raise OutputPathError(f"cannot create {out}: {exc.strerror}") from None
+    _ensure_folder(out)
     if not os.access(out, os.W_OK):
         raise OutputPathError(f"cannot write into {out}")
-    nonempty = any(out.iterdir())
+    nonempty = any(p.name not in ignore for p in out.iterdir())
     if nonempty and not (resume or force):
         raise OutputPathError(f"{out} already holds results; pass --resume to continue them or --force to replace them")
     if force and not resume:
@@ -290,6 +286,24 @@ def prepare_output(out: Path, cfg: ReproduceConfig, resume: bool, force: bool) -
                 f"{cfg.fingerprint()}); use the same options, another folder, or --force"
             )
     return read_tasks(out / TASKS_FILE, repair=True)
+
+
+def _ensure_folder(out: Path) -> None:
+    """Create the results folder if its parent exists.
+
+    Raises:
+        OutputPathError: If ``out`` is a file, or its parent folder is missing.
+    """
+    if out.exists() and not out.is_dir():
+        raise OutputPathError(f"{out} exists and is not a folder")
+    if not out.exists():
+        parent = out.parent if str(out.parent) else Path(".")
+        if not parent.is_dir():
+            raise OutputPathError(f"cannot create {out}: folder {parent} does not exist")
+        try:
+            out.mkdir()
+        except OSError as exc:
+            raise OutputPathError(f"cannot create {out}: {exc.strerror}") from None
 
 
 def read_tasks(path: Path, repair: bool = False) -> list[dict]:
@@ -350,7 +364,11 @@ def run_reproduction(
     if workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
     out = Path(out)
-    done = prepare_output(out, cfg, resume, force)
+    with _folder_lock(out, cfg, resume, force) as done:
+        return _run_locked(cfg, out, done, workers, progress, stop_after)
+
+
+def _run_locked(cfg: ReproduceConfig, out: Path, done: list[dict], workers: int, progress: bool, stop_after: int | None) -> dict:
     write_atomic(out / CONFIG_FILE, dumps({"fingerprint": cfg.fingerprint(), "config": cfg.to_json()}))
     world_model = make_world_model(cfg.world_model, nthread=workers)
     start = time.perf_counter()
@@ -389,6 +407,25 @@ def run_reproduction(
     timing["report_time_s"] = time.perf_counter() - report_start
     write_atomic(out / CONFIG_FILE, dumps({"fingerprint": cfg.fingerprint(), "config": cfg.to_json(), "timing": timing}))
     return timing
+
+
+@contextlib.contextmanager
+def _folder_lock(out: Path, cfg: ReproduceConfig, resume: bool, force: bool):
+    """Prepare ``out`` and hold an exclusive lock on it, so two runs never append to one folder.
+
+    The lock is an ``flock`` on a file in the folder: the kernel drops it when the
+    process ends, however it ends, so a killed run never leaves a stale lock.
+    """
+    _ensure_folder(out)
+    with open(out / LOCK_FILE, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputPathError(f"another crux-mj run is writing into {out}; wait for it or choose another folder") from None
+        try:
+            yield prepare_output(out, cfg, resume, force, ignore=(LOCK_FILE,))
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 class _NoBar:

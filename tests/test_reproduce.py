@@ -121,3 +121,20 @@ def test_cli_bad_input(tmp_path, args):
     args = [a.replace("OUT", str(tmp_path / "o")).replace("CFG", str(cfg)) for a in args]
     r = subprocess.run([sys.executable, "-m", "crux_mj", *args], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_two_runs_never_share_a_folder(tmp_path):
+    import fcntl
+
+    from crux_mj.reproduce import LOCK_FILE
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    with open(out / LOCK_FILE, "a") as handle:  # a run in progress holds the lock
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        for kwargs in ({}, {"resume": True}, {"force": True}):
+            with pytest.raises(OutputPathError, match="another crux-mj run"):
+                run_reproduction(tiny(tasks=1), out, progress=False, **kwargs)
+    # the lock file alone is not "results": a new run may use the folder once it is free
+    run_reproduction(tiny(tasks=1), out, progress=False, workers=1)
+    assert len(read_tasks(out / TASKS_FILE)) == 1
