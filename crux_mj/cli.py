@@ -116,7 +116,7 @@ def _print_episode(s: dict) -> None:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import BenchConfig, run_bench
 
-    cfg = BenchConfig.smoke() if args.smoke else BenchConfig(seed=args.seed)
+    cfg = replace(BenchConfig.smoke(), seed=args.seed) if args.smoke else BenchConfig(seed=args.seed)
     figures = run_bench(cfg)
     if args.json:
         json.dump(figures, sys.stdout, indent=2)

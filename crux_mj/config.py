@@ -13,13 +13,23 @@ from .errors import ConfigError
 
 #: Largest number of labelled objects (labels are the letters A..Z).
 MAX_LABELS = 26
+#: Largest grid side: the closed-loop first-move table has G**4 entries (0.8 s to build at 16).
+MAX_GRID_SIZE = 16
+#: Largest rollout count per candidate: every rollout's noise is held in memory at once.
+MAX_ROLLOUTS = 100_000
+#: Largest candidate cap and horizon, far above anything the paper's setting needs.
+MAX_CANDIDATES = 256
+MAX_HORIZON = 10_000
 
 
-def _check_int(name: str, value: object, low: int) -> None:
+def check_int(name: str, value: object, low: int, high: int | None = None) -> None:
+    """Raise ConfigError unless ``value`` is an integer (not a bool) in [low, high]."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise ConfigError(f"{name} must be an integer, got {value!r}")
     if value < low:
         raise ConfigError(f"{name} must be at least {low}, got {value}")
+    if high is not None and value > high:
+        raise ConfigError(f"{name} must be at most {high}, got {value}")
 
 
 def _check_positive(name: str, value: object) -> None:
@@ -68,7 +78,7 @@ class ArenaConfig:
     object_size_frac: float = 0.45
 
     def __post_init__(self) -> None:
-        _check_int("grid_size", self.grid_size, 2)
+        check_int("grid_size", self.grid_size, 2, MAX_GRID_SIZE)
         for f in fields(self):
             if f.name != "grid_size":
                 _check_positive(f.name, getattr(self, f.name))
@@ -170,7 +180,7 @@ class TaskConfig:
     Attributes:
         n_objects: Number of labelled objects placed at distinct cells.
         horizon_actions: Episode length in actions; ``None`` means
-            ``2 * (grid_size - 1) * n_objects``, the longest possible shortest plan for
+            ``2 * (grid_size - 1) * n_objects``, an upper bound on the shortest plan for
             any visit order, so the horizon never cuts a clean optimal plan short.
     """
 
@@ -178,11 +188,11 @@ class TaskConfig:
     horizon_actions: int | None = None
 
     def __post_init__(self) -> None:
-        _check_int("n_objects", self.n_objects, 1)
+        check_int("n_objects", self.n_objects, 1)
         if self.n_objects > MAX_LABELS:
             raise ConfigError(f"n_objects must be at most {MAX_LABELS} (labels A..Z), got {self.n_objects}")
         if self.horizon_actions is not None:
-            _check_int("horizon_actions", self.horizon_actions, 1)
+            check_int("horizon_actions", self.horizon_actions, 1, MAX_HORIZON)
 
     def horizon(self, arena: ArenaConfig) -> int:
         """The horizon in actions for the given arena."""
@@ -218,8 +228,10 @@ class AgentConfig:
     closed_loop: bool = False
 
     def __post_init__(self) -> None:
-        _check_int("max_candidates (K)", self.max_candidates, 1)
-        _check_int("rollouts (N)", self.rollouts, 1)
+        if not isinstance(self.closed_loop, bool):
+            raise ConfigError(f"closed_loop must be true or false, got {self.closed_loop!r}")
+        check_int("max_candidates (K)", self.max_candidates, 1, MAX_CANDIDATES)
+        check_int("rollouts (N)", self.rollouts, 1, MAX_ROLLOUTS)
         d = self.delta
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not (0.0 < d < 1.0):
             raise ConfigError(f"delta must lie strictly between 0 and 1, got {d!r}")

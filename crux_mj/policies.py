@@ -16,26 +16,43 @@ own stream.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
 
 from .config import NoiseConfig
-from .grid import ACTION_DELTAS, OTHER_ACTIONS, Cell
+from .grid import ACTION_DELTAS, OTHER_ACTIONS, Action, Cell, step_cell
 from .noise import NoiseBatch, start_offsets, target_cells
-from .planner import Plan, bfs_actions
+from .planner import Plan
 
 
 @lru_cache(maxsize=8)
 def first_move_table(grid_size: int) -> np.ndarray:
-    """``table[a, b]``: the first action of the BFS plan from cell index a to b (-1 when a == b)."""
-    n = grid_size * grid_size
+    """``table[a, b]``: the first action of the BFS plan from cell index a to b (-1 when a == b).
+
+    One BFS per source with the planner's expansion order and first-discoverer parents
+    (so the same paths as :func:`crux_mj.planner.bfs_actions`); each cell inherits its
+    parent's first move, in discovery order. O(cells**2) in all.
+    """
+    g = grid_size
+    n = g * g
     table = np.full((n, n), -1, dtype=np.int64)
     for a in range(n):
-        for b in range(n):
-            if a != b:
-                table[a, b] = bfs_actions(Cell(a // grid_size, a % grid_size), Cell(b // grid_size, b % grid_size), grid_size)[0]
+        first = table[a]
+        seen = {a}
+        queue = deque([Cell(a // g, a % g)])
+        while queue:
+            cell = queue.popleft()
+            here = cell.row * g + cell.col
+            for action in Action:
+                nxt = step_cell(cell, action, g)
+                idx = nxt.row * g + nxt.col
+                if idx not in seen:
+                    seen.add(idx)
+                    first[idx] = int(action) if here == a else first[here]
+                    queue.append(nxt)
     return table
 
 

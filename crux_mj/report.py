@@ -243,7 +243,7 @@ def table2_md(rows: list[dict], paired: list[dict]) -> str:
         b, c, d = by[(p, "baseline")], by[(p, "crux")], pd[p]
         paper = PAPER_TABLE2.get(round(p, 2), (float("nan"), float("nan")))
         lines.append(
-            f"| {p:.1f} | {b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
+            f"| {p:g} | {b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
             f"{d['difference']:+.4f} {_ci(d['ci95'])} | {paper[0]:.3f} | {paper[1]:.3f} |"
         )
     lines += ["", f"Tasks per point: {rows[0]['tasks']}."]

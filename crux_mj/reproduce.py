@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from .agents import decide_baseline, decide_crux
-from .config import AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset
-from .engine import WorldModel, make_world_model
+from .config import MAX_ROLLOUTS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, check_int, noise_preset
+from .engine import WORLD_MODELS, WorldModel, make_world_model
 from .episode import execute
 from .errors import ConfigError, OutputPathError, ResultsMismatchError
 from .files import dumps, write_atomic
@@ -42,6 +42,8 @@ TASKS_FILE = "tasks.jsonl"
 CONFIG_FILE = "config.json"
 LOCK_FILE = ".crux-mj.lock"
 SWEEP_P_SLIPS = (0.0, 0.1, 0.2, 0.3, 0.4)
+#: Largest task count of one run (a safeguard against typos; the default is 500).
+MAX_TASKS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -84,15 +86,26 @@ class ReproduceConfig:
     closed_loop_extension: bool = True
 
     def __post_init__(self) -> None:
-        if self.tasks < 1:
-            raise ConfigError(f"tasks must be at least 1, got {self.tasks}")
-        if self.eval_rollouts < 1:
-            raise ConfigError(f"eval_rollouts (M) must be at least 1, got {self.eval_rollouts}")
-        if self.episodes_recorded < 0:
-            raise ConfigError("episodes_recorded must not be negative")
+        check_int("tasks", self.tasks, 1, MAX_TASKS)
+        check_int("eval_rollouts (M)", self.eval_rollouts, 1, MAX_ROLLOUTS)
+        check_int("episodes_recorded", self.episodes_recorded, 0)
+        check_int("seed", self.seed, 0)
+        if not isinstance(self.closed_loop_extension, bool):
+            raise ConfigError(f"closed_loop_extension must be true or false, got {self.closed_loop_extension!r}")
+        if self.world_model not in WORLD_MODELS:
+            raise ConfigError(f"unknown world model {self.world_model!r}; choose one of: {', '.join(WORLD_MODELS)}")
+        for name in ("moderate", "more"):
+            if not isinstance(getattr(self, name), NoiseConfig):
+                raise ConfigError(f"{name} must be a noise regime with p_slip and start_radius")
         NoiseConfig(0.0, self.sweep_start_radius)  # validates the radius
+        if not isinstance(self.sweep_p_slips, tuple) or not self.sweep_p_slips:
+            raise ConfigError("sweep_p_slips must be a non-empty list of probabilities")
         for p in self.sweep_p_slips:
             NoiseConfig(p, self.sweep_start_radius)
+            if abs(p * 100 - round(p * 100)) > 1e-9:
+                raise ConfigError(f"sweep_p_slips must be whole percentages (0.05, 0.1, ...), got {p}")
+        if len({round(p * 100) for p in self.sweep_p_slips}) != len(self.sweep_p_slips):
+            raise ConfigError(f"sweep_p_slips must be distinct, got {list(self.sweep_p_slips)}")
         self.agent_config()  # validates K, N, delta
         self.task_config().check_fits(self.arena_config())
 
@@ -239,10 +252,12 @@ def load_config_file(path: str | Path | None, quick: bool = False, overrides: di
     for key in ("moderate", "more"):
         if key in values:
             v = values[key]
-            if not isinstance(v, dict) or set(v) - {"p_slip", "start_radius"}:
-                raise ConfigError(f"{key} must be an object with p_slip and start_radius")
+            if not isinstance(v, dict) or set(v) != {"p_slip", "start_radius"}:
+                raise ConfigError(f"{key} must be an object with exactly p_slip and start_radius")
             values[key] = NoiseConfig(**v)
     if "sweep_p_slips" in values:
+        if not isinstance(values["sweep_p_slips"], list):
+            raise ConfigError("sweep_p_slips must be a list of probabilities, e.g. [0.0, 0.1, 0.2]")
         values["sweep_p_slips"] = tuple(values["sweep_p_slips"])
     try:
         return ReproduceConfig.quick(**values) if quick else ReproduceConfig(**values)
@@ -275,6 +290,10 @@ def prepare_output(out: Path, cfg: ReproduceConfig, resume: bool, force: bool, i
             (out / name).unlink(missing_ok=True)
         return []
     config_path = out / CONFIG_FILE
+    if not config_path.exists() and (out / TASKS_FILE).exists() and (out / TASKS_FILE).stat().st_size:
+        raise ResultsMismatchError(
+            f"{out} holds {TASKS_FILE} but no {CONFIG_FILE}, so its parameters are unknown; use --force to start again"
+        )
     if config_path.exists():
         try:
             saved = json.loads(config_path.read_text())
@@ -309,8 +328,10 @@ def _ensure_folder(out: Path) -> None:
 def read_tasks(path: Path, repair: bool = False) -> list[dict]:
     """Complete task lines of ``tasks.jsonl``, in file order.
 
-    An incomplete last line (a run killed mid-write) is dropped; with ``repair`` it is
-    also cut from the file, so appending continues on a clean line.
+    Reading stops at the first line that is not a complete JSON object (a run killed
+    mid-write leaves one at the end); with ``repair`` the file is cut there, so
+    appending continues on a clean line. Tasks after a damaged line are recomputed,
+    which gives the same lines again.
     """
     if not path.exists():
         return []
@@ -325,7 +346,7 @@ def read_tasks(path: Path, repair: bool = False) -> list[dict]:
             row = json.loads(line) if complete else None
         except json.JSONDecodeError:
             row = None
-        if row is None:
+        if not isinstance(row, dict):
             break
         if row.get("task") != len(done):
             raise ResultsMismatchError(f"{path} line {i + 1}: expected task {len(done)}, found {row.get('task')}")
@@ -417,7 +438,11 @@ def _folder_lock(out: Path, cfg: ReproduceConfig, resume: bool, force: bool):
     process ends, however it ends, so a killed run never leaves a stale lock.
     """
     _ensure_folder(out)
-    with open(out / LOCK_FILE, "a") as handle:
+    try:
+        handle = open(out / LOCK_FILE, "a")
+    except OSError as exc:
+        raise OutputPathError(f"cannot write into {out}: {exc.strerror}") from None
+    with handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .config import check_int
+
 # Top-level purposes, the first element of every key path.
 STREAM_TASK = 0  #: sampling a task
 STREAM_CANDIDATES = 1  #: CRUX's shuffled candidates
@@ -31,5 +33,10 @@ def generator(parent: np.random.SeedSequence, *keys: int) -> np.random.Generator
 
 
 def root(seed: int) -> np.random.SeedSequence:
-    """The root of all streams for one run."""
-    return np.random.SeedSequence(int(seed))
+    """The root of all streams for one run.
+
+    Raises:
+        ConfigError: If ``seed`` is not a non-negative integer.
+    """
+    check_int("seed", seed, 0)
+    return np.random.SeedSequence(seed)

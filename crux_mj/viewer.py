@@ -17,6 +17,8 @@ from pathlib import Path
 from .errors import OutputPathError
 
 VIEWER_EXECUTABLE = "rerun"
+#: The first bytes of every .rrd file rerun-sdk 0.41 writes.
+RRD_MAGIC = b"RRF2"
 #: Returned when the viewer cannot be started here; the printed line says what to do.
 EXIT_NO_VIEWER = 1
 
@@ -47,13 +49,16 @@ def view(path: Path) -> int:
         The viewer's exit code, or :data:`EXIT_NO_VIEWER` if it could not be started.
 
     Raises:
-        OutputPathError: If ``path`` does not exist or is not a file.
+        OutputPathError: If ``path`` does not exist, is not a file, or is not a recording.
     """
     path = Path(path)
     if not path.exists():
         raise OutputPathError(f"recording {path} does not exist")
     if not path.is_file():
         raise OutputPathError(f"{path} is not a file; give the path of a .rrd recording")
+    with open(path, "rb") as f:
+        if f.read(len(RRD_MAGIC)) != RRD_MAGIC:
+            raise OutputPathError(f"{path} is not a Rerun recording (.rrd)")
     exe = find_viewer()
     if exe is None:
         sys.stderr.write(

@@ -71,9 +71,21 @@ def test_draws_do_not_depend_on_batch_size():
     part = draw_noise_batch(np.random.SeedSequence(9), 20, 10, first=30)
     assert np.array_equal(whole.slip_u[30:], part.slip_u)
     assert np.array_equal(whole.start_u[30:], part.start_u)
+    assert np.array_equal(whole.choice_u[30:], part.choice_u)
 
 
 @pytest.mark.parametrize("kwargs", [{"p_slip": -0.1}, {"p_slip": 1.5}, {"start_radius": -1}, {"start_radius": 1.5}])
 def test_invalid_noise_is_rejected(kwargs):
     with pytest.raises(ConfigError):
         NoiseConfig(**kwargs)
+
+
+def test_start_offsets_are_clamped_at_a_corner():
+    # from (0, 0) with r = 1, offsets up and left clamp back onto (0, 0): P = 3/5
+    batch = draw_noise_batch(np.random.SeedSequence(6), 5000, 1)
+    starts = target_cells(NoiseConfig(0.0, 1), batch, Cell(0, 0), np.zeros(0, dtype=np.int64), 6)[:, 0]
+    keys, counts = np.unique(starts, axis=0, return_counts=True)
+    got = {tuple(int(v) for v in k): int(c) for k, c in zip(keys, counts)}
+    assert set(got) == {(0, 0), (0, 1), (1, 0)}
+    assert _within(got[(0, 0)], 5000, 3 / 5)
+    assert _within(got[(0, 1)], 5000, 1 / 5) and _within(got[(1, 0)], 5000, 1 / 5)

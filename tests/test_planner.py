@@ -5,7 +5,7 @@ import pytest
 
 from crux_mj.errors import InstructionError
 from crux_mj.formal import holds, ordered_visit
-from crux_mj.grid import Cell, step_cell
+from crux_mj.grid import Action, Cell, step_cell
 from crux_mj.planner import bfs_actions, plan_for
 
 
@@ -57,3 +57,22 @@ def test_bfs_is_deterministic_and_shortest_on_open_grid():
 def test_plan_rejects_unknown_object():
     with pytest.raises(InstructionError):
         plan_for(ordered_visit(("Z",)), Cell(0, 0), {"A": Cell(1, 1)}, 4)
+
+
+def test_documented_tie_breaking():
+    # expansion order up, down, left, right with first-discoverer parents: (1, 0) is
+    # found before (0, 1), so (1, 1) is reached through it
+    assert bfs_actions(Cell(0, 0), Cell(1, 1), 4) == [Action.DOWN, Action.RIGHT]
+    assert bfs_actions(Cell(2, 2), Cell(0, 0), 4) == [Action.UP, Action.UP, Action.LEFT, Action.LEFT]
+    assert bfs_actions(Cell(1, 1), Cell(1, 1), 4) == []
+
+
+def test_closed_loop_first_move_table_matches_the_planner():
+    from crux_mj.policies import first_move_table
+
+    g = 4
+    table = first_move_table(g)
+    for a in range(g * g):
+        for b in range(g * g):
+            expected = bfs_actions(Cell(a // g, a % g), Cell(b // g, b % g), g)
+            assert table[a, b] == (expected[0] if expected else -1)

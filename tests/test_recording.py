@@ -422,3 +422,10 @@ def test_view_starts_the_viewer_on_the_file(tmp_path, monkeypatch):
     assert viewer.find_viewer() == str(fake)
     assert viewer.view(path) == 3  # the viewer's own exit code
     assert args_file.read_text().strip() == str(path)
+
+
+def test_view_refuses_a_file_that_is_not_a_recording(tmp_path):
+    other = tmp_path / "notes.txt"
+    other.write_text("hello")
+    with pytest.raises(OutputPathError, match="not a Rerun recording"):
+        viewer.view(other)

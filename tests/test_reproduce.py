@@ -138,3 +138,66 @@ def test_two_runs_never_share_a_folder(tmp_path):
     # the lock file alone is not "results": a new run may use the folder once it is free
     run_reproduction(tiny(tasks=1), out, progress=False, workers=1)
     assert len(read_tasks(out / TASKS_FILE)) == 1
+
+
+def test_robust_success_comes_from_fresh_rollouts_not_the_selection_ones():
+    from crux_mj.engine import MujocoBatchEngine
+    from crux_mj.reproduce import run_task
+
+    # with N == M, evaluating on the selection draws would reproduce their counts exactly
+    cfg = tiny(tasks=6, selection_rollouts=40, eval_rollouts=40, sweep_p_slips=(0.0,))
+    with MujocoBatchEngine(nthread=1) as eng:
+        rows = [run_task(cfg, i, eng) for i in range(cfg.tasks)]
+    pairs = [(r["regimes"][g]["selection_successes"], r["regimes"][g]["fresh_successes"]) for r in rows for g in r["regimes"]]
+    assert any(sel != fresh for sel, fresh in pairs)
+
+
+def test_summary_statistics_on_hand_made_rows():
+    from crux_mj.report import paired_rows, summarise, table1_rows
+
+    cfg = tiny(tasks=2, selection_rollouts=10, eval_rollouts=10, sweep_p_slips=(0.0,))
+
+    def regime(chosen, sel, fresh, clean_crux=True):
+        return {
+            "baseline_clean": True, "crux_clean": clean_crux, "chosen": chosen, "chosen_origin": "x",
+            "selection_successes": sel, "fresh_successes": fresh, "closed_loop_successes": 10,
+        }
+
+    rows = []
+    for i, (chosen, sel, fresh) in enumerate([(1, [2, 9], [3, 5]), (0, [4, 1], [1, 6])]):
+        rows.append({"task": i, "regimes": {name: regime(chosen, sel, fresh, clean_crux=i == 0) for name in cfg.regimes()}})
+    s = summarise(cfg, rows)["moderate"]
+    # baseline = base candidate on fresh draws: 0.3 and 0.1; CRUX = its pick: 0.5 and 0.1
+    assert s.robust["baseline"].mean == pytest.approx(0.2)
+    assert s.robust["crux"].mean == pytest.approx(0.3)
+    assert s.paired.mean == pytest.approx(0.1)  # differences 0.2 and 0.0
+    assert s.selection_estimate_chosen == pytest.approx((0.9 + 0.4) / 2)  # in-sample, reported apart
+    assert s.regret.mean == pytest.approx((0.0 + 0.5) / 2)  # best fresh 0.5 and 0.6
+    assert s.clean["crux"].mean == pytest.approx(0.5) and s.non_base_rate == pytest.approx(0.5)
+    t1 = {(r["regime"], r["agent"]): r for r in table1_rows(summarise(cfg, rows))}
+    assert t1[("moderate", "crux")]["robust_success"] == pytest.approx(0.3)
+    assert {p["regime"] for p in paired_rows(summarise(cfg, rows))} == set(cfg.regimes())
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        {"tasks": 1.5}, {"tasks": True}, {"tasks": "ten"}, {"seed": -1}, {"seed": 1.5}, {"seed": "x"},
+        {"eval_rollouts": 1.5}, {"closed_loop_extension": "no"}, {"sweep_p_slips": 0.2},
+        {"sweep_p_slips": []}, {"sweep_p_slips": [0.123]}, {"sweep_p_slips": [0.1, 0.1]},
+        {"sweep_p_slips": [1.2]}, {"world_model": "dream"}, {"moderate": {"p_slip": 0.1}},
+        {"candidates": 0}, {"grid_size": 1}, {"n_objects": 40},
+    ],
+)
+def test_config_file_rejects_bad_values(tmp_path, values):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(values))
+    with pytest.raises(ConfigError):
+        load_config_file(path)
+
+
+def test_resume_refuses_tasks_without_their_config(tmp_path):
+    run_reproduction(tiny(tasks=2), tmp_path, progress=False, workers=1, stop_after=1)
+    (tmp_path / "config.json").unlink()
+    with pytest.raises(ResultsMismatchError):
+        run_reproduction(tiny(tasks=2), tmp_path, resume=True, progress=False)

@@ -31,7 +31,8 @@ def test_ci_covers_the_mean_at_about_95_percent():
 
 def test_theorem3_gap_holds_empirically_for_bernoulli_arms():
     rng = np.random.default_rng(1)
-    p = np.array([0.30, 0.35, 0.40, 0.42, 0.45])
+    # arms far enough apart that a wrong selection rule (e.g. argmin) breaks the gap
+    p = np.array([0.10, 0.35, 0.40, 0.60, 0.90])
     k, n, delta = len(p), 100, 0.1
     gap = hoeffding_gap(k, n, delta)
     assert math.isclose(gap, 2 * math.sqrt(math.log(2 * k / delta) / (2 * n)))
@@ -41,6 +42,7 @@ def test_theorem3_gap_holds_empirically_for_bernoulli_arms():
         chosen = select_index(rng.binomial(n, p))
         violations += p.max() - p[chosen] > gap
     assert violations / trials <= delta
+    assert p.max() - p.min() > gap  # the test has teeth: the worst arm violates the gap
 
 
 def test_gap_shrinks_with_n_and_grows_with_k():
