@@ -30,6 +30,7 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
+from .grid import cell_xy_to_rowcol
 from .noise import NoiseBatch
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
@@ -110,16 +111,9 @@ def simulate_single(
             seg[s] = data.qpos[:2]
         out.extend(seg)
         controller.observe(ids, physics.cell_indices(seg)[None, :])
-        here = np.array([xy_to_rowcol(seg[-1], physics)])
+        here = np.array([cell_xy_to_rowcol(seg[-1], physics.arena.grid_size, physics.arena.cell_size_m)])
         t += 1
     return np.array(out), np.array(targets)
-
-
-def xy_to_rowcol(xy: np.ndarray, physics: Physics) -> tuple[int, int]:
-    """The (row, col) of the cell containing ``xy``."""
-    idx = int(physics.cell_indices(np.asarray(xy)))
-    g = physics.arena.grid_size
-    return idx // g, idx % g
 
 
 class ReferenceWorldModel:

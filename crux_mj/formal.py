@@ -197,30 +197,3 @@ def compress_trace(trace: Sequence[frozenset[str]]) -> list[frozenset[str]]:
         if not out or out[-1] != label:
             out.append(label)
     return out
-
-
-def ordered_visit_satisfied(cells: np.ndarray, goal_cells: Sequence[int]) -> np.ndarray:
-    """Vectorised truth of an ordered visit over many traces of cell indices.
-
-    Equivalent to :func:`holds` on ``ordered_visit`` when each object sits in its own
-    cell and a trace's label at step t is the object in cell ``cells[b, t]``: the
-    earliest hit of each goal cell, searched from the previous goal's hit onwards,
-    decides the ordered visit.
-
-    Args:
-        cells: Shape (B, T), the cell index occupied at each step of each trace.
-        goal_cells: The cell index of each subgoal, in order.
-
-    Returns:
-        Shape (B,) booleans.
-    """
-    batch, steps = cells.shape
-    ok = np.ones(batch, dtype=bool)
-    since = np.zeros(batch, dtype=np.int64)
-    t = np.arange(steps)[None, :]
-    for goal in goal_cells:
-        hits = (cells == goal) & (t >= since[:, None])
-        first = hits.argmax(axis=1)
-        ok &= hits[np.arange(batch), first]
-        since = first
-    return ok

@@ -67,6 +67,15 @@ def cell_rowcol_to_xy(cell: Cell, grid_size: int, cell_size_m: float) -> np.ndar
     return np.array([x, y], dtype=np.float64)
 
 
+def cells_rowcol_to_xy(rowcol: np.ndarray, grid_size: int, cell_size_m: float) -> np.ndarray:
+    """Vectorised :func:`cell_rowcol_to_xy` over an array ``(..., 2)`` of (row, col) cells."""
+    rowcol = np.asarray(rowcol)
+    half = grid_size / 2.0
+    x = (rowcol[..., 1] + 0.5 - half) * cell_size_m
+    y = (half - rowcol[..., 0] - 0.5) * cell_size_m
+    return np.stack([x, y], axis=-1)
+
+
 def cell_xy_to_rowcol(xy: np.ndarray, grid_size: int, cell_size_m: float) -> Cell:
     """The cell containing world point ``xy``; points outside are clamped to the border cell."""
     rows, cols = xy_to_rowcol_array(np.asarray(xy, dtype=np.float64)[None, :], grid_size, cell_size_m)
@@ -89,8 +98,3 @@ def xy_to_cell_index_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -
     """Row-major cell index of each point in an array ``(..., 2)``."""
     rows, cols = xy_to_rowcol_array(xy, grid_size, cell_size_m)
     return rows * grid_size + cols
-
-
-def manhattan(a: Cell, b: Cell) -> int:
-    """L1 distance between two cells."""
-    return abs(a.row - b.row) + abs(a.col - b.col)

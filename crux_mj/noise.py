@@ -70,11 +70,6 @@ def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, f
     )
 
 
-def zero_noise(count: int, horizon: int) -> NoiseBatch:
-    """All-zero uniforms, for runs under a clean :class:`NoiseConfig` (where any draws give no noise)."""
-    return NoiseBatch(np.zeros(count), np.zeros((count, horizon)), np.zeros((count, horizon)))
-
-
 def start_offsets(noise: NoiseConfig, batch: NoiseBatch) -> np.ndarray:
     """The start offset (d_row, d_col) of each rollout, shape (B, 2)."""
     offsets = l1_offsets(noise.start_radius)

@@ -7,7 +7,7 @@ import numpy as np
 
 from .arena import build_model
 from .config import ArenaConfig
-from .grid import Cell, cell_index, cell_rowcol_to_xy, xy_to_cell_index_array
+from .grid import Cell, cell_index, cell_rowcol_to_xy, cells_rowcol_to_xy, xy_to_cell_index_array
 from .tasks import Task
 
 #: The state that defines a rollout's start: everything ``mj_step`` integrates from
@@ -40,11 +40,7 @@ class Physics:
 
     def cells_xy(self, rowcol: np.ndarray) -> np.ndarray:
         """World (x, y) of an array ``(..., 2)`` of (row, col) cells."""
-        g, size = self.arena.grid_size, self.arena.cell_size_m
-        half = g / 2.0
-        x = (rowcol[..., 1] + 0.5 - half) * size
-        y = (half - rowcol[..., 0] - 0.5) * size
-        return np.stack([x, y], axis=-1)
+        return cells_rowcol_to_xy(rowcol, self.arena.grid_size, self.arena.cell_size_m)
 
     def cell_indices(self, xy: np.ndarray) -> np.ndarray:
         """Row-major cell index of each point in ``(..., 2)``."""
@@ -56,14 +52,6 @@ class Physics:
         return [cell_index(cells[label], self.arena.grid_size) for label in order]
 
     # ---- state ---------------------------------------------------------------------
-    def agent_xy(self) -> np.ndarray:
-        """The agent's current (x, y)."""
-        return self.data.qpos[:2].copy()
-
-    def agent_to_target_dist(self) -> float:
-        """Distance from the agent to its current position target, in metres."""
-        return float(np.linalg.norm(self.data.qpos[:2] - self.data.ctrl[:2]))
-
     def place_agent(self, cell: Cell) -> None:
         """Put the agent at rest at a cell centre, with the servo target there."""
         xy = self.cell_xy(cell)

@@ -50,7 +50,7 @@ import rerun.blueprint as rrb
 from .config import ArenaConfig
 from .engine import MujocoBatchEngine
 from .errors import ConfigError, OutputPathError
-from .grid import ACTION_DELTAS, Action, Cell, cell_index, cell_rowcol_to_xy, xy_to_cell_index_array
+from .grid import ACTION_DELTAS, Action, Cell, cell_index, cell_rowcol_to_xy, cells_rowcol_to_xy, xy_to_cell_index_array
 from .meshes import object_mesh
 from .noise import draw_noise_batch
 from .physics import Physics
@@ -189,10 +189,7 @@ class Recorder:
 # ---- geometry helpers ---------------------------------------------------------------
 def _cells_xy(rowcol: np.ndarray, arena: ArenaConfig) -> np.ndarray:
     """World (x, y) of an array ``(..., 2)`` of (row, col) cells."""
-    rowcol = np.asarray(rowcol)
-    # cell_rowcol_to_xy is plain arithmetic on .row and .col, so it vectorises over arrays
-    xy = cell_rowcol_to_xy(Cell(rowcol[..., 0], rowcol[..., 1]), arena.grid_size, arena.cell_size_m)
-    return np.moveaxis(xy, 0, -1)
+    return cells_rowcol_to_xy(rowcol, arena.grid_size, arena.cell_size_m)
 
 
 def _with_z(xy: np.ndarray, z_m: float) -> np.ndarray:

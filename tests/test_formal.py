@@ -15,7 +15,6 @@ from crux_mj.formal import (
     compress_trace,
     holds,
     ordered_visit,
-    ordered_visit_satisfied,
     visit_order,
 )
 
@@ -56,12 +55,19 @@ def test_visit_order_round_trip_and_rejects_other_fragments():
 
 
 def test_vectorised_judge_matches_generic_evaluator_on_random_traces():
+    from crux_mj.policies import VisitProgress
+
     rng = np.random.default_rng(5)
     cells_of = {"A": 3, "B": 7, "C": 11}
     by_cell = {v: k for k, v in cells_of.items()}
     traces = rng.choice([0, 3, 7, 11, 5], size=(400, 12))
+    ids = np.arange(len(traces))
     for order in itertools.permutations("ABC", 3):
-        fast = ordered_visit_satisfied(traces, [cells_of[x] for x in order])
+        progress = VisitProgress.shared([cells_of[x] for x in order], len(traces), 4)
+        # fed in two pieces, as the engine feeds one action's steps at a time
+        progress.observe(ids, traces[:, :5])
+        progress.observe(ids, traces[:, 5:])
+        fast = progress.complete()
         for trace, got in zip(traces, fast):
             labels = [lab(by_cell[c]) if c in by_cell else lab() for c in trace]
             assert holds(ordered_visit(order), labels) == got
