@@ -36,8 +36,9 @@ class KnownRobustness:
 
     def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):
         self.calls += 1
-        # a candidate is identified by its plan; the batch's own uniforms decide
-        return np.stack([batch.start_u < self.p_by_order[p.actions] for p in plans])
+        # a candidate is identified by its plan; each gets its own column of the batch's
+        # uniforms, so the estimates are independent and noisy, as real rollouts are
+        return np.stack([batch.slip_u[:, k] < self.p_by_order[p.actions] for k, p in enumerate(plans)])
 
     def close(self):
         pass
