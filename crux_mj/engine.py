@@ -70,7 +70,8 @@ def trace_satisfies(physics: Physics, positions: np.ndarray, goal_order: tuple[s
     return holds(ordered_visit(goal_order), compress_trace(labels))
 
 
-def _controller(physics, plans, plan_of, draw_of, noise, batch, closed_loop):
+def controller_for(physics, plans, plan_of, draw_of, noise, batch, closed_loop):
+    """The controller of rollouts ``(plan_of[i], draw_of[i])`` in this arena, over the draws' horizon."""
     return make_controller(
         plans, plan_of, draw_of, physics.task.start, noise, batch, physics.arena.grid_size, closed_loop, batch.horizon
     )
@@ -125,7 +126,7 @@ class ReferenceWorldModel:
         out = np.empty((len(plans), batch.size), dtype=bool)
         for k in range(len(plans)):
             for b in range(batch.size):
-                ctl = _controller(physics, plans, np.array([k]), np.array([b]), noise, batch, closed_loop)
+                ctl = controller_for(physics, plans, np.array([k]), np.array([b]), noise, batch, closed_loop)
                 positions, _ = simulate_single(physics, base_state, ctl, data=copy.copy(physics.data))
                 out[k, b] = trace_satisfies(physics, positions, goal_order)
         return out
@@ -143,7 +144,7 @@ class GridWorldModel:
         g = physics.arena.grid_size
         k, b = len(plans), batch.size
         sims = np.arange(k * b)
-        ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
+        ctl = controller_for(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
         here = ctl.start_cells().copy()
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), len(sims), g)
         truth.observe(sims, (here[:, 0] * g + here[:, 1])[:, None])
@@ -237,7 +238,7 @@ class MujocoBatchEngine:
         # simulation i is rollout i % B of plan i // B
         for lo in range(0, total, self.max_sims):
             sims = np.arange(lo, min(lo + self.max_sims, total))
-            ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
+            ctl = controller_for(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
             record = np.flatnonzero(sims % b < keep) if keep else None
             out[sims], xy = self._run(physics, base_state, ctl, goal_order, self.early_stop, record=record)
             if keep:
@@ -277,7 +278,7 @@ class MujocoBatchEngine:
         """
         k, b = len(plans), batch.size
         sims = np.arange(k * b)
-        ctl = _controller(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
+        ctl = controller_for(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
         ok, xy = self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=sims)
         return ok.reshape(k, b), xy.reshape(k, b, *xy.shape[1:])
 
@@ -289,9 +290,8 @@ class MujocoBatchEngine:
         start = ctl.start_cells()
         n = len(start)
         sim = self._batch_for(physics.model, n)
-        sim.state[:] = np.asarray(base_state, dtype=np.float64)[None, :]
+        sim.state[:] = physics.shifted_state(base_state, start)
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        qpos[:, :2] += physics.cells_xy(start) - physics.cell_xy(physics.task.start)
         everyone = np.arange(n)
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), n, g)
         first = physics.cell_indices(qpos[:, :2])

@@ -8,13 +8,12 @@ import numpy as np
 
 from .agents import AGENTS, Decision, decide_baseline, decide_crux
 from .config import RunConfig
-from .engine import WorldModel, simulate_single, trace_satisfies
+from .engine import WorldModel, controller_for, simulate_single, trace_satisfies
 from .errors import ConfigError
 from .interpret import parse_instruction
 from .noise import draw_noise, draw_noise_batch
 from .physics import Physics
 from .planner import Plan
-from .policies import make_controller
 from .seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
 from .tasks import Task, sample_task
 
@@ -117,9 +116,7 @@ def execute(physics: Physics, cfg: RunConfig, plan: Plan, rng: np.random.Generat
     horizon = cfg.task.horizon(cfg.arena)
     draw = draw_noise(rng, horizon)
     one = np.zeros(1, dtype=np.int64)
-    controller = make_controller(
-        [plan], one, one, physics.task.start, cfg.noise, draw, cfg.arena.grid_size, cfg.agent.closed_loop, horizon
-    )
+    controller = controller_for(physics, [plan], one, one, cfg.noise, draw, cfg.agent.closed_loop)
     positions, targets = simulate_single(physics, physics.get_state(), controller)
     steps = cfg.arena.steps_per_action
     ends = positions[steps::steps]

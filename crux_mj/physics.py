@@ -89,8 +89,16 @@ class Physics:
 
         Velocities and any residual offset from the cell centre are kept, so the
         perturbation acts on the MuJoCo state itself.
+
+        Args:
+            base_state: One state vector.
+            start_rowcol: One perturbed start cell (2,), or many (n, 2).
+
+        Returns:
+            The shifted state (nstate,), or one row per start (n, nstate).
         """
-        state = np.array(base_state, dtype=np.float64)
-        shift = self.cells_xy(np.asarray(start_rowcol)) - self.cell_xy(self.task.start)
-        state[self.qpos_slice()] += shift
+        start_rowcol = np.asarray(start_rowcol)
+        shift = self.cells_xy(start_rowcol) - self.cell_xy(self.task.start)
+        state = np.tile(np.asarray(base_state, dtype=np.float64), start_rowcol.shape[:-1] + (1,))
+        state[..., self.qpos_slice()] += shift
         return state
