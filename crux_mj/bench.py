@@ -35,24 +35,24 @@ class BenchConfig:
         candidates: K.
         rollouts: N.
         naive_rollouts: Rollouts per candidate for the (slow) naive loop.
-        limit_steps: Physics steps per thread for the C-loop limit.
+        limit_steps: Physics steps per thread for the C-loop limit (about as long as an engine pass).
         memory_candidates: K of the memory check (needs enough objects for K candidates).
         memory_rollouts: N of the memory check.
         seed: Fixes tasks and noise.
         noise: Regime name.
-        repeats: Interleaved repetitions; each figure is the best of them.
+        repeats: Interleaved repetitions; each figure is their median.
     """
 
     tasks: int = 4
     candidates: int = 8
     rollouts: int = 200
     naive_rollouts: int = 10
-    limit_steps: int = 400_000
+    limit_steps: int = 120_000
     memory_candidates: int = 10
     memory_rollouts: int = 1000
     seed: int = 0
     noise: str = "moderate"
-    repeats: int = 3
+    repeats: int = 5
 
     @classmethod
     def smoke(cls) -> "BenchConfig":
@@ -91,7 +91,11 @@ def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
 def _engine_pass(
     work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096, closed_loop: bool = False, early_stop: bool = True
 ):
-    """One full evaluation pass: noise sampling, controls, stepping, judging. Returns (seconds, steps, results)."""
+    """One full evaluation pass: noise sampling, controls, stepping, judging.
+
+    Returns:
+        Wall seconds, physics steps, the results, and the seconds spent inside ``Batch.rollout``.
+    """
     results = []
     with MujocoBatchEngine(nthread=nthread, max_sims=max_sims, early_stop=early_stop) as eng:
         t0 = time.perf_counter()
@@ -99,7 +103,7 @@ def _engine_pass(
             batch = draw_noise_batch(stream, rollouts, horizon)
             results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
         seconds = time.perf_counter() - t0
-        return seconds, eng.steps_simulated, results
+        return seconds, eng.steps_simulated, results, eng.physics_seconds
 
 
 def run_bench(cfg: BenchConfig | None = None) -> dict:
@@ -115,19 +119,29 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     n_rollouts = cfg.tasks * len(work[0][1]) * cfg.rollouts
 
     _engine_pass(work[:1], noise, min(cfg.rollouts, 20), horizon, nthread)  # warm up
-    # Each figure is the best of ``repeats`` interleaved measurements: on a shared
-    # machine the best run is the one least disturbed by other load.
-    sec2 = sec1 = sec_cl = sec_full = limit = limit1 = None
+    # The machines here are shared and their speed drifts by tens of percent within
+    # seconds, so each ratio is taken between measurements made back to back (engine
+    # pass, then the C loop for about as long) and the figure is the median over
+    # ``repeats`` such pairs; the spread is reported beside it.
+    runs: dict[str, list[float]] = {k: [] for k in ("e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "scaling", "lscaling", "phys")}
     for _ in range(cfg.repeats):
-        s2, steps2, res2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
+        s2, steps2, res2, phys2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
         l2 = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        s1, steps1, res1 = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
+        s1, steps1, res1, _ = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
         l1 = _limit(work[0][0].model, 1, cfg.limit_steps)
-        scl, steps_cl, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
-        sfull, steps_full, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
-        sec2, sec1, sec_cl, sec_full = _best(sec2, s2), _best(sec1, s1), _best(sec_cl, scl), _best(sec_full, sfull)
-        limit, limit1 = -_best(None if limit is None else -limit, -l2), -_best(None if limit1 is None else -limit1, -l1)
-    _, _, res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
+        scl, steps_cl, _, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
+        l2b = _limit(work[0][0].model, nthread, cfg.limit_steps)
+        sfull, steps_full, _, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
+        l2c = _limit(work[0][0].model, nthread, cfg.limit_steps)
+        for key, value in (
+            ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
+            ("ratio", steps2 / s2 / l2), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
+            ("scaling", s1 / s2), ("lscaling", l2 / l1), ("phys", phys2 / s2),
+        ):
+            runs[key].append(value)
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    sec2 = steps2 / med["e2"]  # the median pass, for the per-rollout figures
+    _, _, res_chunked, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
 
     # the naive loop on a subset, scaled per rollout
@@ -171,18 +185,22 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
             "repeats": cfg.repeats,
             "mujoco": mujoco.__version__,
         },
-        "steps_per_s_engine": steps2 / sec2,
-        "steps_per_s_limit": limit,
-        "steps_per_s_limit_1thread": limit1,
+        "steps_per_s_engine": med["e2"],
+        "steps_per_s_limit": med["l2"],
+        "steps_per_s_limit_1thread": med["l1"],
         "steps_per_s_naive": naive_steps / naive_sec,
-        "ratio_to_limit": (steps2 / sec2) / limit,
+        "ratio_to_limit": med["ratio"],
+        "ratio_to_limit_spread": [min(runs["ratio"]), max(runs["ratio"])],
+        "physics_time_fraction": med["phys"],
         "effective_steps_per_s": full_steps / sec2,
-        "ratio_to_limit_without_early_stop": (steps_full / sec_full) / limit,
-        "steps_per_s_engine_closed_loop": steps_cl / sec_cl,
-        "ratio_to_limit_closed_loop": (steps_cl / sec_cl) / limit,
+        "ratio_to_limit_without_early_stop": med["ratio_full"],
+        "steps_per_s_engine_closed_loop": med["cl"],
+        "ratio_to_limit_closed_loop": med["ratio_cl"],
         "early_stop_saving": 1.0 - steps2 / full_steps,
         "speedup_vs_naive": (n_rollouts / sec2) / (naive_rollouts / naive_sec),
-        "thread_scaling": sec1 / sec2,
+        "thread_scaling": med["scaling"],
+        "thread_scaling_spread": [min(runs["scaling"]), max(runs["scaling"])],
+        "limit_thread_scaling": med["lscaling"],
         "rollouts_per_s": n_rollouts / sec2,
         "ms_per_decision": ms_decision,
         "peak_rss_mb": _peak_rss_mb(),
@@ -190,11 +208,6 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "large_decision": {"candidates": len(plans), "rollouts": cfg.memory_rollouts, "objects": mem_objects},
         "identical_across_threads": bool(identical),
     }
-
-
-def _best(old: float | None, new: float) -> float:
-    """The smaller of two timings (None means no timing yet)."""
-    return new if old is None else min(old, new)
 
 
 def _peak_rss_mb() -> float:

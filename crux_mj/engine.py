@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import os
+import time
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -199,11 +200,29 @@ class MujocoBatchEngine:
         self.early_stop = early_stop
         self._cache: tuple[mujoco.MjModel, int, mujoco.batch.Batch] | None = None
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
+        self.physics_seconds = 0.0  #: wall time spent inside ``Batch.rollout``, for benchmarks
         self._closed = False
 
     def _batch_for(self, model: mujoco.MjModel, nsim: int) -> mujoco.batch.Batch:
-        if self._cache is None or self._cache[0] is not model or self._cache[1] != nsim:
-            self._cache = (model, nsim, mujoco.batch.Batch(model, nsim, nthread=self.nthread))
+        """A batch of at least ``nsim`` simulations of ``model``; callers run ``ids < nsim`` only.
+
+        One batch serves every task: a new task's model (same layout, other object
+        places) is switched in with ``set_models`` (about 0.04 ms, against about 1.3 ms
+        for a new batch), and the batch only grows.
+        """
+        if self._cache is not None and self._cache[1] >= nsim:
+            current, size, sim = self._cache
+            if current is model:
+                return sim
+            try:
+                sim.set_models(model)
+            except mujoco.FatalError:  # another layout (more objects, another grid): build anew
+                pass
+            else:
+                self._cache = (model, size, sim)
+                return sim
+        size = max(nsim, self._cache[1] if self._cache is not None else 0)
+        self._cache = (model, size, mujoco.batch.Batch(model, size, nthread=self.nthread))
         return self._cache[2]
 
     def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):  # noqa: D102
@@ -290,11 +309,11 @@ class MujocoBatchEngine:
         start = ctl.start_cells()
         n = len(start)
         sim = self._batch_for(physics.model, n)
-        sim.state[:] = physics.shifted_state(base_state, start)
+        sim.state[:n] = physics.shifted_state(base_state, start)
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
         everyone = np.arange(n)
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), n, g)
-        first = physics.cell_indices(qpos[:, :2])
+        first = physics.cell_indices(qpos[:n, :2])
         truth.observe(everyone, first[:, None])
         ctl.observe(everyone, first[:, None])
         here = np.stack([first // g, first % g], axis=1)
@@ -314,7 +333,9 @@ class MujocoBatchEngine:
                 break
             goal_xy = physics.cells_xy(ctl.targets(t, ids, here[ids]))
             ctrl[ids, :2] = goal_xy
+            t0 = time.perf_counter()
             rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
+            self.physics_seconds += time.perf_counter() - t0
             self.steps_simulated += ids.size * steps
             cells = physics.cell_indices(rec)
             truth.observe(ids, cells)

@@ -8,6 +8,7 @@ centred on the world origin.
 from __future__ import annotations
 
 from enum import IntEnum
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -47,6 +48,27 @@ def step_cell(cell: Cell, action: int, grid_size: int) -> Cell:
     """The cell reached by one action from ``cell``, clamped at the borders."""
     d_row, d_col = ACTION_DELTAS[action]
     return clamp_cell(cell.row + int(d_row), cell.col + int(d_col), grid_size)
+
+
+#: The index of "stay" in :func:`move_table`: a target held after a plan has ended.
+STAY = 4
+
+
+@lru_cache(maxsize=16)
+def move_table(grid_size: int) -> np.ndarray:
+    """``table[i, a]``: the cell index one action ``a`` from cell index ``i``, clamped; ``a = STAY`` stays.
+
+    One lookup per step replaces adding deltas and clamping, for whole batches at once.
+    """
+    g = grid_size
+    table = np.empty((g * g, STAY + 1), dtype=np.int64)
+    for i in range(g * g):
+        for a in Action:
+            nxt = step_cell(Cell(i // g, i % g), a, g)
+            table[i, a] = cell_index(nxt, g)
+        table[i, STAY] = i
+    table.setflags(write=False)
+    return table
 
 
 def in_grid(cell: Cell, grid_size: int) -> bool:
@@ -89,8 +111,12 @@ def xy_to_rowcol_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -> tu
         Two integer arrays ``(rows, cols)`` of shape ``xy.shape[:-1]``.
     """
     half = grid_size / 2.0
-    cols = np.clip(np.floor(xy[..., 0] / cell_size_m + half).astype(np.int64), 0, grid_size - 1)
-    rows = np.clip(np.floor(half - xy[..., 1] / cell_size_m).astype(np.int64), 0, grid_size - 1)
+    hi = grid_size - 1
+    # np.minimum/np.maximum in place: np.clip's dispatch costs more than the work here
+    cols = np.asarray(np.floor(xy[..., 0] / cell_size_m + half), dtype=np.int64)
+    rows = np.asarray(np.floor(half - xy[..., 1] / cell_size_m), dtype=np.int64)
+    for a in (cols, rows):
+        np.minimum(np.maximum(a, 0, out=a), hi, out=a)
     return rows, cols
 
 

@@ -14,8 +14,8 @@ from functools import lru_cache
 import numpy as np
 
 from .config import NoiseConfig
-from .grid import ACTION_DELTAS, OTHER_ACTIONS, Cell
-from .seeding import generator
+from .grid import OTHER_ACTIONS, STAY, Cell, move_table
+from .seeding import child_generators
 
 
 @lru_cache(maxsize=64)
@@ -62,12 +62,11 @@ def draw_noise(rng: np.random.Generator, horizon: int) -> NoiseBatch:
 
 def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:
     """Draw rollouts ``first .. first + count - 1``, each from its own child stream of ``parent``."""
-    draws = [draw_noise(generator(parent, first + j), horizon) for j in range(count)]
-    return NoiseBatch(
-        np.concatenate([d.start_u for d in draws]),
-        np.concatenate([d.slip_u for d in draws]),
-        np.concatenate([d.choice_u for d in draws]),
-    )
+    u = np.empty((count, 1 + 2 * horizon))
+    # the same streams as ``generator(parent, first + j)``, seeded in bulk (see seeding.py)
+    for j, rng in enumerate(child_generators(parent, first, count)):
+        rng.random(out=u[j])  # exactly the one call draw_noise makes
+    return NoiseBatch(u[:, 0].copy(), u[:, 1 : 1 + horizon], u[:, 1 + horizon :])
 
 
 def start_offsets(noise: NoiseConfig, batch: NoiseBatch) -> np.ndarray:
@@ -78,34 +77,52 @@ def start_offsets(noise: NoiseConfig, batch: NoiseBatch) -> np.ndarray:
 
 
 def executed_actions(noise: NoiseConfig, batch: NoiseBatch, actions: np.ndarray) -> np.ndarray:
-    """The actions actually executed when ``actions`` (shape (L,), L <= H) is commanded.
+    """The actions actually executed when ``actions`` is commanded.
+
+    Args:
+        actions: Shape (L,) for one command sequence shared by all rollouts, or (B, L)
+            for one per rollout; L <= H.
 
     Returns:
         Shape (B, L): a slipped action is replaced by one of the three other moves.
     """
-    length = len(actions)
-    cmd = np.broadcast_to(np.asarray(actions, dtype=np.int64), (batch.size, length))
+    actions = np.asarray(actions, dtype=np.int64)
+    length = actions.shape[-1]
+    cmd = np.broadcast_to(actions, (batch.size, length))
     slip = batch.slip_u[:, :length] < noise.p_slip
     choice = np.minimum((batch.choice_u[:, :length] * 3).astype(np.int64), 2)
     return np.where(slip, OTHER_ACTIONS[cmd, choice], cmd)
 
 
 def target_cells(
-    noise: NoiseConfig, batch: NoiseBatch, start: Cell, actions: np.ndarray, grid_size: int
+    noise: NoiseConfig,
+    batch: NoiseBatch,
+    start: Cell,
+    actions: np.ndarray,
+    grid_size: int,
+    lengths: np.ndarray | None = None,
 ) -> np.ndarray:
     """The cell targets of each rollout, shape (B, L + 1, 2) as (row, col).
 
     Entry 0 is the perturbed start, clamped to the grid; entry t + 1 is one executed
     move from entry t, clamped at the borders. This is also the abstract grid world's
     whole dynamics.
+
+    Args:
+        actions: The commanded actions, (L,) shared or (B, L) one row per rollout.
+        lengths: Optional (B,): rollout b runs only its first ``lengths[b]`` actions and
+            then holds its last target (its later entries repeat it).
     """
+    g = grid_size
     start_rc = np.array(start, dtype=np.int64)[None, :] + start_offsets(noise, batch)
-    np.clip(start_rc, 0, grid_size - 1, out=start_rc)
-    moves = ACTION_DELTAS[executed_actions(noise, batch, actions)]  # (B, L, 2)
-    out = np.empty((batch.size, len(actions) + 1, 2), dtype=np.int64)
-    out[:, 0] = start_rc
-    here = start_rc
-    for t in range(len(actions)):
-        here = np.clip(here + moves[:, t], 0, grid_size - 1)
-        out[:, t + 1] = here
-    return out
+    np.minimum(np.maximum(start_rc, 0, out=start_rc), g - 1, out=start_rc)
+    executed = executed_actions(noise, batch, actions)  # (B, L)
+    length = executed.shape[1]
+    if lengths is not None:
+        executed[np.arange(length)[None, :] >= np.asarray(lengths)[:, None]] = STAY
+    table = move_table(g)
+    idx = np.empty((batch.size, length + 1), dtype=np.int64)
+    idx[:, 0] = start_rc[:, 0] * g + start_rc[:, 1]
+    for t in range(length):
+        idx[:, t + 1] = table[idx[:, t], executed[:, t]]
+    return np.stack([idx // g, idx % g], axis=-1)

@@ -94,16 +94,16 @@ class VisitProgress:
         done = self.done[ids]
         goal_rows = self.cells[ids] if self._shared is None else None
         rows = np.arange(len(ids))
-        prev = None
-        for s in range(cells.shape[1]):
+        # Only the steps at which some rollout changed cell can count anything new: a goal
+        # just reached is followed by a goal in another cell. The servo moves every
+        # rollout alike, so these are a few of an action's steps.
+        changed = np.ones(cells.shape[1], dtype=bool)
+        if cells.shape[1] > 1:
+            changed[1:] = (cells[:, 1:] != cells[:, :-1]).any(axis=0)
+        for s in np.flatnonzero(changed).tolist():
             col = cells[:, s]
-            # Where no rollout changed cell since the last check there is nothing new to
-            # count: a goal just reached is followed by a goal in another cell.
-            if prev is not None and np.array_equal(col, prev):
-                continue
             nxt = self._shared[done] if goal_rows is None else goal_rows[rows, done]
             done += col == nxt
-            prev = col
         self.done[ids] = done
 
     def complete(self, ids: np.ndarray | slice = slice(None)) -> np.ndarray:
@@ -136,17 +136,15 @@ class OpenLoopController:
     """
 
     def __init__(self, plans, plan_of, draw_of, start, noise: NoiseConfig, batch: NoiseBatch, grid_size: int) -> None:
-        n = len(plan_of)
+        plan_of = np.asarray(plan_of, dtype=np.int64)
         self.lengths = np.array([p.length for p in plans], dtype=np.int64)[plan_of]
-        self.max_actions = int(self.lengths.max()) if n else 0
-        self.cells = np.empty((n, self.max_actions + 1, 2), dtype=np.int64)
+        self.max_actions = int(self.lengths.max()) if len(plan_of) else 0
+        commands = np.zeros((len(plans), self.max_actions), dtype=np.int64)
         for k, plan in enumerate(plans):
-            mine = plan_of == k
-            if not mine.any():
-                continue
-            t = target_cells(noise, batch.subset(draw_of[mine]), start, np.array(plan.actions, dtype=np.int64), grid_size)
-            self.cells[mine, : t.shape[1]] = t
-            self.cells[mine, t.shape[1] :] = t[:, -1:]
+            if plan.length <= self.max_actions:  # longer plans are run by no rollout here
+                commands[k, : plan.length] = plan.actions
+        # all rollouts of all plans in one pass; a plan's targets hold once it has ended
+        self.cells = target_cells(noise, batch.subset(draw_of), start, commands[plan_of], grid_size, self.lengths)
 
     def start_cells(self) -> np.ndarray:
         """Perturbed start cell of each rollout, (n, 2)."""

@@ -11,6 +11,8 @@ KEYS = {
     "ratio_to_limit": float,
     "speedup_vs_naive": float,
     "thread_scaling": float,
+    "limit_thread_scaling": float,
+    "physics_time_fraction": float,
     "rollouts_per_s": float,
     "ms_per_decision": float,
     "peak_rss_mb": float,
@@ -26,5 +28,8 @@ def test_bench_smoke_json():
         assert isinstance(figures[key], kind), (key, figures[key])
         if kind is float:
             assert figures[key] > 0
+    assert figures["physics_time_fraction"] <= 1.0
+    low, high = figures["ratio_to_limit_spread"]
+    assert low <= figures["ratio_to_limit"] <= high
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True

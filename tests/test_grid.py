@@ -3,10 +3,12 @@ import numpy as np
 from crux_mj.grid import (
     ACTION_DELTAS,
     OTHER_ACTIONS,
+    STAY,
     Action,
     Cell,
     cell_rowcol_to_xy,
     cell_xy_to_rowcol,
+    move_table,
     step_cell,
     xy_to_rowcol_array,
 )
@@ -44,3 +46,14 @@ def test_other_actions_exclude_the_action():
     for a in range(4):
         assert a not in OTHER_ACTIONS[a] and len(set(OTHER_ACTIONS[a])) == 3
     assert np.abs(ACTION_DELTAS).sum(axis=1).tolist() == [1, 1, 1, 1]
+
+
+def test_move_table_is_delta_then_clamp_and_stay_stays():
+    g = 5
+    table = move_table(g)
+    for i in range(g * g):
+        rc = np.array([i // g, i % g])
+        for a in range(4):
+            r, c = np.clip(rc + ACTION_DELTAS[a], 0, g - 1)
+            assert table[i, a] == r * g + c
+        assert table[i, STAY] == i

@@ -89,3 +89,17 @@ def test_start_offsets_are_clamped_at_a_corner():
     assert set(got) == {(0, 0), (0, 1), (1, 0)}
     assert _within(got[(0, 0)], 5000, 3 / 5)
     assert _within(got[(0, 1)], 5000, 1 / 5) and _within(got[(1, 0)], 5000, 1 / 5)
+
+
+def test_per_rollout_commands_and_lengths_match_one_plan_at_a_time():
+    """The open-loop controller's one-pass targets equal each plan's own targets, held after its end."""
+    batch = draw_noise_batch(np.random.SeedSequence(4), 40, 12)
+    noise = NoiseConfig(0.4, 2)
+    rng = np.random.default_rng(0)
+    commands = rng.integers(0, 4, size=(40, 12))
+    lengths = rng.integers(0, 13, size=40)
+    together = target_cells(noise, batch, Cell(1, 4), commands, 6, lengths)
+    for b in range(40):
+        alone = target_cells(noise, batch.subset(slice(b, b + 1)), Cell(1, 4), commands[b, : lengths[b]], 6)[0]
+        assert np.array_equal(together[b, : lengths[b] + 1], alone)
+        assert (together[b, lengths[b] :] == alone[-1]).all()
