@@ -347,7 +347,7 @@ class MujocoBatchEngine:
                 positions[rows[mine], 1 + t * steps : 1 + (t + 1) * steps] = rec[mine]
             still = ctl.running(t + 1, ids)
             if early_stop:
-                settled = np.linalg.norm(rec[:, -1] - goal_xy, axis=1) <= tol
+                settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
                 hopeless = settled & (truth.min_moves(ids, here[ids]) > ctl.actions_left(t, ids))
                 still &= ~truth.complete(ids) & ~hopeless
             active[ids] = still

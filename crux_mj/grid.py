@@ -121,6 +121,22 @@ def xy_to_rowcol_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -> tu
 
 
 def xy_to_cell_index_array(xy: np.ndarray, grid_size: int, cell_size_m: float) -> np.ndarray:
-    """Row-major cell index of each point in an array ``(..., 2)``."""
-    rows, cols = xy_to_rowcol_array(xy, grid_size, cell_size_m)
-    return rows * grid_size + cols
+    """Row-major cell index of each point in an array ``(..., 2)``.
+
+    The same cells as :func:`xy_to_rowcol_array` (``x / s + half`` and ``half - y / s``,
+    bit for bit, then clamped), in fewer passes: this runs on every physics step of
+    every rollout. Truncation stands in for floor, which changes nothing after the
+    clamp (both send (-1, 0) to 0).
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    half = grid_size / 2.0
+    x = np.divide(xy[..., 0], cell_size_m, out=np.empty(xy.shape[:-1]))  # explicit out: also for one point
+    x += half
+    y = np.divide(xy[..., 1], cell_size_m, out=np.empty(xy.shape[:-1]))
+    np.subtract(half, y, out=y)
+    cols, rows = x.astype(np.int64), y.astype(np.int64)
+    for a in (cols, rows):
+        np.minimum(np.maximum(a, 0, out=a), grid_size - 1, out=a)
+    rows *= grid_size
+    rows += cols
+    return rows

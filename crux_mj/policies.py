@@ -77,23 +77,25 @@ class VisitProgress:
         # tail[g, j]: moves still needed after goal j is reached, sum of legs j .. m_g - 2
         tail = np.zeros((len(goals), width + 1), dtype=np.int64)
         tail[:, :width] = np.cumsum(legs[:, ::-1], axis=1)[:, ::-1]
-        goal_of = np.asarray(goal_of, dtype=np.int64)
-        self.cells, self.m, self.tail, self._rc = table[goal_of], m[goal_of], tail[goal_of], rc[goal_of]
-        self.done = np.zeros(len(goal_of), dtype=np.int64)
+        # Per-goal tables, looked up by (goal of the rollout, goals done); with a single
+        # goal sequence (the true task) the lookups are 1-D.
+        self._table, self._m, self._tail, self._rc = table, m, tail, rc
+        self.goal_of = np.asarray(goal_of, dtype=np.int64)
+        self._single = len(goals) == 1
+        self.done = np.zeros(len(self.goal_of), dtype=np.int64)
         self.grid_size = grid_size
-        # one goal sequence for every rollout (the true task) allows a 1-D lookup
-        self._shared = table[0] if len(goals) == 1 else None
 
     @classmethod
     def shared(cls, goal: Sequence[int], n: int, grid_size: int) -> "VisitProgress":
         """``n`` rollouts that all pursue ``goal``."""
         return cls([goal], np.zeros(n, dtype=np.int64), grid_size)
 
+    def _lookup(self, table: np.ndarray, ids: np.ndarray | slice, col: np.ndarray) -> np.ndarray:
+        return table[0, col] if self._single else table[self.goal_of[ids], col]
+
     def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
         """Advance rollouts ``ids`` through the cells (len(ids), steps) they occupied, in time order."""
         done = self.done[ids]
-        goal_rows = self.cells[ids] if self._shared is None else None
-        rows = np.arange(len(ids))
         # Only the steps at which some rollout changed cell can count anything new: a goal
         # just reached is followed by a goal in another cell. The servo moves every
         # rollout alike, so these are a few of an action's steps.
@@ -101,25 +103,26 @@ class VisitProgress:
         if cells.shape[1] > 1:
             changed[1:] = (cells[:, 1:] != cells[:, :-1]).any(axis=0)
         for s in np.flatnonzero(changed).tolist():
-            col = cells[:, s]
-            nxt = self._shared[done] if goal_rows is None else goal_rows[rows, done]
-            done += col == nxt
+            done += cells[:, s] == self._lookup(self._table, ids, done)
         self.done[ids] = done
 
     def complete(self, ids: np.ndarray | slice = slice(None)) -> np.ndarray:
         """Whether each rollout has visited all its goals."""
-        return self.done[ids] >= self.m[ids]
+        m = self._m[0] if self._single else self._m[self.goal_of[ids]]
+        return self.done[ids] >= m
 
     def next_goal(self, ids: np.ndarray) -> np.ndarray:
         """Cell index of each rollout's next unvisited goal (-1 when complete)."""
-        return self.cells[ids, self.done[ids]]
+        return self._lookup(self._table, ids, self.done[ids])
 
     def min_moves(self, ids: np.ndarray, rowcol: np.ndarray) -> np.ndarray:
         """Fewest one-cell moves that could still complete the goals from cells ``rowcol``."""
-        done = np.minimum(self.done[ids], self.m[ids] - 1)
-        nxt = self._rc[ids, done]
-        first = np.abs(rowcol - nxt).sum(axis=1)
-        return np.where(self.complete(ids), 0, first + self.tail[ids, done])
+        done = self.done[ids]
+        m = np.broadcast_to(self._m[0], done.shape) if self._single else self._m[self.goal_of[ids]]
+        last = np.minimum(done, m - 1)
+        moves = np.abs(rowcol - self._lookup(self._rc, ids, last)).sum(axis=1) + self._lookup(self._tail, ids, last)
+        moves[done >= m] = 0
+        return moves
 
 
 class OpenLoopController:

@@ -10,6 +10,7 @@ from crux_mj.grid import (
     cell_xy_to_rowcol,
     move_table,
     step_cell,
+    xy_to_cell_index_array,
     xy_to_rowcol_array,
 )
 
@@ -57,3 +58,13 @@ def test_move_table_is_delta_then_clamp_and_stay_stays():
             r, c = np.clip(rc + ACTION_DELTAS[a], 0, g - 1)
             assert table[i, a] == r * g + c
         assert table[i, STAY] == i
+
+
+def test_cell_index_array_matches_rowcol_on_boundaries_and_outside():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-2.5, 2.5, size=(20000, 2))  # some points beyond the 6 x 0.5 m grid
+    xy[:2000] = np.round(xy[:2000] * 2) / 2  # exactly on cell lines
+    for g, size in ((6, 0.5), (5, 0.37)):
+        rows, cols = xy_to_rowcol_array(xy, g, size)
+        assert np.array_equal(xy_to_cell_index_array(xy.reshape(100, 200, 2), g, size), (rows * g + cols).reshape(100, 200))
+    assert xy_to_cell_index_array(np.array([0.1, 0.2]), 6, 0.5) == 2 * 6 + 3
