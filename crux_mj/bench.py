@@ -213,3 +213,83 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
 def _peak_rss_mb() -> float:
     """Peak resident set size of this process in MiB (Linux reports KiB)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+@dataclass(frozen=True)
+class RecordingBenchConfig:
+    """The recording benchmark: default CRUX episodes, each run and then written to an ``.rrd``.
+
+    Attributes:
+        episodes: Episodes (seeds ``seed .. seed + episodes - 1``); figures are medians.
+        seed: The first seed.
+        noise: Regime name.
+    """
+
+    episodes: int = 12
+    seed: int = 0
+    noise: str = "moderate"
+
+    @classmethod
+    def smoke(cls) -> "RecordingBenchConfig":
+        """A tiny run for tests: correct keys and types, meaningless numbers."""
+        return cls(episodes=2)
+
+
+def run_recording_bench(cfg: RecordingBenchConfig | None = None) -> dict:
+    """What writing an episode's recording costs next to running the episode.
+
+    Per episode, in one process with rerun already imported (as in ``reproduce``):
+    the episode as run without a recording, the same episode keeping the rollout paths
+    a recording shows, and ``record_episode``. The overhead is (keep-paths episode -
+    plain episode + recording) / plain episode. Importing rerun, paid once per process,
+    is measured apart in a fresh interpreter.
+    """
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from .config import ROLLOUT_SAMPLE, RunConfig
+    from .episode import run_episode
+    from .recording import record_episode  # imports rerun
+
+    cfg = cfg or RecordingBenchConfig()
+    run_cfg = RunConfig(noise=noise_preset(cfg.noise))
+    nthread = min(2, os.cpu_count() or 1)
+    plain, keep, rec, sizes = [], [], [], []
+    with tempfile.TemporaryDirectory() as tmp, MujocoBatchEngine(nthread=nthread) as eng:
+        record_episode(run_episode(run_cfg, "crux", cfg.seed, eng, keep_paths=ROLLOUT_SAMPLE), Path(tmp) / "warm.rrd")
+        for i in range(cfg.episodes):
+            seed = cfg.seed + i
+            t0 = time.perf_counter()
+            run_episode(run_cfg, "crux", seed, eng)
+            t1 = time.perf_counter()
+            result = run_episode(run_cfg, "crux", seed, eng, keep_paths=ROLLOUT_SAMPLE)
+            t2 = time.perf_counter()
+            path = record_episode(result, Path(tmp) / f"ep{i}.rrd", rollout_sample=ROLLOUT_SAMPLE)
+            t3 = time.perf_counter()
+            plain.append(t1 - t0)
+            keep.append(t2 - t1)
+            rec.append(t3 - t2)
+            sizes.append(path.stat().st_size / 1024.0)
+
+    def fresh(code: str) -> float:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True)
+        return time.perf_counter() - t0
+
+    empty = min(fresh("pass") for _ in range(3))
+    rerun_import = min(fresh("import rerun") for _ in range(3)) - empty
+    med = {k: float(np.median(v)) * 1e3 for k, v in (("plain", plain), ("keep", keep), ("rec", rec))}
+    per_episode = [(k - p + r) / p for p, k, r in zip(plain, keep, rec)]
+    return {
+        "workload": {"episodes": cfg.episodes, "agent": "crux", "noise": cfg.noise, "rollout_sample": ROLLOUT_SAMPLE, "threads": nthread},
+        "episode_ms": med["plain"],
+        "episode_keeping_paths_ms": med["keep"],
+        "record_ms": med["rec"],
+        "logging_overhead": float(np.median(per_episode)),
+        "logging_overhead_spread": [min(per_episode), max(per_episode)],
+        "file_kb_median": float(np.median(sizes)),
+        "file_kb_max": max(sizes),
+        "rerun_import_s": rerun_import,
+    }

@@ -22,13 +22,11 @@ from dataclasses import replace  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .agents import AGENTS  # noqa: E402
-from .config import NOISE_PRESETS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset  # noqa: E402
+from .config import NOISE_PRESETS, ROLLOUT_SAMPLE, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset  # noqa: E402
 from .engine import WORLD_MODELS, make_world_model  # noqa: E402
 from .errors import ConfigError, CruxError  # noqa: E402
 
 EXIT_USAGE = 2
-#: Counterfactual rollouts per candidate whose physics paths a recording shows.
-ROLLOUT_SAMPLE = 16
 
 
 class _Parser(argparse.ArgumentParser):
@@ -114,10 +112,14 @@ def _print_episode(s: dict) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import BenchConfig, run_bench
+    from .bench import BenchConfig, RecordingBenchConfig, run_bench, run_recording_bench
 
-    cfg = replace(BenchConfig.smoke(), seed=args.seed) if args.smoke else BenchConfig(seed=args.seed)
-    figures = run_bench(cfg)
+    if args.recording:
+        rcfg = RecordingBenchConfig.smoke() if args.smoke else RecordingBenchConfig()
+        figures = run_recording_bench(replace(rcfg, seed=args.seed))
+    else:
+        cfg = replace(BenchConfig.smoke(), seed=args.seed) if args.smoke else BenchConfig(seed=args.seed)
+        figures = run_bench(cfg)
     if args.json:
         json.dump(figures, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -195,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure the rollout engine against MuJoCo's own speed")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--smoke", action="store_true", help="a tiny workload (for tests): keys, not figures")
+    bench.add_argument(
+        "--recording", action="store_true", help="measure writing episode recordings instead (needs rerun-sdk)"
+    )
     bench.add_argument("--seed", type=int, default=0)
     bench.set_defaults(func=_cmd_bench)
     return parser

@@ -20,6 +20,8 @@ MAX_ROLLOUTS = 100_000
 #: Largest candidate cap and horizon, far above anything the paper's setting needs.
 MAX_CANDIDATES = 256
 MAX_HORIZON = 10_000
+#: Counterfactual rollouts per candidate whose physics paths an episode recording shows.
+ROLLOUT_SAMPLE = 16
 
 
 def check_int(name: str, value: object, low: int, high: int | None = None) -> None:

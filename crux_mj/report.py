@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from . import recording
+from .config import ROLLOUT_SAMPLE
 from .engine import make_world_model
 from .episode import run_episode_from_streams
 from .files import dumps, write_atomic
@@ -24,8 +25,6 @@ PAPER_TABLE1_CI = {"moderate": ((0.024, 0.039), (0.042, 0.065))}
 PAPER_TABLE2 = {0.0: (0.340, 0.412), 0.1: (0.150, 0.160), 0.2: (0.074, 0.076), 0.3: (0.040, 0.056), 0.4: (0.022, 0.024)}
 
 AGENTS = ("baseline", "crux")
-#: Counterfactual rollouts per candidate shown in each episode recording.
-ROLLOUT_SAMPLE = 16
 
 
 @dataclass(frozen=True)

@@ -33,3 +33,16 @@ def test_bench_smoke_json():
     assert low <= figures["ratio_to_limit"] <= high
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True
+
+
+def test_recording_bench_smoke_json():
+    r = subprocess.run(
+        [sys.executable, "-m", "crux_mj", "bench", "--recording", "--smoke", "--json"], capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 0, r.stderr
+    figures = json.loads(r.stdout)
+    for key in ("episode_ms", "episode_keeping_paths_ms", "record_ms", "file_kb_median", "file_kb_max", "rerun_import_s"):
+        assert isinstance(figures[key], float) and figures[key] > 0, key
+    low, high = figures["logging_overhead_spread"]
+    assert low <= figures["logging_overhead"] <= high
+    assert figures["workload"]["episodes"] == 2
