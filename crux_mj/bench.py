@@ -89,7 +89,15 @@ def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
 
 
 def _engine_pass(
-    work, noise: NoiseConfig, rollouts: int, horizon: int, nthread: int, max_sims: int = 4096, closed_loop: bool = False, early_stop: bool = True
+    work,
+    noise: NoiseConfig,
+    rollouts: int,
+    horizon: int,
+    nthread: int,
+    max_sims: int = 4096,
+    closed_loop: bool = False,
+    early_stop: bool = True,
+    share_prefixes: bool = True,
 ):
     """One full evaluation pass: noise sampling, controls, stepping, judging.
 
@@ -97,7 +105,7 @@ def _engine_pass(
         Wall seconds, physics steps, the results, and the seconds spent inside ``Batch.rollout``.
     """
     results = []
-    with MujocoBatchEngine(nthread=nthread, max_sims=max_sims, early_stop=early_stop) as eng:
+    with MujocoBatchEngine(nthread=nthread, max_sims=max_sims, early_stop=early_stop, share_prefixes=share_prefixes) as eng:
         t0 = time.perf_counter()
         for ph, plans, stream in work:
             batch = draw_noise_batch(stream, rollouts, horizon)
@@ -123,7 +131,8 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     # seconds, so each ratio is taken between measurements made back to back (engine
     # pass, then the C loop for about as long) and the figure is the median over
     # ``repeats`` such pairs; the spread is reported beside it.
-    runs: dict[str, list[float]] = {k: [] for k in ("e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "scaling", "lscaling", "phys")}
+    keys = ("e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys", "speedup_sharing")
+    runs: dict[str, list[float]] = {k: [] for k in keys}
     for _ in range(cfg.repeats):
         s2, steps2, res2, phys2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
         l2 = _limit(work[0][0].model, nthread, cfg.limit_steps)
@@ -133,9 +142,12 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         l2b = _limit(work[0][0].model, nthread, cfg.limit_steps)
         sfull, steps_full, _, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
         l2c = _limit(work[0][0].model, nthread, cfg.limit_steps)
+        sun, steps_un, res_un, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, share_prefixes=False)
+        l2d = _limit(work[0][0].model, nthread, cfg.limit_steps)
         for key, value in (
             ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
             ("ratio", steps2 / s2 / l2), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
+            ("ratio_unshared", steps_un / sun / l2d), ("speedup_sharing", sun / s2),
             ("scaling", s1 / s2), ("lscaling", l2 / l1), ("phys", phys2 / s2),
         ):
             runs[key].append(value)
@@ -143,6 +155,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     sec2 = steps2 / med["e2"]  # the median pass, for the per-rollout figures
     _, _, res_chunked, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
+    identical_sharing = all(np.array_equal(a, u) for a, u in zip(res2, res_un))
 
     # the naive loop on a subset, scaled per rollout
     naive = ReferenceWorldModel()
@@ -196,7 +209,11 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "ratio_to_limit_without_early_stop": med["ratio_full"],
         "steps_per_s_engine_closed_loop": med["cl"],
         "ratio_to_limit_closed_loop": med["ratio_cl"],
-        "early_stop_saving": 1.0 - steps2 / full_steps,
+        "early_stop_saving": 1.0 - steps_un / full_steps,
+        "prefix_sharing_saving": 1.0 - steps2 / steps_un,
+        "physics_saving": 1.0 - steps2 / full_steps,
+        "ratio_to_limit_without_prefix_sharing": med["ratio_unshared"],
+        "speedup_from_prefix_sharing": med["speedup_sharing"],
         "speedup_vs_naive": (n_rollouts / sec2) / (naive_rollouts / naive_sec),
         "thread_scaling": med["scaling"],
         "thread_scaling_spread": [min(runs["scaling"]), max(runs["scaling"])],
@@ -207,6 +224,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "peak_rss_mb_before_large_decision": rss_before,
         "large_decision": {"candidates": len(plans), "rollouts": cfg.memory_rollouts, "objects": mem_objects},
         "identical_across_threads": bool(identical),
+        "identical_with_and_without_prefix_sharing": bool(identical_sharing),
     }
 
 

@@ -31,8 +31,8 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
-from .grid import cell_xy_to_rowcol
-from .noise import NoiseBatch
+from .grid import OTHER_ACTIONS, cell_xy_to_rowcol, move_table
+from .noise import NoiseBatch, start_offsets
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
 from .policies import VisitProgress, make_controller
@@ -186,11 +186,15 @@ class MujocoBatchEngine:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
         max_sims: Simulations per batch; larger decisions run in chunks, bounding memory.
         early_stop: Stop simulating decided rollouts (default True).
+        share_prefixes: Simulate the common action prefix of open-loop plans once per
+            noise draw (default True; see :meth:`_run_shared`).
     """
 
     name = "mujoco"
 
-    def __init__(self, nthread: int | None = None, max_sims: int = 4096, early_stop: bool = True) -> None:
+    def __init__(
+        self, nthread: int | None = None, max_sims: int = 4096, early_stop: bool = True, share_prefixes: bool = True
+    ) -> None:
         if nthread is not None and nthread < 1:
             raise ConfigError(f"nthread must be at least 1, got {nthread}")
         if max_sims < 1:
@@ -198,6 +202,7 @@ class MujocoBatchEngine:
         self.nthread = nthread or max(1, os.cpu_count() or 1)
         self.max_sims = max_sims
         self.early_stop = early_stop
+        self.share_prefixes = share_prefixes
         self._cache: tuple[mujoco.MjModel, int, mujoco.batch.Batch] | None = None
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
         self.physics_seconds = 0.0  #: wall time spent inside ``Batch.rollout``, for benchmarks
@@ -251,6 +256,8 @@ class MujocoBatchEngine:
             raise RuntimeError("the rollout engine was closed")
         k_plans, b = len(plans), batch.size
         keep = min(keep, b)
+        if self._shares(plans, closed_loop):
+            return self._evaluate_shared(physics, base_state, plans, goal_order, noise, batch, keep, self.early_stop)
         total = k_plans * b
         out = np.empty(total, dtype=bool)
         kept: dict[int, np.ndarray] = {}
@@ -296,10 +303,169 @@ class MujocoBatchEngine:
             (K, B, T, 2), padded with NaN after a rollout's policy ended.
         """
         k, b = len(plans), batch.size
+        if self._shares(plans, closed_loop):
+            return self._evaluate_shared(physics, base_state, plans, physics.task.true_order, noise, batch, b, False)
         sims = np.arange(k * b)
         ctl = controller_for(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
         ok, xy = self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=sims)
         return ok.reshape(k, b), xy.reshape(k, b, *xy.shape[1:])
+
+    def _shares(self, plans: Sequence[Plan], closed_loop: bool) -> bool:
+        """Whether these rollouts run with shared prefixes: open loop, 1..64 non-empty plans (one bit each)."""
+        return self.share_prefixes and not closed_loop and 0 < len(plans) <= 64 and max(p.length for p in plans) > 0
+
+    def _evaluate_shared(self, physics, base_state, plans, goal_order, noise, batch, keep, early_stop):
+        """Open-loop success (K, B) and the paths of draws < ``keep`` (K, keep, T, 2) or None, in chunks of draws."""
+        k_plans, b = len(plans), batch.size
+        out = np.empty((k_plans, b), dtype=bool)
+        width = max(p.length for p in plans) * physics.arena.steps_per_action + 1
+        paths = np.full((k_plans, keep, width, 2), np.nan) if keep else None
+        per_chunk = max(1, self.max_sims // max(k_plans, 1))  # every plan of a draw in the same chunk
+        for lo in range(0, b, per_chunk):
+            draws = np.arange(lo, min(lo + per_chunk, b))
+            ok, xy = self._run_shared(physics, base_state, plans, goal_order, noise, batch, draws, early_stop, max(0, min(keep - lo, len(draws))))
+            out[:, draws] = ok
+            if xy is not None:
+                paths[:, lo : lo + xy.shape[1]] = xy
+        return out, paths
+
+    def _run_shared(self, physics, base_state, plans, goal_order, noise, batch, draws, early_stop, keep):
+        """Open-loop rollouts of every plan on ``draws``, simulating common plan prefixes once.
+
+        Under common random numbers, rollout j of every plan has the same start and the
+        same slip draws, so plans that begin with the same actions have bit-identical
+        physics until their actions differ. Each simulation therefore carries a set of
+        member plans (of one noise draw, as a bit mask): it starts with all of them, and
+        before an action whose commanded move differs among its members it is split,
+        the new simulations starting from copies of its MuJoCo state
+        (``mjSTATE_INTEGRATION``, exact). A member's outcome is decided as in
+        :meth:`_run` (goal met, plan ended, or settled with fewer actions left than
+        moves needed); a simulation stops once all its members are decided. Outcomes
+        and paths are those of simulating every plan on its own (tested), at about
+        half the physics for the paper's candidate sets.
+
+        Returns:
+            Success (K, len(draws)), and the paths (K, keep, T, 2) of the first ``keep`` draws or None.
+        """
+        arena = physics.arena
+        g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
+        k_plans, d = len(plans), len(draws)
+        lengths = np.array([p.length for p in plans], dtype=np.int64)
+        width = int(lengths.max())
+        bit = np.left_shift(np.uint64(1), np.arange(k_plans, dtype=np.uint64))  # plan k's bit
+        # by_action[t, a]: the plans whose action t is a; ended[t]: the plans of t actions or fewer
+        by_action = np.zeros((width, 4), dtype=np.uint64)
+        for k, plan in enumerate(plans):
+            for t, a in enumerate(plan.actions):
+                by_action[t, a] |= bit[k]
+        order = np.argsort(lengths, kind="stable")
+        by_length = lengths[order]
+        shorter_than = np.zeros(k_plans + 1, dtype=np.uint64)  # [i]: the i shortest plans
+        shorter_than[1:] = np.bitwise_or.accumulate(bit[order])
+        ended = np.array([np.bitwise_or.reduce(bit[lengths <= t]) if (lengths <= t).any() else 0 for t in range(width + 1)], dtype=np.uint64)
+        # The open-loop targets, as OpenLoopController computes them (one executed move
+        # from the previous target, clamped), but only for the simulations that run.
+        mine_noise = batch.subset(draws)
+        start = np.clip(np.array(physics.task.start)[None, :] + start_offsets(noise, mine_noise), 0, g - 1)
+        slips = mine_noise.slip_u[:, :width] < noise.p_slip
+        choice = np.minimum((mine_noise.choice_u[:, :width] * 3).astype(np.int64), 2)
+        moves = move_table(g)
+        centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
+        cap = k_plans * d  # every simulation holds at least one (plan, draw), each in one simulation
+        sim = self._batch_for(physics.model, cap)
+        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
+        sim.state[:d] = physics.shifted_state(base_state, start)
+        target = np.empty(cap, dtype=np.int64)  # each simulation's current target cell index
+        target[:d] = start[:, 0] * g + start[:, 1]
+        draw_of = np.empty(cap, dtype=np.int64)  # local draw index of each simulation
+        draw_of[:d] = np.arange(d)
+        members = np.zeros(cap, dtype=np.uint64)
+        members[:d] = np.bitwise_or.reduce(bit)
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
+        first = physics.cell_indices(qpos[:d, :2])
+        truth.observe(np.arange(d), first[:, None])
+        here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
+        here[:d] = first
+        out = np.zeros((k_plans, d), dtype=bool)
+        paths = None
+        if keep:
+            paths = np.full((k_plans, keep, width * steps + 1, 2), np.nan)
+            paths[:, :, 0] = qpos[:keep, :2]
+
+        def plans_of(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """(row, plan) of every member bit set in ``masks``."""
+            bits = np.unpackbits(masks.astype("<u8").view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
+            return np.nonzero(bits[:, :k_plans])
+
+        def decide(ids, t, settled=None):
+            """Decide the members of simulations ``ids`` after ``t`` actions; returns the simulations still running."""
+            mine = members[ids]
+            done = truth.complete(ids)
+            decided = np.full(len(ids), ended[t], dtype=np.uint64)
+            if early_stop:
+                decided[done] = ~np.uint64(0)  # the goal is met: every member succeeds
+                if settled is not None:
+                    # settled with fewer actions left than moves needed: those members fail
+                    look = np.flatnonzero(settled & ~done)
+                    need = truth.min_moves(ids[look], here[ids[look]])  # here: cell indices
+                    # the plans with lengths - t < need are the first of them by length
+                    decided[look] |= shorter_than[np.searchsorted(by_length, need + t)]
+            decided &= mine
+            won = np.flatnonzero(done & (decided != 0))
+            if won.size:
+                rows, ks = plans_of(decided[won])
+                out[ks, draw_of[ids[won[rows]]]] = True
+            mine &= ~decided
+            members[ids] = mine
+            return ids[mine != 0]
+
+        n = d  # simulations in use
+        alive = decide(np.arange(d), 0)
+        for t in range(width):
+            if alive.size == 0:
+                break
+            # Split before action t where members command different moves: the group of
+            # the smallest action stays, the others move to fresh simulations.
+            groups = members[alive][None, :] & by_action[t][:, None]  # (4, m)
+            present = groups != 0
+            stay = np.argmax(present, axis=0)
+            members[alive] = groups[stay, np.arange(alive.size)]
+            present[stay, np.arange(alive.size)] = False
+            act, src = np.nonzero(present)
+            command = stay
+            if src.size:
+                new = np.arange(n, n + src.size)
+                n += src.size
+                origin = alive[src]
+                members[new] = groups[act, src]
+                draw_of[new] = draw_of[origin]
+                truth.done[new] = truth.done[origin]
+                here[new] = here[origin]
+                target[new] = target[origin]
+                sim.state[new] = sim.state[origin]
+                ids = np.concatenate([alive, new])
+                command = np.concatenate([stay, act])
+            else:
+                ids = alive
+            j = draw_of[ids]
+            executed = np.where(slips[j, t], OTHER_ACTIONS[command, choice[j, t]], command)
+            target[ids] = moves[target[ids], executed]
+            goal_xy = centres[target[ids]]
+            ctrl[ids, :2] = goal_xy
+            t0 = time.perf_counter()
+            rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
+            self.physics_seconds += time.perf_counter() - t0
+            self.steps_simulated += ids.size * steps
+            step_cells = physics.cell_indices(rec)
+            truth.observe(ids, step_cells)
+            here[ids] = step_cells[:, -1]
+            if keep:
+                shown = np.flatnonzero(j < keep)
+                rows, ks = plans_of(members[ids[shown]])
+                paths[ks, j[shown[rows]], 1 + t * steps : 1 + (t + 1) * steps] = rec[shown[rows]]
+            settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
+            alive = decide(ids, t + 1, settled if early_stop else None)
+        return out, paths
 
     def _run(self, physics, base_state, ctl, goal_order, early_stop, record=None):
         """Simulate the controller's rollouts; ``record`` lists the simulations whose paths to return."""
@@ -348,7 +514,7 @@ class MujocoBatchEngine:
             still = ctl.running(t + 1, ids)
             if early_stop:
                 settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
-                hopeless = settled & (truth.min_moves(ids, here[ids]) > ctl.actions_left(t, ids))
+                hopeless = settled & (truth.min_moves(ids, cells[:, -1]) > ctl.actions_left(t, ids))
                 still &= ~truth.complete(ids) & ~hopeless
             active[ids] = still
         return truth.complete(), positions

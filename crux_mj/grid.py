@@ -71,6 +71,15 @@ def move_table(grid_size: int) -> np.ndarray:
     return table
 
 
+@lru_cache(maxsize=16)
+def manhattan_table(grid_size: int) -> np.ndarray:
+    """``table[i, j]``: the fewest one-cell moves between cell indices i and j (their L1 distance)."""
+    rows, cols = np.divmod(np.arange(grid_size * grid_size), grid_size)
+    table = np.abs(rows[:, None] - rows[None, :]) + np.abs(cols[:, None] - cols[None, :])
+    table.setflags(write=False)
+    return table
+
+
 def in_grid(cell: Cell, grid_size: int) -> bool:
     """Whether ``cell`` lies on a ``grid_size`` x ``grid_size`` grid."""
     return 0 <= cell.row < grid_size and 0 <= cell.col < grid_size

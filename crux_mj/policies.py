@@ -23,7 +23,7 @@ from functools import lru_cache
 import numpy as np
 
 from .config import NoiseConfig
-from .grid import ACTION_DELTAS, OTHER_ACTIONS, Action, Cell, step_cell
+from .grid import ACTION_DELTAS, OTHER_ACTIONS, Action, Cell, manhattan_table, step_cell
 from .noise import NoiseBatch, start_offsets, target_cells
 from .planner import Plan
 
@@ -79,7 +79,8 @@ class VisitProgress:
         tail[:, :width] = np.cumsum(legs[:, ::-1], axis=1)[:, ::-1]
         # Per-goal tables, looked up by (goal of the rollout, goals done); with a single
         # goal sequence (the true task) the lookups are 1-D.
-        self._table, self._m, self._tail, self._rc = table, m, tail, rc
+        self._table, self._m, self._tail = table, m, tail
+        self._dist = manhattan_table(grid_size)
         self.goal_of = np.asarray(goal_of, dtype=np.int64)
         self._single = len(goals) == 1
         self.done = np.zeros(len(self.goal_of), dtype=np.int64)
@@ -115,12 +116,13 @@ class VisitProgress:
         """Cell index of each rollout's next unvisited goal (-1 when complete)."""
         return self._lookup(self._table, ids, self.done[ids])
 
-    def min_moves(self, ids: np.ndarray, rowcol: np.ndarray) -> np.ndarray:
-        """Fewest one-cell moves that could still complete the goals from cells ``rowcol``."""
+    def min_moves(self, ids: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """Fewest one-cell moves that could still complete the goals from cell indices ``cells``."""
         done = self.done[ids]
-        m = np.broadcast_to(self._m[0], done.shape) if self._single else self._m[self.goal_of[ids]]
+        m = self._m[0] if self._single else self._m[self.goal_of[ids]]
         last = np.minimum(done, m - 1)
-        moves = np.abs(rowcol - self._lookup(self._rc, ids, last)).sum(axis=1) + self._lookup(self._tail, ids, last)
+        moves = self._dist[self._lookup(self._table, ids, last), cells]
+        moves += self._lookup(self._tail, ids, last)
         moves[done >= m] = 0
         return moves
 

@@ -33,6 +33,7 @@ def test_bench_smoke_json():
     assert low <= figures["ratio_to_limit"] <= high
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True
+    assert figures["identical_with_and_without_prefix_sharing"] is True
 
 
 def test_recording_bench_smoke_json():

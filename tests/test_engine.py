@@ -148,3 +148,41 @@ def test_one_batch_serves_tasks_of_any_layout_and_size(arena):
             batches.append(shared._cache[2])
     assert batches[1] is batches[0]  # same layout, fewer simulations: the batch is reused
     assert batches[2] is not batches[1]  # four objects: another layout, a new batch
+
+
+@pytest.mark.parametrize("early_stop", [True, False])
+def test_sharing_plan_prefixes_changes_no_outcome_and_no_path(arena, early_stop):
+    """Simulating common action prefixes once gives bit-identical outcomes and paths, with less physics."""
+    task, ph, plans = _setup(arena, 6, k=8)
+    assert any(a.actions[:1] == b.actions[:1] for i, a in enumerate(plans) for b in plans[i + 1 :])  # something to share
+    noise = NoiseConfig(0.3, 2)
+    batch = draw_noise_batch(np.random.SeedSequence(11), 60, 30)
+    state = ph.get_state()
+    runs = []
+    for share, chunk in ((False, 4096), (True, 4096), (True, 3)):  # 3 < K: one draw per chunk
+        with MujocoBatchEngine(nthread=2, max_sims=chunk, early_stop=early_stop, share_prefixes=share) as eng:
+            ok, paths = eng.evaluate_keeping_paths(ph, state, plans, task.true_order, noise, batch, keep=7)
+            runs.append((ok, paths, eng.steps_simulated))
+    (ok0, paths0, steps0), *shared = runs
+    for ok, paths, steps in shared:
+        assert np.array_equal(ok, ok0)
+        assert np.array_equal(paths, paths0, equal_nan=True)
+        assert steps < steps0
+    assert shared[0][2] == shared[1][2]  # chunking by draws shares exactly as much
+
+
+def test_min_moves_is_the_manhattan_length_of_the_remaining_legs():
+    from crux_mj.policies import VisitProgress
+
+    g = 6
+    goals = [[3, 22, 35], [14, 0]]
+    rng = np.random.default_rng(2)
+    goal_of = rng.integers(0, 2, 50)
+    progress = VisitProgress(goals, goal_of, g)
+    progress.done[:] = [rng.integers(0, len(goals[k]) + 1) for k in goal_of]
+    here = rng.integers(0, g * g, 50)
+    got = progress.min_moves(np.arange(50), here)
+    for i in range(50):
+        path = [here[i]] + goals[goal_of[i]][progress.done[i] :]
+        want = sum(abs(a // g - b // g) + abs(a % g - b % g) for a, b in zip(path, path[1:]))
+        assert got[i] == want
