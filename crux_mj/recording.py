@@ -18,12 +18,12 @@ The layout (a Rerun blueprint) is stored in the file as a second store of kind
 Entity paths of an episode::
 
     world/floor, world/lines, world/walls        static arena
-    world/objects/<L>, world/objects/<L>/label  static mesh and label per object
+    world/objects/<L>, world/labels             static mesh per object; all labels
     world/agent                                 sphere, one row per physics step
     world/trajectory                            the executed path (static)
-    plans/<k>                                   candidate k's nominal plan; the chosen one thick
+    plans                                       strip k: candidate k's nominal plan; the chosen one thick
     rollouts/<k>                                a sample of candidate k's counterfactual rollouts
-    estimates/*                                 p-hat and Hoeffding bounds per candidate (bar chart)
+    estimates/p_hat, /chosen, /hoeffding        p-hat and Hoeffding bounds per candidate (bar chart)
     info/decision                               instruction, true goal, candidates, verdict
     events/visits, events/slips, events/verdict on the time lines
     camera/top                                  MuJoCo frames, one per action (with ``render``)
@@ -81,8 +81,7 @@ _OK_RGBA = (40, 170, 60, 70)
 _FAIL_RGBA = (200, 40, 40, 70)
 _AGENT_RGBA = (25, 75, 230, 255)  # as the agent's geom in arena.build_spec
 _TILE_RGBA = ((235, 235, 225, 255), (215, 215, 205, 255))
-_LOWER_RGBA = (150, 150, 150, 255)
-_UPPER_RGBA = (200, 200, 200, 255)
+_BOUNDS_RGBA = (190, 190, 190, 255)
 _P_HAT_RGBA = (90, 90, 90, 255)
 _SWEEP_RGBA = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189))
 
@@ -187,6 +186,14 @@ class Recorder:
 
 
 # ---- geometry helpers ---------------------------------------------------------------
+def _rgba32(colors) -> np.ndarray:
+    """Colours (r, g, b[, a]) in 0..255, one or (n, 3|4), packed as 0xRRGGBBAA: Rerun's fast path."""
+    c = np.atleast_2d(np.asarray(colors, dtype=np.uint32))
+    if c.shape[1] == 3:
+        c = np.concatenate([c, np.full((len(c), 1), 255, dtype=np.uint32)], axis=1)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | c[:, 3]
+
+
 def _cells_xy(rowcol: np.ndarray, arena: ArenaConfig) -> np.ndarray:
     """World (x, y) of an array ``(..., 2)`` of (row, col) cells."""
     return cells_rowcol_to_xy(rowcol, arena.grid_size, arena.cell_size_m)
@@ -218,7 +225,7 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
         rr.Boxes3D(
             centers=tiles,
             half_sizes=[[cell / 2.0, cell / 2.0, 0.005]],
-            colors=np.where(((rows + cols) % 2 == 0)[:, None], _TILE_RGBA[0], _TILE_RGBA[1]),
+            colors=np.where((rows + cols) % 2 == 0, *_rgba32(_TILE_RGBA)),
             fill_mode="solid",
         ),
         static=True,
@@ -227,19 +234,20 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
     lines = [[[t, -half, 0.002], [t, half, 0.002]] for t in ticks] + [
         [[-half, t, 0.002], [half, t, 0.002]] for t in ticks
     ]
-    stream.log("world/lines", rr.LineStrips3D(lines, colors=[(90, 90, 90)], radii=0.004), static=True)
+    stream.log("world/lines", rr.LineStrips3D(lines, colors=_rgba32((90, 90, 90)), radii=0.004), static=True)
     w, h = arena.wall_half_thickness_m, arena.wall_height_m / 2.0
     stream.log(
         "world/walls",
         rr.Boxes3D(
             centers=[[0, half + w, h], [0, -half - w, h], [half + w, 0, h], [-half - w, 0, h]],
             half_sizes=[[half + 2 * w, w, h]] * 2 + [[w, half, h]] * 2,
-            colors=[(115, 100, 90)],
+            colors=_rgba32((115, 100, 90)),
             fill_mode="solid",
         ),
         static=True,
     )
     scale = arena.object_size_m  # as in arena.build_spec, so the meshes match what MuJoCo renders
+    tags, colours = [], []
     for index, (label, obj_cell) in enumerate(objects):
         mesh = object_mesh(index, len(objects))
         rgba = tuple(int(255 * c) for c in mesh.rgba)
@@ -249,31 +257,37 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
             rr.Mesh3D(
                 vertex_positions=mesh.vertices * scale + [x, y, scale / 2.0],
                 triangle_indices=mesh.faces,
-                albedo_factor=rgba,
+                albedo_factor=int(_rgba32(rgba)[0]),
             ),
             static=True,
         )
-        stream.log(
-            f"world/objects/{label}/label",
-            rr.Points3D([[x, y, 1.3 * scale]], labels=[label], radii=0.01, colors=[rgba], show_labels=True),
-            static=True,
-        )
+        tags.append([x, y, 1.3 * scale])
+        colours.append(rgba)
+    labels = [label for label, _ in objects]
+    stream.log(
+        "world/labels", rr.Points3D(tags, labels=labels, radii=0.01, colors=_rgba32(colours), show_labels=True), static=True
+    )
 
 
 def _log_plans(stream: rr.RecordingStream, result, z_m: float) -> None:
-    """Each candidate's nominal plan as a static line strip; the chosen one thick and orange."""
+    """Every candidate's nominal plan as one strip of the static entity ``plans``; the chosen one thick and orange.
+
+    Strip k is candidate k, labelled with its goal (hover it in the viewer).
+    """
     d, arena = result.decision, result.config.arena
-    for k, s in enumerate(d.scores):
-        chosen = k == d.chosen_index
-        pts = _with_z(_cells_xy(np.array(s.plan.cells), arena), z_m + 0.002 * k)
-        label = f"{k}: {' -> '.join(s.candidate.order)}" + (" (chosen)" if chosen else "")
-        stream.log(
-            f"plans/{k}",
-            rr.LineStrips3D(
-                [pts], colors=[_CHOSEN_RGBA if chosen else _PLAN_RGBA], radii=0.02 if chosen else 0.008, labels=[label]
-            ),
-            static=True,
-        )
+    chosen = np.arange(len(d.scores)) == d.chosen_index
+    strips = [_with_z(_cells_xy(np.array(s.plan.cells), arena), z_m + 0.002 * k) for k, s in enumerate(d.scores)]
+    labels = [f"{k}: {' -> '.join(s.candidate.order)}" + (" (chosen)" if k == d.chosen_index else "") for k, s in enumerate(d.scores)]
+    stream.log(
+        "plans",
+        rr.LineStrips3D(
+            strips,
+            colors=np.where(chosen, *_rgba32([_CHOSEN_RGBA, _PLAN_RGBA])),
+            radii=np.where(chosen, 0.02, 0.008).astype(np.float32),
+            labels=labels,
+        ),
+        static=True,
+    )
 
 
 def _rollout_sample(result, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -319,31 +333,34 @@ def _log_rollouts(
         fan = (np.arange(n) / max(n - 1, 1) - 0.5) * ROLLOUT_FAN_M
         stream.log(
             f"rollouts/{k}",
-            rr.LineStrips3D(_with_z(xy + fan[:, None, None], z_m), colors=np.where(ok[:, None], _OK_RGBA, _FAIL_RGBA), radii=0.004),
+            rr.LineStrips3D(_with_z(xy + fan[:, None, None], z_m), colors=np.where(ok, *_rgba32([_OK_RGBA, _FAIL_RGBA])), radii=0.004),
             static=True,
         )
 
 
 def _log_estimates(stream: rr.RecordingStream, result) -> None:
-    """p-hat and the Hoeffding bounds of every candidate as grouped bars; the chosen p-hat orange."""
+    """p-hat of every candidate as bars, the chosen one orange on top, and the Hoeffding bounds beside each.
+
+    ``estimates/p_hat`` has a bar per candidate at x = k, ``estimates/chosen`` the chosen
+    candidate's bar again, and ``estimates/hoeffding`` each candidate's lower bound at
+    k - 0.25 and upper bound at k + 0.25.
+    """
     d = result.decision
     p = np.array([s.estimate for s in d.scores], dtype=np.float64)
     h = d.hoeffding_gap / 2.0  # each candidate's simultaneous Hoeffding half-width
     k = np.arange(len(p), dtype=np.float64)
-    others = k != d.chosen_index
     bar = 0.25
-    for name, x, values, rgba in (
-        ("hoeffding_lower", k - bar, np.clip(p - h, 0.0, 1.0), _LOWER_RGBA),
-        ("p_hat", k[others], p[others], _P_HAT_RGBA),
-        ("chosen", k[~others], p[~others], _CHOSEN_RGBA),
-        ("hoeffding_upper", k + bar, np.clip(p + h, 0.0, 1.0), _UPPER_RGBA),
+    bounds = np.stack([np.clip(p - h, 0.0, 1.0), np.clip(p + h, 0.0, 1.0)], axis=1).ravel()
+    for name, x, values, rgba, width in (
+        ("p_hat", k, p, _P_HAT_RGBA, 0.5),
+        ("chosen", k[[d.chosen_index]], p[[d.chosen_index]], _CHOSEN_RGBA, 0.5),
+        ("hoeffding", np.stack([k - bar, k + bar], axis=1).ravel(), bounds, _BOUNDS_RGBA, bar),
     ):
-        if len(x):
-            stream.log(
-                f"estimates/{name}",
-                rr.BarChart(values, abscissa=x, widths=np.full(len(x), bar), color=rgba),
-                static=True,
-            )
+        stream.log(
+            f"estimates/{name}",
+            rr.BarChart(values, abscissa=x, widths=np.full(len(x), width, dtype=np.float32), color=int(_rgba32(rgba)[0])),
+            static=True,
+        )
 
 
 # ---- the time lines ---------------------------------------------------------------------
@@ -358,9 +375,9 @@ def _log_agent(stream: rr.RecordingStream, result) -> None:
     )
     r = arena.agent_radius_m
     stream.log(
-        "world/agent", rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=[_AGENT_RGBA], fill_mode="solid"), static=True
+        "world/agent", rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=_rgba32(_AGENT_RGBA), fill_mode="solid"), static=True
     )
-    stream.log("world/trajectory", rr.LineStrips3D([pts], colors=[_AGENT_RGBA], radii=0.01), static=True)
+    stream.log("world/trajectory", rr.LineStrips3D([pts], colors=_rgba32(_AGENT_RGBA), radii=0.01), static=True)
 
 
 def _episode_events(result) -> dict[str, list[tuple[int, str, str]]]:

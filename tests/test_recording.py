@@ -103,10 +103,9 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     d = result.decision
     k_all = range(len(d.scores))
     expected = {"/world/floor", "/world/lines", "/world/walls", "/world/agent", "/world/trajectory", "/info/decision"}
-    expected |= {f"/world/objects/{label}" for label in result.task.labels}
-    expected |= {f"/world/objects/{label}/label" for label in result.task.labels}
-    expected |= {f"/plans/{k}" for k in k_all} | {f"/rollouts/{k}" for k in k_all}
-    expected |= {"/estimates/p_hat", "/estimates/chosen", "/estimates/hoeffding_lower", "/estimates/hoeffding_upper"}
+    expected |= {f"/world/objects/{label}" for label in result.task.labels} | {"/world/labels", "/plans"}
+    expected |= {f"/rollouts/{k}" for k in k_all}
+    expected |= {"/estimates/p_hat", "/estimates/chosen", "/estimates/hoeffding"}
     expected |= {"/events/visits", "/events/verdict"}
     assert expected <= rrd.entities()
     assert not any(e.startswith("/camera") for e in rrd.entities())
@@ -118,11 +117,16 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
         assert all(c.is_static for c in chunks if not timed), entity
     # every candidate's plan passes through its planned cells; only the chosen one is marked
     arena = result.config.arena
+    strips = rrd.column("/plans", "LineStrips3D:strips")[0]
+    labels = rrd.column("/plans", "LineStrips3D:labels")[0]
+    radii = rrd.column("/plans", "LineStrips3D:radii")[0]
+    assert len(strips) == len(labels) == len(radii) == len(d.scores)
     for k, s in enumerate(d.scores):
-        (strip,) = rrd.column(f"/plans/{k}", "LineStrips3D:strips")[0]
-        assert np.allclose(np.array(strip)[:, :2], _cells_xy(s.plan.cells, arena), atol=1e-6)
-        (label,) = rrd.column(f"/plans/{k}", "LineStrips3D:labels")[0]
-        assert ("(chosen)" in label) == (k == d.chosen_index)
+        assert np.allclose(np.array(strips[k])[:, :2], _cells_xy(s.plan.cells, arena), atol=1e-6)
+        assert labels[k].startswith(f"{k}: {' -> '.join(s.candidate.order)}")
+        assert ("(chosen)" in labels[k]) == (k == d.chosen_index)
+        assert (radii[k] == max(radii)) == (k == d.chosen_index)  # only the chosen plan is thick
+    assert rrd.column("/world/labels", "Points3D:labels")[0] == list(result.task.labels)
 
     # the bars: p-hat of the others, the chosen one apart, and each candidate's Hoeffding bounds
     def bars(name):
@@ -135,9 +139,11 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     x, v = bars("chosen")
     assert np.allclose(x, [d.chosen_index]) and np.allclose(v, p_hat[d.chosen_index])
     x, v = bars("p_hat")
-    assert d.chosen_index not in x and np.allclose(v, p_hat[x.astype(int)])
-    assert np.allclose(bars("hoeffding_upper")[1], np.minimum(p_hat + half, 1.0))
-    assert np.allclose(bars("hoeffding_lower")[1], np.maximum(p_hat - half, 0.0))
+    assert np.allclose(x, np.arange(len(p_hat))) and np.allclose(v, p_hat)
+    x, v = bars("hoeffding")
+    k = np.arange(len(p_hat))
+    assert np.allclose(x[0::2], k - 0.25) and np.allclose(x[1::2], k + 0.25)
+    assert np.allclose(v[0::2], np.maximum(p_hat - half, 0.0)) and np.allclose(v[1::2], np.minimum(p_hat + half, 1.0))
     text = rrd.column("/info/decision", "TextDocument:text")[0][0]
     assert result.task.instruction in text and " -> ".join(result.task.true_order) in text
 
@@ -196,7 +202,7 @@ def test_blueprint_is_stored_in_the_file(episodes, tmp_path):
 def test_baseline_recording_has_no_rollouts_or_estimates(episodes, tmp_path):
     result = episodes[1]
     rrd = Rrd(record_episode(result, tmp_path / "base.rrd"))
-    assert "/plans/0" in rrd.entities()
+    assert "/plans" in rrd.entities()
     assert not any(e.startswith(("/rollouts", "/estimates")) for e in rrd.entities())
     assert "BarChart" not in rrd.view_classes()
     assert sum(c.num_rows for c in rrd.temporal("/world/agent")) == len(result.execution.positions)
@@ -266,7 +272,7 @@ def test_ctrl_c_during_an_episode_recording_leaves_what_was_logged(episodes, tmp
     with pytest.raises(KeyboardInterrupt):
         record_episode(episodes[0][3], path)
     rrd = Rrd(path)
-    assert "/plans/0" in rrd.entities() and "/world/agent" not in rrd.entities()
+    assert "/plans" in rrd.entities() and "/world/agent" not in rrd.entities()
     assert rrd.status() == "incomplete: KeyboardInterrupt"
     assert len(rrd.blueprints) == 1
     assert not list(tmp_path.glob(".*.part"))
