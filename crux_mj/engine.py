@@ -310,6 +310,15 @@ class MujocoBatchEngine:
         ok, xy = self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=sims)
         return ok.reshape(k, b), xy.reshape(k, b, *xy.shape[1:])
 
+    def _act(self, sim: mujoco.batch.Batch, ctrl: np.ndarray, ids: np.ndarray, goal_xy: np.ndarray, steps: int) -> np.ndarray:
+        """Set the targets of simulations ``ids`` and run one action; agent (x, y) after each step, (n, steps, 2)."""
+        ctrl[ids, :2] = goal_xy
+        t0 = time.perf_counter()
+        rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
+        self.physics_seconds += time.perf_counter() - t0
+        self.steps_simulated += ids.size * steps
+        return rec
+
     def _shares(self, plans: Sequence[Plan], closed_loop: bool) -> bool:
         """Whether these rollouts run with shared prefixes: open loop, 1..64 non-empty plans (one bit each)."""
         return self.share_prefixes and not closed_loop and 0 < len(plans) <= 64 and max(p.length for p in plans) > 0
@@ -451,11 +460,7 @@ class MujocoBatchEngine:
             executed = np.where(slips[j, t], OTHER_ACTIONS[command, choice[j, t]], command)
             target[ids] = moves[target[ids], executed]
             goal_xy = centres[target[ids]]
-            ctrl[ids, :2] = goal_xy
-            t0 = time.perf_counter()
-            rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
-            self.physics_seconds += time.perf_counter() - t0
-            self.steps_simulated += ids.size * steps
+            rec = self._act(sim, ctrl, ids, goal_xy, steps)
             step_cells = physics.cell_indices(rec)
             truth.observe(ids, step_cells)
             here[ids] = step_cells[:, -1]
@@ -498,11 +503,7 @@ class MujocoBatchEngine:
             if ids.size == 0:
                 break
             goal_xy = physics.cells_xy(ctl.targets(t, ids, here[ids]))
-            ctrl[ids, :2] = goal_xy
-            t0 = time.perf_counter()
-            rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
-            self.physics_seconds += time.perf_counter() - t0
-            self.steps_simulated += ids.size * steps
+            rec = self._act(sim, ctrl, ids, goal_xy, steps)
             cells = physics.cell_indices(rec)
             truth.observe(ids, cells)
             ctl.observe(ids, cells)
