@@ -185,6 +185,8 @@ class MujocoBatchEngine:
     Args:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
         max_sims: Simulations per batch; larger decisions run in chunks, bounding memory.
+            Open-loop chunks hold whole noise draws (all K plans of a draw), so a chunk
+            has at least K simulations even when ``max_sims`` is smaller.
         early_stop: Stop simulating decided rollouts (default True).
         share_prefixes: Simulate the common action prefix of open-loop plans once per
             noise draw (default True; see :meth:`_run_shared`).
@@ -304,7 +306,10 @@ class MujocoBatchEngine:
         """
         k, b = len(plans), batch.size
         if self._shares(plans, closed_loop):
-            return self._evaluate_shared(physics, base_state, plans, physics.task.true_order, noise, batch, b, False)
+            ok, paths = self._evaluate_shared(physics, base_state, plans, physics.task.true_order, noise, batch, b, False)
+            if paths is None:  # no draws
+                paths = np.empty((k, 0, max(p.length for p in plans) * physics.arena.steps_per_action + 1, 2))
+            return ok, paths
         sims = np.arange(k * b)
         ctl = controller_for(physics, plans, sims // b, sims % b, noise, batch, closed_loop)
         ok, xy = self._run(physics, base_state, ctl, physics.task.true_order, early_stop=False, record=sims)

@@ -66,6 +66,12 @@ class VisitProgress:
     """
 
     def __init__(self, goals: Sequence[Sequence[int]], goal_of: np.ndarray, grid_size: int) -> None:
+        for g in goals:
+            # observe() skips steps at which no rollout changed cell; that is exact only
+            # when a goal is never followed by a goal in the same cell (true of every
+            # ordered visit of distinct objects, the only tasks there are)
+            if any(a == b for a, b in zip(g, g[1:])):
+                raise ValueError(f"goal sequence {list(g)} repeats a cell in a row; merge the repeats first")
         width = max(len(g) for g in goals)
         table = np.full((len(goals), width + 1), -1, dtype=np.int64)  # column m: no further goal
         for i, g in enumerate(goals):

@@ -70,6 +70,15 @@ def _uint32_words(value) -> list[int]:
     return [w for v in value for w in _uint32_words(v)]
 
 
+def _int_entropy(value) -> bool:
+    """Whether ``value`` is a non-negative int or a (nested) sequence of them, as :func:`_uint32_words` takes."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return value >= 0
+    if isinstance(value, (list, tuple)):
+        return all(_int_entropy(v) for v in value)
+    return False
+
+
 class _HashConst:
     """The running multiplier of seed_seq's hash (a Python int mod 2**32)."""
 
@@ -95,8 +104,10 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int, n_w
         Shape (count, n_words), dtype uint64.
     """
     keys = np.arange(first, first + count, dtype=np.int64)
-    if count and (first < 0 or keys[-1] > _MASK32):
-        # a key of more than one 32-bit word changes the layout; not worth vectorising
+    plain = _int_entropy(parent.entropy) and _int_entropy(parent.spawn_key)
+    if count and (first < 0 or keys[-1] > _MASK32 or not plain):
+        # a key of more than one 32-bit word changes the layout, and NumPy also takes
+        # strings and arrays as entropy: not worth vectorising, ask NumPy
         return np.array([child(parent, int(k)).generate_state(n_words, np.uint64) for k in keys]).reshape(count, n_words)
     run = _uint32_words(parent.entropy)
     run += [0] * max(0, parent.pool_size - len(run))  # a spawn key is always present here

@@ -186,3 +186,10 @@ def test_min_moves_is_the_manhattan_length_of_the_remaining_legs():
         path = [here[i]] + goals[goal_of[i]][progress.done[i] :]
         want = sum(abs(a // g - b // g) + abs(a % g - b % g) for a, b in zip(path, path[1:]))
         assert got[i] == want
+
+
+def test_visit_progress_refuses_a_goal_repeated_in_a_row():
+    from crux_mj.policies import VisitProgress
+
+    with pytest.raises(ValueError, match="repeats a cell"):
+        VisitProgress([[3, 3, 10]], np.zeros(2, dtype=np.int64), 6)

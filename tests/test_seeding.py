@@ -50,3 +50,10 @@ def test_noise_batch_is_one_generator_call_per_rollout_stream():
         one = draw_noise(generator(parent, 3 + j), 9)
         assert one.start_u[0] == batch.start_u[j]
         assert np.array_equal(one.slip_u[0], batch.slip_u[j]) and np.array_equal(one.choice_u[0], batch.choice_u[j])
+
+
+@pytest.mark.parametrize("entropy", [["12", "0x10"], np.array([3, 4], dtype=np.uint32), [1, [2, 3]]])
+def test_bulk_child_words_take_every_entropy_numpy_takes(entropy):
+    parent = np.random.SeedSequence(entropy, spawn_key=(2,))
+    expected = np.array([child(parent, j).generate_state(4, np.uint64) for j in range(6)])
+    assert np.array_equal(child_seed_words(parent, 0, 6), expected)
