@@ -9,6 +9,9 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
 * ``mujoco`` - :class:`MujocoBatchEngine`: real physics for every rollout, many
   simulations stepped together by ``mujoco.batch.Batch`` on C++ threads without the
   GIL, targets set between actions with numpy, visits judged at every physics step.
+  Rollouts stop once their outcome is decided, and open-loop plans that begin with
+  the same actions share one simulation until they differ (same noise draw, so the
+  same physics; split from exact state copies).
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
