@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 
 from .errors import InstructionError
 from .formal import Formula, visit_order
@@ -67,6 +68,13 @@ def bfs_actions(start: Cell, goal: Cell, grid_size: int) -> list[int]:
     """
     if not in_grid(start, grid_size) or not in_grid(goal, grid_size):
         raise ValueError(f"cells {start} and {goal} must lie on a {grid_size}x{grid_size} grid")
+    return list(_bfs(Cell(*start), Cell(*goal), grid_size))
+
+
+@lru_cache(maxsize=65536)
+def _bfs(start: Cell, goal: Cell, grid_size: int) -> tuple[int, ...]:
+    # A pure function of its arguments, asked the same legs again and again (every
+    # regime of an experiment plans the same candidates): computed once each.
     parent: dict[Cell, tuple[Cell, int] | None] = {start: None}
     queue = deque([start])
     while queue:
@@ -84,7 +92,7 @@ def bfs_actions(start: Cell, goal: Cell, grid_size: int) -> list[int]:
         cell, action = link
         actions.append(action)
     actions.reverse()
-    return actions
+    return tuple(actions)
 
 
 def plan_for(goal: Formula, start: Cell, object_cells: Mapping[str, Cell], grid_size: int) -> Plan:
