@@ -124,8 +124,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         json.dump(figures, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
+        width = max(len(key) for key in figures)
         for key, value in figures.items():
-            print(f"{key:>34}: {value}")
+            print(f"{key:>{width}}: {value}")
     return 0
 
 
