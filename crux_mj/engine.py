@@ -34,8 +34,8 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
-from .grid import OTHER_ACTIONS, cell_xy_to_rowcol, move_table
-from .noise import NoiseBatch, start_offsets
+from .grid import cell_xy_to_rowcol, move_table
+from .noise import NoiseBatch, slipped, start_cells
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
 from .policies import VisitProgress, make_controller
@@ -379,13 +379,11 @@ class MujocoBatchEngine:
         by_length = lengths[order]
         shorter_than = np.zeros(k_plans + 1, dtype=np.uint64)  # [i]: the i shortest plans
         shorter_than[1:] = np.bitwise_or.accumulate(bit[order])
-        ended = np.array([np.bitwise_or.reduce(bit[lengths <= t]) if (lengths <= t).any() else 0 for t in range(width + 1)], dtype=np.uint64)
+        ended = shorter_than[np.searchsorted(by_length, np.arange(width + 1), side="right")]  # [t]: lengths <= t
         # The open-loop targets, as OpenLoopController computes them (one executed move
         # from the previous target, clamped), but only for the simulations that run.
         mine_noise = batch.subset(draws)
-        start = np.clip(np.array(physics.task.start)[None, :] + start_offsets(noise, mine_noise), 0, g - 1)
-        slips = mine_noise.slip_u[:, :width] < noise.p_slip
-        choice = np.minimum((mine_noise.choice_u[:, :width] * 3).astype(np.int64), 2)
+        start = start_cells(noise, mine_noise, physics.task.start, g)
         moves = move_table(g)
         centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
         cap = k_plans * d  # every simulation holds at least one (plan, draw), each in one simulation
@@ -465,7 +463,7 @@ class MujocoBatchEngine:
             else:
                 ids = alive
             j = draw_of[ids]
-            executed = np.where(slips[j, t], OTHER_ACTIONS[command, choice[j, t]], command)
+            executed = slipped(noise, command, mine_noise.slip_u[j, t], mine_noise.choice_u[j, t])
             target[ids] = moves[target[ids], executed]
             goal_xy = centres[target[ids]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)

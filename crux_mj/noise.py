@@ -76,6 +76,21 @@ def start_offsets(noise: NoiseConfig, batch: NoiseBatch) -> np.ndarray:
     return offsets[idx]
 
 
+def start_cells(noise: NoiseConfig, batch: NoiseBatch, start: Cell, grid_size: int) -> np.ndarray:
+    """The perturbed start cell (row, col) of each rollout, clamped to the grid, shape (B, 2)."""
+    cells = np.array(start, dtype=np.int64)[None, :] + start_offsets(noise, batch)
+    return np.minimum(np.maximum(cells, 0, out=cells), grid_size - 1, out=cells)
+
+
+def slipped(noise: NoiseConfig, commanded: np.ndarray, slip_u: np.ndarray, choice_u: np.ndarray) -> np.ndarray:
+    """The executed actions: where ``slip_u < p_slip`` the command becomes the other move ``choice_u`` picks.
+
+    All arguments broadcast together: the commands and the uniforms of the same actions.
+    """
+    choice = np.minimum((choice_u * 3).astype(np.int64), 2)
+    return np.where(slip_u < noise.p_slip, OTHER_ACTIONS[commanded, choice], commanded)
+
+
 def executed_actions(noise: NoiseConfig, batch: NoiseBatch, actions: np.ndarray) -> np.ndarray:
     """The actions actually executed when ``actions`` is commanded.
 
@@ -89,9 +104,7 @@ def executed_actions(noise: NoiseConfig, batch: NoiseBatch, actions: np.ndarray)
     actions = np.asarray(actions, dtype=np.int64)
     length = actions.shape[-1]
     cmd = np.broadcast_to(actions, (batch.size, length))
-    slip = batch.slip_u[:, :length] < noise.p_slip
-    choice = np.minimum((batch.choice_u[:, :length] * 3).astype(np.int64), 2)
-    return np.where(slip, OTHER_ACTIONS[cmd, choice], cmd)
+    return slipped(noise, cmd, batch.slip_u[:, :length], batch.choice_u[:, :length])
 
 
 def target_cells(
@@ -114,8 +127,7 @@ def target_cells(
             then holds its last target (its later entries repeat it).
     """
     g = grid_size
-    start_rc = np.array(start, dtype=np.int64)[None, :] + start_offsets(noise, batch)
-    np.minimum(np.maximum(start_rc, 0, out=start_rc), g - 1, out=start_rc)
+    start_rc = start_cells(noise, batch, start, g)
     executed = executed_actions(noise, batch, actions)  # (B, L)
     length = executed.shape[1]
     if lengths is not None:

@@ -23,8 +23,8 @@ from functools import lru_cache
 import numpy as np
 
 from .config import NoiseConfig
-from .grid import ACTION_DELTAS, OTHER_ACTIONS, Action, Cell, manhattan_table, step_cell
-from .noise import NoiseBatch, start_offsets, target_cells
+from .grid import ACTION_DELTAS, Action, Cell, manhattan_table, step_cell
+from .noise import NoiseBatch, slipped, start_cells, target_cells
 from .planner import Plan
 
 
@@ -200,8 +200,7 @@ class ClosedLoopController:
         self.horizon = horizon
         self.slip_u = batch.slip_u[draw_of]
         self.choice_u = batch.choice_u[draw_of]
-        start_rc = np.array(start, dtype=np.int64)[None, :] + start_offsets(noise, batch.subset(draw_of))
-        self._start = np.clip(start_rc, 0, g - 1)
+        self._start = start_cells(noise, batch.subset(draw_of), start, g)
         self.progress = VisitProgress([[sg.cell.row * g + sg.cell.col for sg in p.subgoals] for p in plans], plan_of, g)
         self.table = first_move_table(g)
         self.max_actions = horizon
@@ -216,9 +215,7 @@ class ClosedLoopController:
         here_idx = here[:, 0] * g + here[:, 1]
         commanded = self.table[here_idx, self.progress.next_goal(ids)]
         commanded = np.where(commanded < 0, 0, commanded)  # only for finished rollouts, which do not run
-        slip = self.slip_u[ids, t] < self.noise.p_slip
-        choice = np.minimum((self.choice_u[ids, t] * 3).astype(np.int64), 2)
-        executed = np.where(slip, OTHER_ACTIONS[commanded, choice], commanded)
+        executed = slipped(self.noise, commanded, self.slip_u[ids, t], self.choice_u[ids, t])
         return np.clip(here + ACTION_DELTAS[executed], 0, g - 1)
 
     def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
