@@ -106,11 +106,9 @@ def decide_crux(
         keep_paths: Keep the physics paths of this many rollouts per candidate (for a
             recording), where the world model can.
     """
-    task = physics.task
-    base = parse_instruction(task.instruction, task.labels)
-    candidates = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
+    candidates, plans = crux_plans(physics, agent_cfg, candidate_rng, horizon)
     base_state = physics.get_state()
-    plans = [_truncate(plan_for(c.goal, task.start, task.object_cells, task.grid_size), horizon) for c in candidates]
+    task = physics.task
     paths = None
     if keep_paths and hasattr(world_model, "evaluate_keeping_paths"):
         ok, paths = world_model.evaluate_keeping_paths(
@@ -118,9 +116,28 @@ def decide_crux(
         )
     else:
         ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, rollouts, closed_loop=agent_cfg.closed_loop)
-    scores = [CandidateScore(c, p, int(row.sum()), rollouts.size) for c, p, row in zip(candidates, plans, ok)]
+    return crux_decision(candidates, plans, ok, agent_cfg, paths)
+
+
+def crux_plans(
+    physics: Physics, agent_cfg: AgentConfig, candidate_rng: np.random.Generator, horizon: int
+) -> tuple[list[Candidate], list[Plan]]:
+    """CRUX's candidates (base parse first) and their BFS plans from the nominal start, cut to ``horizon``."""
+    task = physics.task
+    base = parse_instruction(task.instruction, task.labels)
+    candidates = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
+    plans = [_truncate(plan_for(c.goal, task.start, task.object_cells, task.grid_size), horizon) for c in candidates]
+    return candidates, plans
+
+
+def crux_decision(
+    candidates: list[Candidate], plans: list[Plan], ok: np.ndarray, agent_cfg: AgentConfig, paths: np.ndarray | None = None
+) -> Decision:
+    """CRUX's choice from the rollout outcomes ``ok`` (K, N) of its candidates: the argmax of the successes."""
+    n = ok.shape[1]
+    scores = [CandidateScore(c, p, int(row.sum()), n) for c, p, row in zip(candidates, plans, ok)]
     chosen = select_index(np.array([s.successes for s in scores]))
-    gap = hoeffding_gap(len(scores), rollouts.size, agent_cfg.delta)
+    gap = hoeffding_gap(len(scores), n, agent_cfg.delta)
     kept_ok = None if paths is None else ok[:, : paths.shape[1]].copy()
     return Decision("crux", tuple(scores), chosen, gap, agent_cfg.delta, paths, kept_ok)
 

@@ -34,11 +34,11 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
-from .grid import cell_xy_to_rowcol, move_table
-from .noise import NoiseBatch, slipped, start_cells
+from .grid import OTHER_ACTIONS, cell_xy_to_rowcol, move_table
+from .noise import NoiseBatch, start_cells
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
-from .policies import VisitProgress, make_controller
+from .policies import VisitProgress, first_move_table, make_controller
 
 
 class WorldModel(Protocol):
@@ -59,9 +59,29 @@ class WorldModel(Protocol):
         """Success of each plan under each rollout's noise, shape (K, B) bool."""
         ...
 
+    def evaluate_many(
+        self,
+        physics: Physics,
+        base_state: np.ndarray,
+        plans: Sequence[Plan],
+        goal_order: tuple[str, ...],
+        runs: Sequence[tuple[NoiseConfig, NoiseBatch]],
+        closed_loop: bool = False,
+    ) -> list[np.ndarray]:
+        """:meth:`evaluate` for each ``(noise, batch)`` of ``runs``, in one go where the model can."""
+        ...
+
     def close(self) -> None:
         """Release threads and buffers."""
         ...
+
+
+class OneRunAtATime:
+    """``evaluate_many`` as one ``evaluate`` per run, for world models with nothing to share."""
+
+    def evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop=False):
+        """One :meth:`evaluate` per ``(noise, batch)`` of ``runs``."""
+        return [self.evaluate(physics, base_state, plans, goal_order, noise, batch, closed_loop) for noise, batch in runs]
 
 
 def trace_satisfies(physics: Physics, positions: np.ndarray, goal_order: tuple[str, ...]) -> bool:
@@ -121,7 +141,7 @@ def simulate_single(
     return np.array(out), np.array(targets)
 
 
-class ReferenceWorldModel:
+class ReferenceWorldModel(OneRunAtATime):
     """One rollout at a time in Python on a copy of the live data (the naive reference)."""
 
     name = "mujoco-reference"
@@ -139,7 +159,7 @@ class ReferenceWorldModel:
         pass
 
 
-class GridWorldModel:
+class GridWorldModel(OneRunAtATime):
     """The paper's abstract gridworld: noise on cells, no physics, visits at action ends."""
 
     name = "grid"
@@ -262,7 +282,8 @@ class MujocoBatchEngine:
         k_plans, b = len(plans), batch.size
         keep = min(keep, b)
         if self._shares(plans, closed_loop):
-            return self._evaluate_shared(physics, base_state, plans, goal_order, noise, batch, keep, self.early_stop)
+            ok, paths = self._evaluate_shared(physics, base_state, plans, goal_order, [noise], batch, keep, self.early_stop)
+            return ok[0], paths
         total = k_plans * b
         out = np.empty(total, dtype=bool)
         kept: dict[int, np.ndarray] = {}
@@ -281,6 +302,51 @@ class MujocoBatchEngine:
         for i, xy in kept.items():
             paths[i // b, i % b, : len(xy)] = xy
         return out.reshape(k_plans, b), paths
+
+    def evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop=False):
+        """:meth:`evaluate` for each ``(noise, batch)`` of ``runs``: one simulation for members with equal physics.
+
+        Runs on the same batch object (the same draws) under different noise regimes
+        are simulated together (see :meth:`_run_shared`): a draw's regimes share the
+        physics until their start cells or their slips differ. Results are exactly
+        those of one :meth:`evaluate` per run (tested). Closed loop, or more than 64
+        plans, runs one evaluation per run.
+        """
+        if self._closed:
+            raise RuntimeError("the rollout engine was closed")
+        if closed_loop and self.share_prefixes and 0 < len(runs) and len(plans) > 0:
+            return self._closed_loop_many(physics, base_state, plans, goal_order, runs)
+        if not self._shares(plans, closed_loop):
+            return OneRunAtATime.evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop)
+        out: list[np.ndarray | None] = [None] * len(runs)
+        same_draws: dict[int, list[int]] = {}
+        for i, (_, batch) in enumerate(runs):
+            same_draws.setdefault(id(batch), []).append(i)
+        per_sim = 64 // len(plans)  # regimes whose members fit the 64 bits of a simulation
+        for group in same_draws.values():
+            for lo in range(0, len(group), per_sim):
+                part = group[lo : lo + per_sim]
+                noises = [runs[i][0] for i in part]
+                ok, _ = self._evaluate_shared(physics, base_state, plans, goal_order, noises, runs[part[0]][1], 0, self.early_stop)
+                for rho, i in enumerate(part):
+                    out[i] = ok[rho]
+        return out
+
+    def _closed_loop_many(self, physics, base_state, plans, goal_order, runs):
+        """Closed-loop :meth:`evaluate_many`: per plan, the regimes of each batch of draws together."""
+        out = [np.empty((len(plans), batch.size), dtype=bool) for _, batch in runs]
+        same_draws: dict[int, list[int]] = {}
+        for i, (_, batch) in enumerate(runs):
+            same_draws.setdefault(id(batch), []).append(i)
+        for group in same_draws.values():
+            for lo in range(0, len(group), 64):
+                part = group[lo : lo + 64]
+                noises = [runs[i][0] for i in part]
+                for k, plan in enumerate(plans):
+                    ok = self._evaluate_closed_shared(physics, base_state, plan, goal_order, noises, runs[part[0]][1])
+                    for rho, i in enumerate(part):
+                        out[i][k] = ok[rho]
+        return out
 
     def trajectories(
         self, physics: Physics, base_state: np.ndarray, plan: Plan, noise: NoiseConfig, batch: NoiseBatch, closed_loop: bool = False
@@ -309,7 +375,8 @@ class MujocoBatchEngine:
         """
         k, b = len(plans), batch.size
         if self._shares(plans, closed_loop):
-            ok, paths = self._evaluate_shared(physics, base_state, plans, physics.task.true_order, noise, batch, b, False)
+            ok, paths = self._evaluate_shared(physics, base_state, plans, physics.task.true_order, [noise], batch, b, False)
+            ok = ok[0]
             if paths is None:  # no draws
                 paths = np.empty((k, 0, max(p.length for p in plans) * physics.arena.steps_per_action + 1, 2))
             return ok, paths
@@ -331,86 +398,126 @@ class MujocoBatchEngine:
         """Whether these rollouts run with shared prefixes: open loop, 1..64 non-empty plans (one bit each)."""
         return self.share_prefixes and not closed_loop and 0 < len(plans) <= 64 and max(p.length for p in plans) > 0
 
-    def _evaluate_shared(self, physics, base_state, plans, goal_order, noise, batch, keep, early_stop):
-        """Open-loop success (K, B) and the paths of draws < ``keep`` (K, keep, T, 2) or None, in chunks of draws."""
-        k_plans, b = len(plans), batch.size
-        out = np.empty((k_plans, b), dtype=bool)
+    def _evaluate_shared(self, physics, base_state, plans, goal_order, noises, batch, keep, early_stop):
+        """Open-loop success (R, K, B) under each of the R ``noises`` on the draws of ``batch``.
+
+        Also returns the paths of draws < ``keep`` (K, keep, T, 2), or None; paths are
+        kept for a single regime only. Runs in chunks of whole draws.
+        """
+        r, k_plans, b = len(noises), len(plans), batch.size
+        if keep and r != 1:
+            raise ValueError("paths are kept for one noise regime at a time")
+        out = np.empty((r, k_plans, b), dtype=bool)
         width = max(p.length for p in plans) * physics.arena.steps_per_action + 1
         paths = np.full((k_plans, keep, width, 2), np.nan) if keep else None
-        per_chunk = max(1, self.max_sims // max(k_plans, 1))  # every plan of a draw in the same chunk
+        per_chunk = max(1, self.max_sims // (k_plans * r))  # every member of a draw in the same chunk
         for lo in range(0, b, per_chunk):
             draws = np.arange(lo, min(lo + per_chunk, b))
-            ok, xy = self._run_shared(physics, base_state, plans, goal_order, noise, batch, draws, early_stop, max(0, min(keep - lo, len(draws))))
-            out[:, draws] = ok
+            ok, xy = self._run_shared(
+                physics, base_state, plans, goal_order, noises, batch.subset(draws), early_stop, max(0, min(keep - lo, len(draws)))
+            )
+            out[:, :, draws] = ok
             if xy is not None:
                 paths[:, lo : lo + xy.shape[1]] = xy
         return out, paths
 
-    def _run_shared(self, physics, base_state, plans, goal_order, noise, batch, draws, early_stop, keep):
-        """Open-loop rollouts of every plan on ``draws``, simulating common plan prefixes once.
+    def _run_shared(self, physics, base_state, plans, goal_order, noises, draws, early_stop, keep):
+        """Open-loop rollouts of every plan under every regime on the noise ``draws``, sharing equal physics.
 
-        Under common random numbers, rollout j of every plan has the same start and the
-        same slip draws, so plans that begin with the same actions have bit-identical
-        physics until their actions differ. Each simulation therefore carries a set of
-        member plans (of one noise draw, as a bit mask): it starts with all of them, and
-        before an action whose commanded move differs among its members it is split,
-        the new simulations starting from copies of its MuJoCo state
-        (``mjSTATE_INTEGRATION``, exact). A member's outcome is decided as in
-        :meth:`_run` (goal met, plan ended, or settled with fewer actions left than
-        moves needed); a simulation stops once all its members are decided. Outcomes
-        and paths are those of simulating every plan on its own (tested), at about
-        half the physics for the paper's candidate sets.
+        Under common random numbers, rollout j of every plan and every regime uses the
+        same uniforms. Two of them therefore have bit-identical physics for as long as
+        their start cells and their executed moves agree: plans that begin with the same
+        actions, and regimes that draw the same start and in which the same actions slip
+        (a slip happens where the uniform is below p_slip, so regimes differ only on
+        draws between their p_slips). Each simulation carries a set of members, pairs
+        (regime, plan) of one draw, as the bits ``regime * K + plan`` of a uint64: it
+        starts with every member that starts in its cell, and before an action whose
+        executed move differs among its members it is split, the new simulations
+        starting from copies of its MuJoCo state (``mjSTATE_INTEGRATION``, exact). A
+        member's outcome is decided as in :meth:`_run` (goal met, plan ended, or settled
+        with fewer actions left than moves needed); a simulation stops once all its
+        members are decided. Outcomes and paths are those of simulating every member on
+        its own (tested), at about half the physics for the paper's candidate sets.
 
         Returns:
-            Success (K, len(draws)), and the paths (K, keep, T, 2) of the first ``keep`` draws or None.
+            Success (R, K, len(draws)), and the paths (K, keep, T, 2) of the first ``keep`` draws or None.
         """
         arena = physics.arena
         g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
-        k_plans, d = len(plans), len(draws)
+        k_plans, d, r = len(plans), draws.size, len(noises)
+        if r * k_plans > 64:
+            raise ValueError(f"{r} regimes x {k_plans} plans do not fit the 64 member bits of a simulation")
         lengths = np.array([p.length for p in plans], dtype=np.int64)
         width = int(lengths.max())
-        bit = np.left_shift(np.uint64(1), np.arange(k_plans, dtype=np.uint64))  # plan k's bit
-        # by_action[t, a]: the plans whose action t is a; ended[t]: the plans of t actions or fewer
+        bit = np.left_shift(np.uint64(1), np.arange(k_plans, dtype=np.uint64))  # plan k's bit (regime 0)
+        # by_action[t, a]: the plans whose action t is a; slips[t, c, a]: those whose
+        # action t becomes a when it slips with choice c; ended[t]: the plans of t
+        # actions or fewer. Built for regime 0, then repeated for every regime.
         by_action = np.zeros((width, 4), dtype=np.uint64)
+        slips = np.zeros((width, 3, 4), dtype=np.uint64)
         for k, plan in enumerate(plans):
             for t, a in enumerate(plan.actions):
                 by_action[t, a] |= bit[k]
+                for c in range(3):
+                    slips[t, c, OTHER_ACTIONS[a, c]] |= bit[k]
         order = np.argsort(lengths, kind="stable")
         by_length = lengths[order]
         shorter_than = np.zeros(k_plans + 1, dtype=np.uint64)  # [i]: the i shortest plans
         shorter_than[1:] = np.bitwise_or.accumulate(bit[order])
         ended = shorter_than[np.searchsorted(by_length, np.arange(width + 1), side="right")]  # [t]: lengths <= t
-        # The open-loop targets, as OpenLoopController computes them (one executed move
-        # from the previous target, clamped), but only for the simulations that run.
-        mine_noise = batch.subset(draws)
-        start = start_cells(noise, mine_noise, physics.task.start, g)
+        # a mask of plans times `every` is that mask in every regime (the copies do not overlap)
+        every = np.uint64(sum(1 << (rho * k_plans) for rho in range(r)))
+        by_action, slips, shorter_than, ended = (m * every for m in (by_action, slips, shorter_than, ended))
+        all_plans = int(np.bitwise_or.reduce(bit))
+        regime_bits = np.array([all_plans << (rho * k_plans) for rho in range(r)], dtype=np.uint64)
+        # slipping[i]: the regimes whose p_slip exceeds the i smallest ones (a draw u slips
+        # exactly the regimes with p_slip > u, as noise.slipped does)
+        p_slip = np.array([nz.p_slip for nz in noises])
+        by_p = np.argsort(p_slip, kind="stable")
+        p_sorted = p_slip[by_p]
+        slipping = np.zeros(r + 1, dtype=np.uint64)
+        for i in range(r - 1, -1, -1):
+            slipping[i] = slipping[i + 1] | regime_bits[by_p[i]]
+        # One simulation per draw and distinct start cell; it starts with every member
+        # of the regimes that start there.
+        starts = np.stack([start_cells(nz, draws, physics.task.start, g) for nz in noises])  # (R, d, 2)
+        start_idx = starts[..., 0] * g + starts[..., 1]
+        leader = np.repeat(np.arange(r)[:, None], d, axis=1)  # (R, d): the first regime with this start
+        for rho in range(1, r):
+            for q in range(rho):
+                leader[rho, (leader[rho] == rho) & (start_idx[q] == start_idx[rho])] = q
+        is_leader = leader == np.arange(r)[:, None]
+        sim_of = np.full((r, d), -1, dtype=np.int64)
+        sim_of[is_leader] = np.arange(int(is_leader.sum()))
+        n = int(is_leader.sum())  # simulations in use
         moves = move_table(g)
         centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
-        cap = k_plans * d  # every simulation holds at least one (plan, draw), each in one simulation
+        cap = r * k_plans * d  # every simulation holds at least one member, each member in one simulation
         sim = self._batch_for(physics.model, cap)
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        sim.state[:d] = physics.shifted_state(base_state, start)
+        lead_rho, lead_j = np.nonzero(is_leader)
+        sim.state[:n] = physics.shifted_state(base_state, starts[lead_rho, lead_j])
         target = np.empty(cap, dtype=np.int64)  # each simulation's current target cell index
-        target[:d] = start[:, 0] * g + start[:, 1]
+        target[:n] = start_idx[lead_rho, lead_j]
         draw_of = np.empty(cap, dtype=np.int64)  # local draw index of each simulation
-        draw_of[:d] = np.arange(d)
+        draw_of[:n] = lead_j
         members = np.zeros(cap, dtype=np.uint64)
-        members[:d] = np.bitwise_or.reduce(bit)
+        np.bitwise_or.at(members, sim_of[leader, np.arange(d)[None, :]].ravel(), np.repeat(regime_bits, d))
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
-        first = physics.cell_indices(qpos[:d, :2])
-        truth.observe(np.arange(d), first[:, None])
+        first = physics.cell_indices(qpos[:n, :2])
+        truth.observe(np.arange(n), first[:, None])
         here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
-        here[:d] = first
-        out = np.zeros((k_plans, d), dtype=bool)
+        here[:n] = first
+        out = np.zeros((r, k_plans, d), dtype=bool)
         paths = None
-        if keep:
+        if keep:  # one regime: simulation j is draw j
             paths = np.full((k_plans, keep, width * steps + 1, 2), np.nan)
             paths[:, :, 0] = qpos[:keep, :2]
 
-        def plans_of(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            """(row, plan) of every member bit set in ``masks``."""
+        def members_of(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """(row, member bit) of every member bit set in ``masks``."""
             bits = np.unpackbits(masks.astype("<u8").view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
-            return np.nonzero(bits[:, :k_plans])
+            return np.nonzero(bits[:, : r * k_plans])
 
         def decide(ids, t, settled=None):
             """Decide the members of simulations ``ids`` after ``t`` actions; returns the simulations still running."""
@@ -428,26 +535,29 @@ class MujocoBatchEngine:
             decided &= mine
             won = np.flatnonzero(done & (decided != 0))
             if won.size:
-                rows, ks = plans_of(decided[won])
-                out[ks, draw_of[ids[won[rows]]]] = True
+                rows, bits = members_of(decided[won])
+                out[bits // k_plans, bits % k_plans, draw_of[ids[won[rows]]]] = True
             mine &= ~decided
             members[ids] = mine
             return ids[mine != 0]
 
-        n = d  # simulations in use
-        alive = decide(np.arange(d), 0)
+        alive = decide(np.arange(n), 0)
         for t in range(width):
             if alive.size == 0:
                 break
-            # Split before action t where members command different moves: the group of
-            # the smallest action stays, the others move to fresh simulations.
-            groups = members[alive][None, :] & by_action[t][:, None]  # (4, m)
+            # Split before action t where members execute different moves: the group of
+            # the smallest move stays, the others move to fresh simulations.
+            j = draw_of[alive]
+            slip = slipping[np.searchsorted(p_sorted, draws.slip_u[j, t], side="right")]
+            choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
+            groups = (by_action[t][:, None] & ~slip) | (slips[t][choice].T & slip)
+            groups &= members[alive]  # (4, m): the members of each simulation by executed move
             present = groups != 0
             stay = np.argmax(present, axis=0)
             members[alive] = groups[stay, np.arange(alive.size)]
             present[stay, np.arange(alive.size)] = False
             act, src = np.nonzero(present)
-            command = stay
+            executed = stay
             if src.size:
                 new = np.arange(n, n + src.size)
                 n += src.size
@@ -459,11 +569,9 @@ class MujocoBatchEngine:
                 target[new] = target[origin]
                 sim.state[new] = sim.state[origin]
                 ids = np.concatenate([alive, new])
-                command = np.concatenate([stay, act])
+                executed = np.concatenate([stay, act])
             else:
                 ids = alive
-            j = draw_of[ids]
-            executed = slipped(noise, command, mine_noise.slip_u[j, t], mine_noise.choice_u[j, t])
             target[ids] = moves[target[ids], executed]
             goal_xy = centres[target[ids]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)
@@ -471,12 +579,134 @@ class MujocoBatchEngine:
             truth.observe(ids, step_cells)
             here[ids] = step_cells[:, -1]
             if keep:
-                shown = np.flatnonzero(j < keep)
-                rows, ks = plans_of(members[ids[shown]])
-                paths[ks, j[shown[rows]], 1 + t * steps : 1 + (t + 1) * steps] = rec[shown[rows]]
+                shown = np.flatnonzero(draw_of[ids] < keep)
+                rows, ks = members_of(members[ids[shown]])
+                paths[ks, draw_of[ids[shown[rows]]], 1 + t * steps : 1 + (t + 1) * steps] = rec[shown[rows]]
             settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
             alive = decide(ids, t + 1, settled if early_stop else None)
         return out, paths
+
+    def _evaluate_closed_shared(self, physics, base_state, plan, goal_order, noises, batch):
+        """Closed-loop success (R, B) of one plan under each of the R ``noises`` on the draws of ``batch``, in chunks."""
+        r, b = len(noises), batch.size
+        out = np.empty((r, b), dtype=bool)
+        per_chunk = max(1, self.max_sims // r)
+        for lo in range(0, b, per_chunk):
+            draws = np.arange(lo, min(lo + per_chunk, b))
+            out[:, draws] = self._run_closed_shared(physics, base_state, plan, goal_order, noises, batch.subset(draws))
+        return out
+
+    def _run_closed_shared(self, physics, base_state, plan, goal_order, noises, draws):
+        """Closed-loop rollouts of one plan under every regime on the noise ``draws``, sharing equal physics.
+
+        As in :meth:`_run_shared`, but the members of a simulation are regimes (bit
+        ``regime``) and the command comes from the physical state, as
+        :class:`~crux_mj.policies.ClosedLoopController` gives it: the first BFS move from
+        the agent's cell to the plan's next unreached subgoal. Members share the plan
+        and the physics, so they share the command, the progress and the outcome; a
+        simulation splits in two before an action that slips in some of its regimes
+        and not in others.
+
+        Returns:
+            Success (R, len(draws)).
+        """
+        arena = physics.arena
+        g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
+        d, r, horizon = draws.size, len(noises), draws.horizon
+        if r > 64:
+            raise ValueError(f"{r} regimes do not fit the 64 member bits of a simulation")
+        regime_bits = np.left_shift(np.uint64(1), np.arange(r, dtype=np.uint64))
+        p_slip = np.array([nz.p_slip for nz in noises])
+        by_p = np.argsort(p_slip, kind="stable")
+        p_sorted = p_slip[by_p]
+        slipping = np.zeros(r + 1, dtype=np.uint64)  # [i]: the regimes whose p_slip exceeds the i smallest
+        for i in range(r - 1, -1, -1):
+            slipping[i] = slipping[i + 1] | regime_bits[by_p[i]]
+        starts = np.stack([start_cells(nz, draws, physics.task.start, g) for nz in noises])  # (R, d, 2)
+        start_idx = starts[..., 0] * g + starts[..., 1]
+        leader = np.repeat(np.arange(r)[:, None], d, axis=1)  # (R, d): the first regime with this start
+        for rho in range(1, r):
+            for q in range(rho):
+                leader[rho, (leader[rho] == rho) & (start_idx[q] == start_idx[rho])] = q
+        is_leader = leader == np.arange(r)[:, None]
+        sim_of = np.full((r, d), -1, dtype=np.int64)
+        n = int(is_leader.sum())  # simulations in use
+        sim_of[is_leader] = np.arange(n)
+        cap = r * d
+        sim = self._batch_for(physics.model, cap)
+        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
+        lead_rho, lead_j = np.nonzero(is_leader)
+        sim.state[:n] = physics.shifted_state(base_state, starts[lead_rho, lead_j])
+        draw_of = np.empty(cap, dtype=np.int64)
+        draw_of[:n] = lead_j
+        members = np.zeros(cap, dtype=np.uint64)
+        np.bitwise_or.at(members, sim_of[leader, np.arange(d)[None, :]].ravel(), np.repeat(regime_bits, d))
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
+        progress = VisitProgress.shared([sg.cell.row * g + sg.cell.col for sg in plan.subgoals], cap, g)
+        first = physics.cell_indices(qpos[:n, :2])
+        everyone = np.arange(n)
+        truth.observe(everyone, first[:, None])
+        progress.observe(everyone, first[:, None])
+        here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
+        here[:n] = first
+        table, moves = first_move_table(g), move_table(g)
+        centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
+        out = np.zeros((r, d), dtype=bool)
+
+        def finish(ids):
+            """Record the outcome of simulations ``ids`` for all their members."""
+            won = ids[truth.complete(ids)]
+            if won.size:
+                bits = np.unpackbits(members[won].astype("<u8").view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
+                rows, rhos = np.nonzero(bits[:, :r])
+                out[rhos, draw_of[won[rows]]] = True
+
+        stop = progress.complete(everyone) | (horizon <= 0)
+        if self.early_stop:
+            stop |= truth.complete(everyone)
+        finish(everyone[stop])
+        alive = everyone[~stop]
+        for t in range(horizon):
+            if alive.size == 0:
+                break
+            commanded = table[here[alive], progress.next_goal(alive)]
+            commanded = np.where(commanded < 0, 0, commanded)  # as the controller: never reached by a running rollout
+            j = draw_of[alive]
+            slip = slipping[np.searchsorted(p_sorted, draws.slip_u[j, t], side="right")] & members[alive]
+            choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
+            split = np.flatnonzero((slip != 0) & (slip != members[alive]))
+            executed = np.where(slip != 0, OTHER_ACTIONS[commanded, choice], commanded)
+            if split.size:
+                # the slipping regimes move to fresh simulations; the others keep the command
+                new = np.arange(n, n + split.size)
+                n += split.size
+                origin = alive[split]
+                members[new] = slip[split]
+                members[origin] &= ~slip[split]
+                draw_of[new] = draw_of[origin]
+                truth.done[new] = truth.done[origin]
+                progress.done[new] = progress.done[origin]
+                here[new] = here[origin]
+                sim.state[new] = sim.state[origin]
+                ids = np.concatenate([alive, new])
+                executed[split] = commanded[split]
+                executed = np.concatenate([executed, OTHER_ACTIONS[commanded[split], choice[split]]])
+            else:
+                ids = alive
+            goal_xy = centres[moves[here[ids], executed]]
+            rec = self._act(sim, ctrl, ids, goal_xy, steps)
+            cells = physics.cell_indices(rec)
+            truth.observe(ids, cells)
+            progress.observe(ids, cells)
+            here[ids] = cells[:, -1]
+            stop = progress.complete(ids) | (t + 1 >= horizon)
+            if self.early_stop:
+                settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
+                hopeless = settled & (truth.min_moves(ids, cells[:, -1]) > horizon - (t + 1))
+                stop |= truth.complete(ids) | hopeless
+            finish(ids[stop])
+            alive = ids[~stop]
+        return out
 
     def _run(self, physics, base_state, ctl, goal_order, early_stop, record=None):
         """Simulate the controller's rollouts; ``record`` lists the simulations whose paths to return."""

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .agents import decide_baseline, decide_crux
+from .agents import crux_decision, crux_plans, decide_baseline
 from .config import MAX_ROLLOUTS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, check_int, noise_preset
 from .engine import WORLD_MODELS, WorldModel, make_world_model
 from .episode import execute
@@ -196,16 +196,22 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
             physics.set_state(base_state)
         return clean_cache[plan.actions]
 
+    # All regimes at once: the engine simulates a draw's regimes together while their
+    # physics agrees (results are those of one evaluation per regime).
+    candidates, plans = crux_plans(physics, agent_cfg, generator(streams, STREAM_CANDIDATES), horizon)
+    if plans[0].actions != baseline.chosen.plan.actions:
+        raise AssertionError("the base candidate must be the baseline's plan")
+    noises = list(cfg.regimes().values())
+    runs = [(noise, selection) for noise in noises] + [(noise, fresh) for noise in noises]
+    scored = world_model.evaluate_many(physics, base_state, plans, task.true_order, runs)
+    closed = [None] * len(noises)
+    if cfg.closed_loop_extension:
+        fresh_runs = [(noise, fresh) for noise in noises]
+        closed = [int(ok.sum()) for ok in world_model.evaluate_many(physics, base_state, plans[:1], task.true_order, fresh_runs, closed_loop=True)]
     regimes = {}
-    for name, noise in cfg.regimes().items():
-        crux = decide_crux(physics, world_model, noise, agent_cfg, generator(streams, STREAM_CANDIDATES), selection, horizon)
-        plans = [s.plan for s in crux.scores]
-        if crux.scores[0].plan.actions != baseline.chosen.plan.actions:
-            raise AssertionError("the base candidate must be the baseline's plan")
-        ok = world_model.evaluate(physics, base_state, plans, task.true_order, noise, fresh)
-        closed = None
-        if cfg.closed_loop_extension:
-            closed = int(world_model.evaluate(physics, base_state, plans[:1], task.true_order, noise, fresh, closed_loop=True).sum())
+    for i, name in enumerate(cfg.regimes()):
+        crux = crux_decision(candidates, plans, scored[i], agent_cfg)
+        ok = scored[len(noises) + i]
         regimes[name] = RegimeOutcome(
             baseline_clean=clean_success(baseline.chosen.plan),
             crux_clean=clean_success(crux.chosen.plan),
@@ -213,7 +219,7 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
             chosen_origin=crux.chosen.candidate.origin,
             selection_successes=tuple(s.successes for s in crux.scores),
             fresh_successes=tuple(int(v) for v in ok.sum(axis=1)),
-            closed_loop_successes=closed,
+            closed_loop_successes=closed[i],
         ).to_json()
     return {
         "task": index,

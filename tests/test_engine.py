@@ -193,3 +193,57 @@ def test_visit_progress_refuses_a_goal_repeated_in_a_row():
 
     with pytest.raises(ValueError, match="repeats a cell"):
         VisitProgress([[3, 3, 10]], np.zeros(2, dtype=np.int64), 6)
+
+
+# ---- several noise regimes at once (evaluate_many) ----------------------------------
+
+# p_slip only (sharing until the slips differ), radius too (other starts), a duplicate
+# regime, the clean regime, and two batches of draws
+_REGIMES = (NoiseConfig(0.0, 2), NoiseConfig(0.1, 2), NoiseConfig(0.3, 2), NoiseConfig(0.3, 2), NoiseConfig(0.2, 3), NoiseConfig(0.4, 1))
+
+
+def _runs():
+    sel = draw_noise_batch(np.random.SeedSequence(21), 90, 30)
+    fresh = draw_noise_batch(np.random.SeedSequence(22), 60, 30)
+    return [(nz, sel) for nz in _REGIMES] + [(nz, fresh) for nz in _REGIMES]
+
+
+@pytest.mark.parametrize("closed_loop,k,chunk", [(False, 8, 4096), (False, 12, 50), (True, 2, 4096), (True, 1, 70)])
+def test_many_regimes_at_once_give_each_regimes_own_results(arena, closed_loop, k, chunk):
+    # k = 12 puts 6 x 12 member bits over 64, so the regimes are run in two parts
+    task, ph, plans = _setup(arena, 6, k=k)
+    state, runs = ph.get_state(), _runs()
+    for early in (True, False):
+        with MujocoBatchEngine(nthread=2, max_sims=chunk, early_stop=early) as eng:
+            each = [eng.evaluate(ph, state, plans, task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs]
+            separate = eng.steps_simulated
+            together = eng.evaluate_many(ph, state, plans, task.true_order, runs, closed_loop=closed_loop)
+            shared = eng.steps_simulated - separate
+        assert len(together) == len(runs)
+        for a, b in zip(each, together):
+            assert b.shape == (len(plans), a.shape[1])
+            assert np.array_equal(a, b)
+        assert shared < 0.8 * separate  # regimes that agree share their physics
+    assert np.array_equal(each[2], each[3])  # the duplicate regime
+    assert not np.array_equal(each[0], each[5])
+
+
+def test_many_regimes_agree_with_the_reference(arena, engine):
+    task, ph, plans = _setup(arena, 7)
+    state = ph.get_state()
+    batch = draw_noise_batch(np.random.SeedSequence(4), 12, 30)
+    runs = [(nz, batch) for nz in _REGIMES[:3]]
+    for closed_loop in (False, True):
+        fast = engine.evaluate_many(ph, state, plans, task.true_order, runs, closed_loop=closed_loop)
+        ref = ReferenceWorldModel().evaluate_many(ph, state, plans, task.true_order, runs, closed_loop=closed_loop)
+        for a, b in zip(fast, ref):
+            assert np.array_equal(a, b)
+
+
+def test_many_regimes_of_the_grid_world_are_its_single_evaluations(arena):
+    task, ph, plans = _setup(arena, 8)
+    runs = _runs()
+    grid = GridWorldModel()
+    many = grid.evaluate_many(ph, ph.get_state(), plans, task.true_order, runs)
+    for (nz, b), ok in zip(runs, many):
+        assert np.array_equal(ok, grid.evaluate(ph, ph.get_state(), plans, task.true_order, nz, b))
