@@ -22,6 +22,7 @@ from .interpret import generate_candidates
 from .noise import draw_noise_batch
 from .physics import Physics
 from .planner import plan_for
+from .reproduce import ReproduceConfig
 from .seeding import STREAM_SELECTION, child, generator, root
 from .tasks import sample_task
 
@@ -114,6 +115,64 @@ def _engine_pass(
         return seconds, eng.steps_simulated, results, eng.physics_seconds
 
 
+def _task_pass(work, regimes, rollouts: int, horizon: int, nthread: int, together: bool, closed_loop: bool = False):
+    """The engine work of one reproduction task per workload task: every regime on a selection and a fresh batch.
+
+    Closed loop scores the base plan on the fresh batch, as the reproduction's extension
+    does. ``together`` makes one ``evaluate_many`` call per task instead of one
+    ``evaluate`` per regime and batch.
+
+    Returns:
+        Wall seconds, physics steps and the results.
+    """
+    results = []
+    with MujocoBatchEngine(nthread=nthread) as eng:
+        t0 = time.perf_counter()
+        for ph, plans, stream in work:
+            selection = draw_noise_batch(child(stream, 0), rollouts, horizon)
+            fresh = draw_noise_batch(child(stream, 1), rollouts, horizon)
+            batches = (fresh,) if closed_loop else (selection, fresh)
+            runs = [(noise, batch) for batch in batches for noise in regimes]
+            mine = plans[:1] if closed_loop else plans
+            state = ph.get_state()
+            if together:
+                results.extend(eng.evaluate_many(ph, state, mine, ph.task.true_order, runs, closed_loop=closed_loop))
+            else:
+                results.extend(eng.evaluate(ph, state, mine, ph.task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs)
+        return time.perf_counter() - t0, eng.steps_simulated, results
+
+
+def _regime_sharing(cfg: "BenchConfig", work, horizon: int, nthread: int) -> dict:
+    """Figures of the reproduction's per-task workload, with and without simulating regimes together."""
+    regimes = list(ReproduceConfig().regimes().values())
+    model = work[0][0].model
+    runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup")}
+    for _ in range(max(1, min(3, cfg.repeats))):
+        s_sep, steps_sep, res_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False)
+        s_tog, steps_tog, res_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True)
+        limit = _limit(model, nthread, cfg.limit_steps)
+        c_sep, csteps_sep, cres_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False, closed_loop=True)
+        c_tog, csteps_tog, cres_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True, closed_loop=True)
+        runs["speedup"].append(s_sep / s_tog)
+        runs["ratio"].append(steps_tog / s_tog / limit)
+        runs["ms_sep"].append(s_sep * 1e3 / len(work))
+        runs["ms_tog"].append(s_tog * 1e3 / len(work))
+        runs["cl_speedup"].append(c_sep / c_tog)
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    same = all(np.array_equal(a, b) for a, b in zip(res_sep + cres_sep, res_tog + cres_tog))
+    return {
+        "reproduction_task": {"regimes": len(regimes), "draw_batches": 2, "rollouts": cfg.rollouts, "candidates": len(work[0][1])},
+        "ms_per_task_separate": med["ms_sep"],
+        "ms_per_task_together": med["ms_tog"],
+        "speedup_from_regime_sharing": med["speedup"],
+        "regime_sharing_saving": 1.0 - steps_tog / steps_sep,
+        "ratio_to_limit_together": med["ratio"],
+        "closed_loop_speedup_from_regime_sharing": med["cl_speedup"],
+        "closed_loop_regime_sharing_saving": 1.0 - csteps_tog / csteps_sep,
+        "identical_with_regime_sharing": bool(same),
+    }
+
+
 def run_bench(cfg: BenchConfig | None = None) -> dict:
     """Measure the engine; returns the figures ``crux-mj bench --json`` prints."""
     cfg = cfg or BenchConfig()
@@ -185,6 +244,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     with MujocoBatchEngine(nthread=nthread) as eng:
         ph, plans, stream = big[0]
         eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, draw_noise_batch(stream, cfg.memory_rollouts, big_horizon))
+    sharing = _regime_sharing(cfg, work, horizon, nthread)
     return {
         "workload": {
             "grid_size": arena.grid_size,
@@ -225,6 +285,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "large_decision": {"candidates": len(plans), "rollouts": cfg.memory_rollouts, "objects": mem_objects},
         "identical_across_threads": bool(identical),
         "identical_with_and_without_prefix_sharing": bool(identical_sharing),
+        **sharing,
     }
 
 

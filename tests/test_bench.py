@@ -17,6 +17,11 @@ KEYS = {
     "ms_per_decision": float,
     "peak_rss_mb": float,
     "identical_across_threads": bool,
+    "ms_per_task_separate": float,
+    "ms_per_task_together": float,
+    "speedup_from_regime_sharing": float,
+    "ratio_to_limit_together": float,
+    "closed_loop_speedup_from_regime_sharing": float,
 }
 
 
@@ -34,6 +39,8 @@ def test_bench_smoke_json():
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True
     assert figures["identical_with_and_without_prefix_sharing"] is True
+    assert figures["identical_with_regime_sharing"] is True
+    assert 0.0 <= figures["regime_sharing_saving"] < 1.0
 
 
 def test_recording_bench_smoke_json():
