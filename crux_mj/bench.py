@@ -142,7 +142,7 @@ def _task_pass(work, regimes, rollouts: int, horizon: int, nthread: int, togethe
         return time.perf_counter() - t0, eng.steps_simulated, results
 
 
-def _regime_sharing(cfg: "BenchConfig", work, horizon: int, nthread: int) -> dict:
+def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
     """Figures of the reproduction's per-task workload, with and without simulating regimes together."""
     regimes = list(ReproduceConfig().regimes().values())
     model = work[0][0].model
