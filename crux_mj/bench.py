@@ -22,7 +22,6 @@ from .interpret import generate_candidates
 from .noise import draw_noise_batch
 from .physics import Physics
 from .planner import plan_for
-from .reproduce import ReproduceConfig
 from .seeding import STREAM_SELECTION, child, generator, root
 from .tasks import sample_task
 
@@ -144,6 +143,8 @@ def _task_pass(work, regimes, rollouts: int, horizon: int, nthread: int, togethe
 
 def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
     """Figures of the reproduction's per-task workload, with and without simulating regimes together."""
+    from .reproduce import ReproduceConfig  # imports rerun (for its reports): only after the memory figures
+
     regimes = list(ReproduceConfig().regimes().values())
     model = work[0][0].model
     runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup")}
@@ -244,6 +245,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     with MujocoBatchEngine(nthread=nthread) as eng:
         ph, plans, stream = big[0]
         eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, draw_noise_batch(stream, cfg.memory_rollouts, big_horizon))
+    peak_rss = _peak_rss_mb()
     sharing = _regime_sharing(cfg, work, horizon, nthread)
     return {
         "workload": {
@@ -280,7 +282,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "limit_thread_scaling": med["lscaling"],
         "rollouts_per_s": n_rollouts / sec2,
         "ms_per_decision": ms_decision,
-        "peak_rss_mb": _peak_rss_mb(),
+        "peak_rss_mb": peak_rss,
         "peak_rss_mb_before_large_decision": rss_before,
         "large_decision": {"candidates": len(plans), "rollouts": cfg.memory_rollouts, "objects": mem_objects},
         "identical_across_threads": bool(identical),
