@@ -25,6 +25,7 @@ import copy
 import os
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Protocol
 
 import mujoco
@@ -185,6 +186,54 @@ class GridWorldModel(OneRunAtATime):
 
     def close(self) -> None:  # noqa: D102
         pass
+
+
+@dataclass(frozen=True)
+class _RegimeStarts:
+    """How R noise regimes on the same draws begin, and in which of them a draw slips.
+
+    Attributes:
+        p_sorted: The regimes' p_slip, ascending.
+        slipping: ``[i]``: the member bits of the regimes whose p_slip exceeds the i smallest.
+        start_rc: (n, 2) start cell of each first simulation: one per draw and distinct start cell.
+        start_idx: (n,) the same as cell indices.
+        draw: (n,) the draw of each first simulation.
+        members: (n,) the member bits it starts with: those of every regime that starts there.
+    """
+
+    p_sorted: np.ndarray
+    slipping: np.ndarray
+    start_rc: np.ndarray
+    start_idx: np.ndarray
+    draw: np.ndarray
+    members: np.ndarray
+
+    @classmethod
+    def of(cls, noises: Sequence[NoiseConfig], draws: NoiseBatch, start, g: int, regime_bits: np.ndarray) -> _RegimeStarts:
+        """Group the regimes ``noises``, whose members are ``regime_bits``, on ``draws`` from the nominal ``start``."""
+        r, d = len(noises), draws.size
+        p_slip = np.array([nz.p_slip for nz in noises])
+        by_p = np.argsort(p_slip, kind="stable")
+        slipping = np.zeros(r + 1, dtype=np.uint64)
+        for i in range(r - 1, -1, -1):
+            slipping[i] = slipping[i + 1] | regime_bits[by_p[i]]
+        starts = np.stack([start_cells(nz, draws, start, g) for nz in noises])  # (R, d, 2)
+        start_idx = starts[..., 0] * g + starts[..., 1]
+        leader = np.repeat(np.arange(r)[:, None], d, axis=1)  # (R, d): the first regime with this start
+        for rho in range(1, r):
+            for q in range(rho):
+                leader[rho, (leader[rho] == rho) & (start_idx[q] == start_idx[rho])] = q
+        is_leader = leader == np.arange(r)[:, None]
+        lead_rho, lead_j = np.nonzero(is_leader)  # regime-major: with one regime, simulation j is draw j
+        sim_of = np.full((r, d), -1, dtype=np.int64)
+        sim_of[is_leader] = np.arange(lead_j.size)
+        members = np.zeros(lead_j.size, dtype=np.uint64)
+        np.bitwise_or.at(members, sim_of[leader, np.arange(d)[None, :]].ravel(), np.repeat(regime_bits, d))
+        return cls(p_slip[by_p], slipping, starts[lead_rho, lead_j], start_idx[lead_rho, lead_j], lead_j, members)
+
+    def slipping_at(self, u: np.ndarray) -> np.ndarray:
+        """The member bits of the regimes in which uniforms ``u`` slip: p_slip > u, as :func:`noise.slipped`."""
+        return self.slipping[np.searchsorted(self.p_sorted, u, side="right")]
 
 
 class MujocoBatchEngine:
@@ -470,39 +519,20 @@ class MujocoBatchEngine:
         by_action, slips, shorter_than, ended = (m * every for m in (by_action, slips, shorter_than, ended))
         all_plans = int(np.bitwise_or.reduce(bit))
         regime_bits = np.array([all_plans << (rho * k_plans) for rho in range(r)], dtype=np.uint64)
-        # slipping[i]: the regimes whose p_slip exceeds the i smallest ones (a draw u slips
-        # exactly the regimes with p_slip > u, as noise.slipped does)
-        p_slip = np.array([nz.p_slip for nz in noises])
-        by_p = np.argsort(p_slip, kind="stable")
-        p_sorted = p_slip[by_p]
-        slipping = np.zeros(r + 1, dtype=np.uint64)
-        for i in range(r - 1, -1, -1):
-            slipping[i] = slipping[i + 1] | regime_bits[by_p[i]]
-        # One simulation per draw and distinct start cell; it starts with every member
-        # of the regimes that start there.
-        starts = np.stack([start_cells(nz, draws, physics.task.start, g) for nz in noises])  # (R, d, 2)
-        start_idx = starts[..., 0] * g + starts[..., 1]
-        leader = np.repeat(np.arange(r)[:, None], d, axis=1)  # (R, d): the first regime with this start
-        for rho in range(1, r):
-            for q in range(rho):
-                leader[rho, (leader[rho] == rho) & (start_idx[q] == start_idx[rho])] = q
-        is_leader = leader == np.arange(r)[:, None]
-        sim_of = np.full((r, d), -1, dtype=np.int64)
-        sim_of[is_leader] = np.arange(int(is_leader.sum()))
-        n = int(is_leader.sum())  # simulations in use
+        regimes = _RegimeStarts.of(noises, draws, physics.task.start, g, regime_bits)
+        n = regimes.draw.size  # simulations in use
         moves = move_table(g)
         centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
         cap = r * k_plans * d  # every simulation holds at least one member, each member in one simulation
         sim = self._batch_for(physics.model, cap)
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        lead_rho, lead_j = np.nonzero(is_leader)
-        sim.state[:n] = physics.shifted_state(base_state, starts[lead_rho, lead_j])
+        sim.state[:n] = physics.shifted_state(base_state, regimes.start_rc)
         target = np.empty(cap, dtype=np.int64)  # each simulation's current target cell index
-        target[:n] = start_idx[lead_rho, lead_j]
+        target[:n] = regimes.start_idx
         draw_of = np.empty(cap, dtype=np.int64)  # local draw index of each simulation
-        draw_of[:n] = lead_j
+        draw_of[:n] = regimes.draw
         members = np.zeros(cap, dtype=np.uint64)
-        np.bitwise_or.at(members, sim_of[leader, np.arange(d)[None, :]].ravel(), np.repeat(regime_bits, d))
+        members[:n] = regimes.members
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
         first = physics.cell_indices(qpos[:n, :2])
         truth.observe(np.arange(n), first[:, None])
@@ -548,7 +578,7 @@ class MujocoBatchEngine:
             # Split before action t where members execute different moves: the group of
             # the smallest move stays, the others move to fresh simulations.
             j = draw_of[alive]
-            slip = slipping[np.searchsorted(p_sorted, draws.slip_u[j, t], side="right")]
+            slip = regimes.slipping_at(draws.slip_u[j, t])
             choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
             groups = (by_action[t][:, None] & ~slip) | (slips[t][choice].T & slip)
             groups &= members[alive]  # (4, m): the members of each simulation by executed move
@@ -616,31 +646,16 @@ class MujocoBatchEngine:
         if r > 64:
             raise ValueError(f"{r} regimes do not fit the 64 member bits of a simulation")
         regime_bits = np.left_shift(np.uint64(1), np.arange(r, dtype=np.uint64))
-        p_slip = np.array([nz.p_slip for nz in noises])
-        by_p = np.argsort(p_slip, kind="stable")
-        p_sorted = p_slip[by_p]
-        slipping = np.zeros(r + 1, dtype=np.uint64)  # [i]: the regimes whose p_slip exceeds the i smallest
-        for i in range(r - 1, -1, -1):
-            slipping[i] = slipping[i + 1] | regime_bits[by_p[i]]
-        starts = np.stack([start_cells(nz, draws, physics.task.start, g) for nz in noises])  # (R, d, 2)
-        start_idx = starts[..., 0] * g + starts[..., 1]
-        leader = np.repeat(np.arange(r)[:, None], d, axis=1)  # (R, d): the first regime with this start
-        for rho in range(1, r):
-            for q in range(rho):
-                leader[rho, (leader[rho] == rho) & (start_idx[q] == start_idx[rho])] = q
-        is_leader = leader == np.arange(r)[:, None]
-        sim_of = np.full((r, d), -1, dtype=np.int64)
-        n = int(is_leader.sum())  # simulations in use
-        sim_of[is_leader] = np.arange(n)
+        regimes = _RegimeStarts.of(noises, draws, physics.task.start, g, regime_bits)
+        n = regimes.draw.size  # simulations in use
         cap = r * d
         sim = self._batch_for(physics.model, cap)
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        lead_rho, lead_j = np.nonzero(is_leader)
-        sim.state[:n] = physics.shifted_state(base_state, starts[lead_rho, lead_j])
+        sim.state[:n] = physics.shifted_state(base_state, regimes.start_rc)
         draw_of = np.empty(cap, dtype=np.int64)
-        draw_of[:n] = lead_j
+        draw_of[:n] = regimes.draw
         members = np.zeros(cap, dtype=np.uint64)
-        np.bitwise_or.at(members, sim_of[leader, np.arange(d)[None, :]].ravel(), np.repeat(regime_bits, d))
+        members[:n] = regimes.members
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
         progress = VisitProgress.shared([sg.cell.row * g + sg.cell.col for sg in plan.subgoals], cap, g)
         first = physics.cell_indices(qpos[:n, :2])
@@ -672,7 +687,7 @@ class MujocoBatchEngine:
             commanded = table[here[alive], progress.next_goal(alive)]
             commanded = np.where(commanded < 0, 0, commanded)  # as the controller: never reached by a running rollout
             j = draw_of[alive]
-            slip = slipping[np.searchsorted(p_sorted, draws.slip_u[j, t], side="right")] & members[alive]
+            slip = regimes.slipping_at(draws.slip_u[j, t]) & members[alive]
             choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
             split = np.flatnonzero((slip != 0) & (slip != members[alive]))
             executed = np.where(slip != 0, OTHER_ACTIONS[commanded, choice], commanded)
