@@ -94,7 +94,7 @@ def _engine_pass(
     rollouts: int,
     horizon: int,
     nthread: int,
-    max_sims: int = 4096,
+    max_sims: int = 16384,
     closed_loop: bool = False,
     early_stop: bool = True,
     share_prefixes: bool = True,

@@ -257,8 +257,11 @@ class MujocoBatchEngine:
     Args:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
         max_sims: Simulations per batch; larger decisions run in chunks, bounding memory.
-            Open-loop chunks hold whole noise draws (all K plans of a draw), so a chunk
-            has at least K simulations even when ``max_sims`` is smaller.
+            Open-loop chunks hold whole noise draws (all K plans of all regimes of a
+            draw), so a chunk has at least K x R simulations even when ``max_sims`` is
+            smaller. Each chunk ends with a tail of few simulations, which steps less
+            efficiently, so fewer chunks are faster: the default holds a reproduction
+            task's 7 regimes x 8 candidates x 200 draws (11 200 simulations, about 2 MB of state).
         early_stop: Stop simulating decided rollouts (default True).
         share_prefixes: Simulate the common action prefix of open-loop plans once per
             noise draw (default True; see :meth:`_run_shared`).
@@ -267,7 +270,7 @@ class MujocoBatchEngine:
     name = "mujoco"
 
     def __init__(
-        self, nthread: int | None = None, max_sims: int = 4096, early_stop: bool = True, share_prefixes: bool = True
+        self, nthread: int | None = None, max_sims: int = 16384, early_stop: bool = True, share_prefixes: bool = True
     ) -> None:
         if nthread is not None and nthread < 1:
             raise ConfigError(f"nthread must be at least 1, got {nthread}")
