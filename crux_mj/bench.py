@@ -147,11 +147,12 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
 
     regimes = list(ReproduceConfig().regimes().values())
     model = work[0][0].model
-    runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup")}
+    runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup", "scaling")}
     for _ in range(max(1, min(3, cfg.repeats))):
         s_sep, steps_sep, res_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False)
         s_tog, steps_tog, res_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True)
         limit = _limit(model, nthread, cfg.limit_steps)
+        s_one, _, res_one = _task_pass(work, regimes, cfg.rollouts, horizon, 1, together=True)
         c_sep, csteps_sep, cres_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False, closed_loop=True)
         c_tog, csteps_tog, cres_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True, closed_loop=True)
         runs["speedup"].append(s_sep / s_tog)
@@ -159,8 +160,9 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
         runs["ms_sep"].append(s_sep * 1e3 / len(work))
         runs["ms_tog"].append(s_tog * 1e3 / len(work))
         runs["cl_speedup"].append(c_sep / c_tog)
+        runs["scaling"].append(s_one / s_tog)
     med = {k: float(np.median(v)) for k, v in runs.items()}
-    same = all(np.array_equal(a, b) for a, b in zip(res_sep + cres_sep, res_tog + cres_tog))
+    same = all(np.array_equal(a, b) for a, b in zip(res_sep + cres_sep + res_one, res_tog + cres_tog + res_tog))
     return {
         "reproduction_task": {"regimes": len(regimes), "draw_batches": 2, "rollouts": cfg.rollouts, "candidates": len(work[0][1])},
         "ms_per_task_separate": med["ms_sep"],
@@ -168,6 +170,8 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
         "speedup_from_regime_sharing": med["speedup"],
         "regime_sharing_saving": 1.0 - steps_tog / steps_sep,
         "ratio_to_limit_together": med["ratio"],
+        "ratio_to_limit_together_spread": [min(runs["ratio"]), max(runs["ratio"])],
+        "thread_scaling_together": med["scaling"],
         "closed_loop_speedup_from_regime_sharing": med["cl_speedup"],
         "closed_loop_regime_sharing_saving": 1.0 - csteps_tog / csteps_sep,
         "identical_with_regime_sharing": bool(same),
