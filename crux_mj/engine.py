@@ -43,7 +43,13 @@ from .policies import VisitProgress, first_move_table, make_controller
 
 
 class WorldModel(Protocol):
-    """What CRUX needs from a world model."""
+    """What CRUX needs from a world model.
+
+    A world model may also offer ``evaluate_many(physics, base_state, plans, goal_order,
+    runs, closed_loop)``, one result per ``(noise, batch)`` of ``runs``, when it can do
+    several runs more cheaply together; :func:`evaluate_many` falls back to one
+    ``evaluate`` per run.
+    """
 
     name: str
 
@@ -60,21 +66,16 @@ class WorldModel(Protocol):
         """Success of each plan under each rollout's noise, shape (K, B) bool."""
         ...
 
-    def evaluate_many(
-        self,
-        physics: Physics,
-        base_state: np.ndarray,
-        plans: Sequence[Plan],
-        goal_order: tuple[str, ...],
-        runs: Sequence[tuple[NoiseConfig, NoiseBatch]],
-        closed_loop: bool = False,
-    ) -> list[np.ndarray]:
-        """:meth:`evaluate` for each ``(noise, batch)`` of ``runs``, in one go where the model can."""
-        ...
-
     def close(self) -> None:
         """Release threads and buffers."""
         ...
+
+
+def evaluate_many(world_model, physics, base_state, plans, goal_order, runs, closed_loop=False) -> list[np.ndarray]:
+    """``world_model.evaluate_many``, or one ``evaluate`` per run for a world model that lacks it."""
+    if hasattr(world_model, "evaluate_many"):
+        return world_model.evaluate_many(physics, base_state, plans, goal_order, runs, closed_loop)
+    return OneRunAtATime.evaluate_many(world_model, physics, base_state, plans, goal_order, runs, closed_loop)
 
 
 class OneRunAtATime:
@@ -264,7 +265,10 @@ class MujocoBatchEngine:
             task's 7 regimes x 8 candidates x 200 draws (11 200 simulations, about 2 MB of state).
         early_stop: Stop simulating decided rollouts (default True).
         share_prefixes: Simulate the common action prefix of open-loop plans once per
-            noise draw (default True; see :meth:`_run_shared`).
+            noise draw, and in :meth:`evaluate_many` the regimes of a draw together while
+            their physics agrees, open and closed loop (default True; see
+            :meth:`_run_shared` and :meth:`_run_closed_shared`). Off, every rollout is
+            its own simulation.
     """
 
     name = "mujoco"
@@ -303,7 +307,7 @@ class MujocoBatchEngine:
             else:
                 self._cache = (model, size, sim)
                 return sim
-        size = max(nsim, self._cache[1] if self._cache is not None else 0)
+        size = max(nsim, 1, self._cache[1] if self._cache is not None else 0)  # a batch needs one simulation
         self._cache = (model, size, mujoco.batch.Batch(model, size, nthread=self.nthread))
         return self._cache[2]
 
@@ -331,6 +335,7 @@ class MujocoBatchEngine:
         """
         if self._closed:
             raise RuntimeError("the rollout engine was closed")
+        self._check_horizon(plans, batch, closed_loop)
         k_plans, b = len(plans), batch.size
         keep = min(keep, b)
         if self._shares(plans, closed_loop):
@@ -361,11 +366,14 @@ class MujocoBatchEngine:
         Runs on the same batch object (the same draws) under different noise regimes
         are simulated together (see :meth:`_run_shared`): a draw's regimes share the
         physics until their start cells or their slips differ. Results are exactly
-        those of one :meth:`evaluate` per run (tested). Closed loop, or more than 64
-        plans, runs one evaluation per run.
+        those of one :meth:`evaluate` per run (tested). Closed loop shares the regimes
+        of one plan at a time. With ``share_prefixes`` off, or open loop with more than
+        64 plans, it runs one evaluation per run.
         """
         if self._closed:
             raise RuntimeError("the rollout engine was closed")
+        for _, batch in runs:
+            self._check_horizon(plans, batch, closed_loop)
         if closed_loop and self.share_prefixes and 0 < len(runs) and len(plans) > 0:
             return self._closed_loop_many(physics, base_state, plans, goal_order, runs)
         if not self._shares(plans, closed_loop):
@@ -425,6 +433,7 @@ class MujocoBatchEngine:
             Success against the true task, shape (K, B), and agent (x, y) paths, shape
             (K, B, T, 2), padded with NaN after a rollout's policy ended.
         """
+        self._check_horizon(plans, batch, closed_loop)
         k, b = len(plans), batch.size
         if self._shares(plans, closed_loop):
             ok, paths = self._evaluate_shared(physics, base_state, plans, physics.task.true_order, [noise], batch, b, False)
@@ -445,6 +454,12 @@ class MujocoBatchEngine:
         self.physics_seconds += time.perf_counter() - t0
         self.steps_simulated += ids.size * steps
         return rec
+
+    def _check_horizon(self, plans: Sequence[Plan], batch: NoiseBatch, closed_loop: bool) -> None:
+        """Open-loop plans must fit the draws: a rollout needs noise for every action it may take."""
+        longest = max((p.length for p in plans), default=0)
+        if not closed_loop and longest > batch.horizon:
+            raise ValueError(f"the noise draws cover {batch.horizon} actions, fewer than the longest plan's {longest}")
 
     def _shares(self, plans: Sequence[Plan], closed_loop: bool) -> bool:
         """Whether these rollouts run with shared prefixes: open loop, 1..64 non-empty plans (one bit each)."""

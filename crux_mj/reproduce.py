@@ -28,7 +28,7 @@ import numpy as np
 
 from .agents import crux_decision, crux_plans, decide_baseline
 from .config import MAX_ROLLOUTS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, check_int, noise_preset
-from .engine import WORLD_MODELS, WorldModel, make_world_model
+from .engine import WORLD_MODELS, WorldModel, evaluate_many, make_world_model
 from .episode import execute
 from .errors import ConfigError, OutputPathError, ResultsMismatchError
 from .files import dumps, write_atomic
@@ -203,11 +203,12 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
         raise AssertionError("the base candidate must be the baseline's plan")
     noises = list(cfg.regimes().values())
     runs = [(noise, selection) for noise in noises] + [(noise, fresh) for noise in noises]
-    scored = world_model.evaluate_many(physics, base_state, plans, task.true_order, runs)
+    scored = evaluate_many(world_model, physics, base_state, plans, task.true_order, runs)
     closed = [None] * len(noises)
     if cfg.closed_loop_extension:
         fresh_runs = [(noise, fresh) for noise in noises]
-        closed = [int(ok.sum()) for ok in world_model.evaluate_many(physics, base_state, plans[:1], task.true_order, fresh_runs, closed_loop=True)]
+        closed_ok = evaluate_many(world_model, physics, base_state, plans[:1], task.true_order, fresh_runs, closed_loop=True)
+        closed = [int(ok.sum()) for ok in closed_ok]
     regimes = {}
     for i, name in enumerate(cfg.regimes()):
         crux = crux_decision(candidates, plans, scored[i], agent_cfg)

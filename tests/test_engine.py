@@ -247,3 +247,42 @@ def test_many_regimes_of_the_grid_world_are_its_single_evaluations(arena):
     many = grid.evaluate_many(ph, ph.get_state(), plans, task.true_order, runs)
     for (nz, b), ok in zip(runs, many):
         assert np.array_equal(ok, grid.evaluate(ph, ph.get_state(), plans, task.true_order, nz, b))
+
+
+def test_plans_longer_than_the_draws_are_refused_whatever_the_path(arena):
+    task, ph, plans = _setup(arena, 9)
+    short = draw_noise_batch(np.random.SeedSequence(0), 5, max(p.length for p in plans) - 1)
+    for share in (True, False):
+        with MujocoBatchEngine(nthread=1, share_prefixes=share) as eng:
+            with pytest.raises(ValueError, match="noise draws cover"):
+                eng.evaluate(ph, ph.get_state(), plans, task.true_order, NoiseConfig(), short)
+            with pytest.raises(ValueError, match="noise draws cover"):
+                eng.evaluate_many(ph, ph.get_state(), plans, task.true_order, [(NoiseConfig(), short)])
+
+
+def test_no_draws_give_empty_paths_without_sharing_too(arena):
+    task, ph, plans = _setup(arena, 10)
+    none = draw_noise_batch(np.random.SeedSequence(0), 0, 30)
+    with MujocoBatchEngine(nthread=1, share_prefixes=False) as eng:
+        ok, paths = eng.rollouts_with_paths(ph, ph.get_state(), plans, NoiseConfig(), none)
+    assert ok.shape == (len(plans), 0) and paths.shape[:2] == (len(plans), 0)
+
+
+def test_evaluate_many_falls_back_to_evaluate_for_world_models_without_it(arena):
+    from crux_mj.engine import evaluate_many
+
+    class OnlyEvaluate:
+        def __init__(self):
+            self.calls = 0
+
+        def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):
+            self.calls += 1
+            return GridWorldModel().evaluate(physics, base_state, plans, goal_order, noise, batch, closed_loop)
+
+    task, ph, plans = _setup(arena, 11)
+    runs = _runs()
+    model = OnlyEvaluate()
+    got = evaluate_many(model, ph, ph.get_state(), plans, task.true_order, runs)
+    assert model.calls == len(runs)
+    for (nz, b), ok in zip(runs, got):
+        assert np.array_equal(ok, GridWorldModel().evaluate(ph, ph.get_state(), plans, task.true_order, nz, b))
