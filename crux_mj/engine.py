@@ -341,6 +341,8 @@ class MujocoBatchEngine:
         if self._shares(plans, closed_loop):
             ok, paths = self._evaluate_shared(physics, base_state, plans, goal_order, [noise], batch, keep, self.early_stop)
             return ok[0], paths
+        if closed_loop and self.share_prefixes and plans and not keep:
+            return self._evaluate_closed_shared(physics, base_state, plans, goal_order, [noise], batch)[0], None
         total = k_plans * b
         out = np.empty(total, dtype=bool)
         kept: dict[int, np.ndarray] = {}
@@ -374,7 +376,7 @@ class MujocoBatchEngine:
             raise RuntimeError("the rollout engine was closed")
         for _, batch in runs:
             self._check_horizon(plans, batch, closed_loop)
-        if closed_loop and self.share_prefixes and 0 < len(runs) and len(plans) > 0:
+        if closed_loop and self.share_prefixes and runs and plans:
             return self._closed_loop_many(physics, base_state, plans, goal_order, runs)
         if not self._shares(plans, closed_loop):
             return OneRunAtATime.evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop)
@@ -393,19 +395,15 @@ class MujocoBatchEngine:
         return out
 
     def _closed_loop_many(self, physics, base_state, plans, goal_order, runs):
-        """Closed-loop :meth:`evaluate_many`: per plan, the regimes of each batch of draws together."""
-        out = [np.empty((len(plans), batch.size), dtype=bool) for _, batch in runs]
+        """Closed-loop :meth:`evaluate_many`: all plans and regimes of each batch of draws together."""
+        out: list[np.ndarray | None] = [None] * len(runs)
         same_draws: dict[int, list[int]] = {}
         for i, (_, batch) in enumerate(runs):
             same_draws.setdefault(id(batch), []).append(i)
         for group in same_draws.values():
-            for lo in range(0, len(group), 64):
-                part = group[lo : lo + 64]
-                noises = [runs[i][0] for i in part]
-                for k, plan in enumerate(plans):
-                    ok = self._evaluate_closed_shared(physics, base_state, plan, goal_order, noises, runs[part[0]][1])
-                    for rho, i in enumerate(part):
-                        out[i][k] = ok[rho]
+            ok = self._evaluate_closed_shared(physics, base_state, plans, goal_order, [runs[i][0] for i in group], runs[group[0]][1])
+            for rho, i in enumerate(group):
+                out[i] = ok[rho]
         return out
 
     def trajectories(
@@ -634,111 +632,124 @@ class MujocoBatchEngine:
             alive = decide(ids, t + 1, settled if early_stop else None)
         return out, paths
 
-    def _evaluate_closed_shared(self, physics, base_state, plan, goal_order, noises, batch):
-        """Closed-loop success (R, B) of one plan under each of the R ``noises`` on the draws of ``batch``, in chunks."""
-        r, b = len(noises), batch.size
-        out = np.empty((r, b), dtype=bool)
-        per_chunk = max(1, self.max_sims // r)
+    def _evaluate_closed_shared(self, physics, base_state, plans, goal_order, noises, batch):
+        """Closed-loop success (R, K, B) of every plan under each of the R ``noises`` on the draws of ``batch``, in chunks."""
+        r, k_plans, b = len(noises), len(plans), batch.size
+        out = np.empty((r, k_plans, b), dtype=bool)
+        per_chunk = max(1, self.max_sims // max(r * k_plans, 1))
         for lo in range(0, b, per_chunk):
             draws = np.arange(lo, min(lo + per_chunk, b))
-            out[:, draws] = self._run_closed_shared(physics, base_state, plan, goal_order, noises, batch.subset(draws))
+            out[:, :, draws] = self._run_closed_shared(physics, base_state, plans, goal_order, noises, batch.subset(draws))
         return out
 
-    def _run_closed_shared(self, physics, base_state, plan, goal_order, noises, draws):
-        """Closed-loop rollouts of one plan under every regime on the noise ``draws``, sharing equal physics.
+    def _run_closed_shared(self, physics, base_state, plans, goal_order, noises, draws):
+        """Closed-loop rollouts of every plan under every regime on the noise ``draws``, sharing equal physics.
 
-        As in :meth:`_run_shared`, but the members of a simulation are regimes (bit
-        ``regime``) and the command comes from the physical state, as
-        :class:`~crux_mj.policies.ClosedLoopController` gives it: the first BFS move from
-        the agent's cell to the plan's next unreached subgoal. Members share the plan
-        and the physics, so they share the command, the progress and the outcome; a
-        simulation splits in two before an action that slips in some of its regimes
-        and not in others.
+        A rollout is a member (plan, regime, draw); members whose physics is the same so
+        far share one simulation. Under common random numbers that is every member of a
+        plan that starts in the same cell, until their moves differ: the command comes
+        from the physical state, as :class:`~crux_mj.policies.ClosedLoopController` gives
+        it (the first BFS move from the agent's cell to the plan's next unreached
+        subgoal), so it is the same for every member of a simulation, and the executed
+        move differs only where one member's draw slips and another's does not, or slips
+        another way. Before each action a simulation is split by executed move, the new
+        simulations starting from copies of its MuJoCo state (``mjSTATE_INTEGRATION``,
+        exact). Members of one simulation share progress, stopping and outcome. Outcomes
+        are those of simulating every rollout on its own (tested).
 
         Returns:
-            Success (R, len(draws)).
+            Success (R, K, len(draws)).
         """
         arena = physics.arena
         g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
-        d, r, horizon = draws.size, len(noises), draws.horizon
-        if r > 64:
-            raise ValueError(f"{r} regimes do not fit the 64 member bits of a simulation")
-        regime_bits = np.left_shift(np.uint64(1), np.arange(r, dtype=np.uint64))
-        regimes = _RegimeStarts.of(noises, draws, physics.task.start, g, regime_bits)
-        n = regimes.draw.size  # simulations in use
-        cap = r * d
+        k_plans, r, d, horizon = len(plans), len(noises), draws.size, draws.horizon
+        cells = g * g
+        p_slip = np.array([nz.p_slip for nz in noises])
+        starts = np.stack([start_cells(nz, draws, physics.task.start, g) for nz in noises])  # (R, d, 2)
+        # members, plan-major: member m is plan m_plan[m] under regime m_rho[m] on draw m_draw[m]
+        m_plan = np.repeat(np.arange(k_plans), r * d)
+        m_rho = np.tile(np.repeat(np.arange(r), d), k_plans)
+        m_draw = np.tile(np.arange(d), k_plans * r)
+        m_start = (starts[..., 0] * g + starts[..., 1])[m_rho, m_draw]
+        # the first simulations: one per plan and start cell
+        keys, sim_of = np.unique(m_plan * cells + m_start, return_inverse=True)
+        n = keys.size  # simulations in use
+        cap = m_plan.size  # every simulation holds at least one member, each member in one simulation
         sim = self._batch_for(physics.model, cap)
         qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        sim.state[:n] = physics.shifted_state(base_state, regimes.start_rc)
-        draw_of = np.empty(cap, dtype=np.int64)
-        draw_of[:n] = regimes.draw
-        members = np.zeros(cap, dtype=np.uint64)
-        members[:n] = regimes.members
+        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys % cells, g), axis=1))
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
-        progress = VisitProgress.shared([sg.cell.row * g + sg.cell.col for sg in plan.subgoals], cap, g)
+        plan_of = np.zeros(cap, dtype=np.int64)
+        plan_of[:n] = keys // cells
+        progress = VisitProgress([[sg.cell.row * g + sg.cell.col for sg in p.subgoals] for p in plans], plan_of, g)
         first = physics.cell_indices(qpos[:n, :2])
         everyone = np.arange(n)
         truth.observe(everyone, first[:, None])
         progress.observe(everyone, first[:, None])
         here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
         here[:n] = first
+        command = np.zeros(cap, dtype=np.int64)
+        stopped = np.zeros(cap, dtype=bool)
         table, moves = first_move_table(g), move_table(g)
-        centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
-        out = np.zeros((r, d), dtype=bool)
+        centres = physics.cells_xy(np.stack(np.divmod(np.arange(cells), g), axis=1))
+        out = np.zeros((r, k_plans, d), dtype=bool)
 
-        def finish(ids):
-            """Record the outcome of simulations ``ids`` for all their members."""
-            won = ids[truth.complete(ids)]
-            if won.size:
-                bits = np.unpackbits(members[won].astype("<u8").view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
-                rows, rhos = np.nonzero(bits[:, :r])
-                out[rhos, draw_of[won[rows]]] = True
+        def finish(running: np.ndarray) -> np.ndarray:
+            """Record the outcome of the members of stopped simulations; returns the members still running."""
+            over = stopped[sim_of[running]]
+            done = running[over]
+            out[m_rho[done], m_plan[done], m_draw[done]] = truth.complete(sim_of[done])
+            return running[~over]
 
         stop = progress.complete(everyone) | (horizon <= 0)
         if self.early_stop:
             stop |= truth.complete(everyone)
-        finish(everyone[stop])
-        alive = everyone[~stop]
+        stopped[everyone[stop]] = True
+        running = finish(np.arange(cap))
         for t in range(horizon):
-            if alive.size == 0:
+            if running.size == 0:
                 break
-            commanded = table[here[alive], progress.next_goal(alive)]
-            commanded = np.where(commanded < 0, 0, commanded)  # as the controller: never reached by a running rollout
-            j = draw_of[alive]
-            slip = regimes.slipping_at(draws.slip_u[j, t]) & members[alive]
+            mine = sim_of[running]
+            alive = np.unique(mine)
+            c = table[here[alive], progress.next_goal(alive)]
+            command[alive] = np.where(c < 0, 0, c)  # as the controller: never reached by a running rollout
+            j = m_draw[running]
             choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
-            split = np.flatnonzero((slip != 0) & (slip != members[alive]))
-            executed = np.where(slip != 0, OTHER_ACTIONS[commanded, choice], commanded)
-            if split.size:
-                # the slipping regimes move to fresh simulations; the others keep the command
-                new = np.arange(n, n + split.size)
-                n += split.size
-                origin = alive[split]
-                members[new] = slip[split]
-                members[origin] &= ~slip[split]
-                draw_of[new] = draw_of[origin]
+            cmd = command[mine]
+            executed = np.where(draws.slip_u[j, t] < p_slip[m_rho[running]], OTHER_ACTIONS[cmd, choice], cmd)
+            # split by executed move: a simulation's first group stays, the others move to fresh ones
+            groups, group_of = np.unique(mine * 4 + executed, return_inverse=True)
+            g_sim, g_move = groups // 4, groups % 4
+            stays = np.ones(groups.size, dtype=bool)
+            stays[1:] = g_sim[1:] != g_sim[:-1]
+            extra = np.flatnonzero(~stays)
+            target_sim = g_sim.copy()
+            ids, move = g_sim[stays], g_move[stays]
+            if extra.size:
+                new = np.arange(n, n + extra.size)
+                n += extra.size
+                origin = g_sim[extra]
+                target_sim[extra] = new
                 truth.done[new] = truth.done[origin]
                 progress.done[new] = progress.done[origin]
+                progress.goal_of[new] = progress.goal_of[origin]
                 here[new] = here[origin]
                 sim.state[new] = sim.state[origin]
-                ids = np.concatenate([alive, new])
-                executed[split] = commanded[split]
-                executed = np.concatenate([executed, OTHER_ACTIONS[commanded[split], choice[split]]])
-            else:
-                ids = alive
-            goal_xy = centres[moves[here[ids], executed]]
+                ids, move = np.concatenate([ids, new]), np.concatenate([move, g_move[extra]])
+            sim_of[running] = target_sim[group_of]
+            goal_xy = centres[moves[here[ids], move]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)
-            cells = physics.cell_indices(rec)
-            truth.observe(ids, cells)
-            progress.observe(ids, cells)
-            here[ids] = cells[:, -1]
+            step_cells = physics.cell_indices(rec)
+            truth.observe(ids, step_cells)
+            progress.observe(ids, step_cells)
+            here[ids] = step_cells[:, -1]
             stop = progress.complete(ids) | (t + 1 >= horizon)
             if self.early_stop:
                 settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
-                hopeless = settled & (truth.min_moves(ids, cells[:, -1]) > horizon - (t + 1))
+                hopeless = settled & (truth.min_moves(ids, step_cells[:, -1]) > horizon - (t + 1))
                 stop |= truth.complete(ids) | hopeless
-            finish(ids[stop])
-            alive = ids[~stop]
+            stopped[ids[stop]] = True
+            running = finish(running)
         return out
 
     def _run(self, physics, base_state, ctl, goal_order, early_stop, record=None):

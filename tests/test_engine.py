@@ -78,7 +78,11 @@ def test_identical_across_threads_chunk_sizes_and_early_stopping(arena, closed_l
         assert np.array_equal(results[0], r)
     assert 0 < results[0].sum() < results[0].size
     # early stopping saves physics without changing a single outcome
-    assert steps[0] == steps[1] == steps[2] < steps[3]
+    assert steps[0] == steps[1] < steps[3]
+    if closed_loop:  # draws that start alike share physics within a chunk: smaller chunks share less
+        assert steps[0] < steps[2]
+    else:  # open loop shares only within a draw
+        assert steps[0] == steps[2]
 
 
 @pytest.mark.parametrize("closed_loop", [False, True])
@@ -219,11 +223,14 @@ def test_many_regimes_at_once_give_each_regimes_own_results(arena, closed_loop, 
             separate = eng.steps_simulated
             together = eng.evaluate_many(ph, state, plans, task.true_order, runs, closed_loop=closed_loop)
             shared = eng.steps_simulated - separate
+        with MujocoBatchEngine(nthread=1, max_sims=chunk, early_stop=early, share_prefixes=False) as eng:
+            alone = [eng.evaluate(ph, state, plans, task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs]
+            unshared = eng.steps_simulated
         assert len(together) == len(runs)
-        for a, b in zip(each, together):
+        for a, b, c in zip(each, together, alone):
             assert b.shape == (len(plans), a.shape[1])
-            assert np.array_equal(a, b)
-        assert shared < 0.8 * separate  # regimes that agree share their physics
+            assert np.array_equal(a, b) and np.array_equal(a, c)
+        assert shared < 0.8 * separate <= 0.8 * unshared  # regimes that agree share their physics
     assert np.array_equal(each[2], each[3])  # the duplicate regime
     assert not np.array_equal(each[0], each[5])
 
