@@ -9,9 +9,10 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
 * ``mujoco`` - :class:`MujocoBatchEngine`: real physics for every rollout, many
   simulations stepped together by ``mujoco.batch.Batch`` on C++ threads without the
   GIL, targets set between actions with numpy, visits judged at every physics step.
-  Rollouts stop once their outcome is decided, and open-loop plans that begin with
-  the same actions share one simulation until they differ (same noise draw, so the
-  same physics; split from exact state copies).
+  Rollouts stop once their outcome is decided, and rollouts that start in the same
+  cell and execute the same moves (any candidate, regime or draw: common random
+  numbers) share one simulation until their moves differ (split from exact state
+  copies).
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
@@ -35,8 +36,8 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
-from .grid import OTHER_ACTIONS, cell_xy_to_rowcol, move_table
-from .noise import NoiseBatch, start_cells
+from .grid import cell_xy_to_rowcol, move_table
+from .noise import NoiseBatch, slipped, start_cells
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
 from .policies import VisitProgress, first_move_table, make_controller
@@ -190,62 +191,70 @@ class GridWorldModel(OneRunAtATime):
 
 
 @dataclass(frozen=True)
-class _RegimeStarts:
-    """How R noise regimes on the same draws begin, and in which of them a draw slips.
+class _Members:
+    """The rollouts of K plans under R regimes on d draws, plan-major: member m is
+    plan ``plan[m]`` under regime ``regime[m]`` on draw ``draw[m]``, with that regime's
+    ``p_slip[m]`` and perturbed ``start[m]`` cell index."""
 
-    Attributes:
-        p_sorted: The regimes' p_slip, ascending.
-        slipping: ``[i]``: the member bits of the regimes whose p_slip exceeds the i smallest.
-        start_rc: (n, 2) start cell of each first simulation: one per draw and distinct start cell.
-        start_idx: (n,) the same as cell indices.
-        draw: (n,) the draw of each first simulation.
-        members: (n,) the member bits it starts with: those of every regime that starts there.
-    """
-
-    p_sorted: np.ndarray
-    slipping: np.ndarray
-    start_rc: np.ndarray
-    start_idx: np.ndarray
+    plan: np.ndarray
+    regime: np.ndarray
     draw: np.ndarray
-    members: np.ndarray
+    p_slip: np.ndarray
+    start: np.ndarray
 
     @classmethod
-    def of(cls, noises: Sequence[NoiseConfig], draws: NoiseBatch, start, g: int, regime_bits: np.ndarray) -> _RegimeStarts:
-        """Group the regimes ``noises``, whose members are ``regime_bits``, on ``draws`` from the nominal ``start``."""
+    def of(cls, k_plans: int, noises: Sequence[NoiseConfig], draws: NoiseBatch, start, g: int) -> _Members:
+        """The members of ``k_plans`` plans under ``noises`` on ``draws``, from the nominal ``start``."""
         r, d = len(noises), draws.size
-        p_slip = np.array([nz.p_slip for nz in noises])
-        by_p = np.argsort(p_slip, kind="stable")
-        slipping = np.zeros(r + 1, dtype=np.uint64)
-        for i in range(r - 1, -1, -1):
-            slipping[i] = slipping[i + 1] | regime_bits[by_p[i]]
-        starts = np.stack([start_cells(nz, draws, start, g) for nz in noises])  # (R, d, 2)
-        start_idx = starts[..., 0] * g + starts[..., 1]
-        leader = np.repeat(np.arange(r)[:, None], d, axis=1)  # (R, d): the first regime with this start
-        for rho in range(1, r):
-            for q in range(rho):
-                leader[rho, (leader[rho] == rho) & (start_idx[q] == start_idx[rho])] = q
-        is_leader = leader == np.arange(r)[:, None]
-        lead_rho, lead_j = np.nonzero(is_leader)  # regime-major: with one regime, simulation j is draw j
-        sim_of = np.full((r, d), -1, dtype=np.int64)
-        sim_of[is_leader] = np.arange(lead_j.size)
-        members = np.zeros(lead_j.size, dtype=np.uint64)
-        np.bitwise_or.at(members, sim_of[leader, np.arange(d)[None, :]].ravel(), np.repeat(regime_bits, d))
-        return cls(p_slip[by_p], slipping, starts[lead_rho, lead_j], start_idx[lead_rho, lead_j], lead_j, members)
+        plan = np.repeat(np.arange(k_plans), r * d)
+        regime = np.tile(np.repeat(np.arange(r), d), k_plans)
+        draw = np.tile(np.arange(d), k_plans * r)
+        starts = np.stack([start_cells(nz, draws, start, g) for nz in noises]).reshape(r, d, 2)
+        p_slip = np.array([nz.p_slip for nz in noises], dtype=np.float64)
+        return cls(plan, regime, draw, p_slip[regime], (starts[..., 0] * g + starts[..., 1])[regime, draw])
 
-    def slipping_at(self, u: np.ndarray) -> np.ndarray:
-        """The member bits of the regimes in which uniforms ``u`` slip: p_slip > u, as :func:`noise.slipped`."""
-        return self.slipping[np.searchsorted(self.p_sorted, u, side="right")]
+
+def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, executed: np.ndarray, n: int, copied):
+    """Split simulations whose running members execute different moves.
+
+    Each simulation's members are grouped by executed move; the group of the smallest
+    move keeps the simulation, each other group gets a new one (ids from ``n`` on),
+    started from an exact copy of the MuJoCo state and of the per-simulation arrays
+    ``copied``. ``sim_of`` is updated for the members ``running``.
+
+    Returns:
+        The simulations to run this action (sorted), their executed moves, and the new ``n``.
+    """
+    groups, group_of = np.unique(sim_of[running] * 4 + executed, return_inverse=True)
+    g_sim, g_move = groups // 4, groups % 4
+    stays = np.ones(groups.size, dtype=bool)
+    stays[1:] = g_sim[1:] != g_sim[:-1]
+    extra = np.flatnonzero(~stays)
+    new, origin = np.arange(n, n + extra.size), g_sim[extra]
+    if extra.size:
+        sim.state[new] = sim.state[origin]
+        for arr in copied:
+            arr[new] = arr[origin]
+    target_sim = g_sim.copy()
+    target_sim[extra] = new
+    sim_of[running] = target_sim[group_of]
+    return np.concatenate([g_sim[stays], new]), np.concatenate([g_move[stays], g_move[extra]]), n + extra.size
 
 
 class MujocoBatchEngine:
     """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
 
-    All K x B rollouts of a decision are simulations of one ``mujoco.batch.Batch``.
-    Each starts from a copy of ``base_state`` with the start perturbation applied to
-    qpos; before each action the controller gives the position targets of the
-    still-running simulations, written with numpy, then the batch runs one action's
-    physics steps on its threads and records qpos at every step, from which visits
-    are judged.
+    All K x B rollouts of a decision run in one ``mujoco.batch.Batch``. Each starts
+    from a copy of ``base_state`` with the start perturbation applied to qpos; before
+    each action the position targets of the still-running simulations are written with
+    numpy, then the batch runs one action's physics steps on its threads and records
+    qpos at every step, from which visits are judged.
+
+    Rollouts whose physics is identical so far share one simulation (``share_prefixes``,
+    on by default): under common random numbers, those that start in the same cell and
+    have executed the same moves, whichever candidate, noise regime or draw they belong
+    to. A simulation is split from exact copies of its state where its rollouts' moves
+    part (see :meth:`_run_shared` and :meth:`_run_closed_shared`).
 
     A simulation stops costing physics once its outcome is decided: the true goal
     has been satisfied; its policy has ended (open-loop plan done, closed-loop
@@ -258,17 +267,15 @@ class MujocoBatchEngine:
     Args:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
         max_sims: Simulations per batch; larger decisions run in chunks, bounding memory.
-            Open-loop chunks hold whole noise draws (all K plans of all regimes of a
-            draw), so a chunk has at least K x R simulations even when ``max_sims`` is
-            smaller. Each chunk ends with a tail of few simulations, which steps less
-            efficiently, so fewer chunks are faster: the default holds a reproduction
+            Chunks hold whole noise draws (the rollouts of all K plans and all R regimes
+            of a draw), so a chunk has room for at least K x R rollouts even when
+            ``max_sims`` is smaller. Rollouts share physics only within a chunk, and each
+            chunk ends with a tail of few simulations, which steps less efficiently, so
+            fewer chunks are faster: the default holds a reproduction
             task's 7 regimes x 8 candidates x 200 draws (11 200 simulations, about 2 MB of state).
         early_stop: Stop simulating decided rollouts (default True).
-        share_prefixes: Simulate the common action prefix of open-loop plans once per
-            noise draw, and in :meth:`evaluate_many` the regimes of a draw together while
-            their physics agrees, open and closed loop (default True; see
-            :meth:`_run_shared` and :meth:`_run_closed_shared`). Off, every rollout is
-            its own simulation.
+        share_prefixes: Simulate rollouts together while their physics agrees (default
+            True; see above). Off, every rollout is its own simulation.
     """
 
     name = "mujoco"
@@ -363,45 +370,31 @@ class MujocoBatchEngine:
         return out.reshape(k_plans, b), paths
 
     def evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop=False):
-        """:meth:`evaluate` for each ``(noise, batch)`` of ``runs``: one simulation for members with equal physics.
+        """:meth:`evaluate` for each ``(noise, batch)`` of ``runs``: one simulation for rollouts with equal physics.
 
         Runs on the same batch object (the same draws) under different noise regimes
-        are simulated together (see :meth:`_run_shared`): a draw's regimes share the
-        physics until their start cells or their slips differ. Results are exactly
-        those of one :meth:`evaluate` per run (tested). Closed loop shares the regimes
-        of one plan at a time. With ``share_prefixes`` off, or open loop with more than
-        64 plans, it runs one evaluation per run.
+        are simulated together (see :meth:`_run_shared` and :meth:`_run_closed_shared`):
+        a draw's regimes share the physics until their start cells or their slips
+        differ. Results are exactly those of one :meth:`evaluate` per run (tested). With
+        ``share_prefixes`` off it runs one evaluation per run.
         """
         if self._closed:
             raise RuntimeError("the rollout engine was closed")
         for _, batch in runs:
             self._check_horizon(plans, batch, closed_loop)
-        if closed_loop and self.share_prefixes and runs and plans:
-            return self._closed_loop_many(physics, base_state, plans, goal_order, runs)
-        if not self._shares(plans, closed_loop):
+        shared_closed = closed_loop and self.share_prefixes and len(plans) > 0
+        if not (shared_closed or self._shares(plans, closed_loop)):
             return OneRunAtATime.evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop)
         out: list[np.ndarray | None] = [None] * len(runs)
         same_draws: dict[int, list[int]] = {}
         for i, (_, batch) in enumerate(runs):
             same_draws.setdefault(id(batch), []).append(i)
-        per_sim = 64 // len(plans)  # regimes whose members fit the 64 bits of a simulation
         for group in same_draws.values():
-            for lo in range(0, len(group), per_sim):
-                part = group[lo : lo + per_sim]
-                noises = [runs[i][0] for i in part]
-                ok, _ = self._evaluate_shared(physics, base_state, plans, goal_order, noises, runs[part[0]][1], 0, self.early_stop)
-                for rho, i in enumerate(part):
-                    out[i] = ok[rho]
-        return out
-
-    def _closed_loop_many(self, physics, base_state, plans, goal_order, runs):
-        """Closed-loop :meth:`evaluate_many`: all plans and regimes of each batch of draws together."""
-        out: list[np.ndarray | None] = [None] * len(runs)
-        same_draws: dict[int, list[int]] = {}
-        for i, (_, batch) in enumerate(runs):
-            same_draws.setdefault(id(batch), []).append(i)
-        for group in same_draws.values():
-            ok = self._evaluate_closed_shared(physics, base_state, plans, goal_order, [runs[i][0] for i in group], runs[group[0]][1])
+            noises, batch = [runs[i][0] for i in group], runs[group[0]][1]
+            if shared_closed:
+                ok = self._evaluate_closed_shared(physics, base_state, plans, goal_order, noises, batch)
+            else:
+                ok, _ = self._evaluate_shared(physics, base_state, plans, goal_order, noises, batch, 0, self.early_stop)
             for rho, i in enumerate(group):
                 out[i] = ok[rho]
         return out
@@ -460,8 +453,8 @@ class MujocoBatchEngine:
             raise ValueError(f"the noise draws cover {batch.horizon} actions, fewer than the longest plan's {longest}")
 
     def _shares(self, plans: Sequence[Plan], closed_loop: bool) -> bool:
-        """Whether these rollouts run with shared prefixes: open loop, 1..64 non-empty plans (one bit each)."""
-        return self.share_prefixes and not closed_loop and 0 < len(plans) <= 64 and max(p.length for p in plans) > 0
+        """Whether these rollouts run in :meth:`_run_shared`: open loop, some plan not empty."""
+        return self.share_prefixes and not closed_loop and len(plans) > 0 and max(p.length for p in plans) > 0
 
     def _evaluate_shared(self, physics, base_state, plans, goal_order, noises, batch, keep, early_stop):
         """Open-loop success (R, K, B) under each of the R ``noises`` on the draws of ``batch``.
@@ -484,152 +477,6 @@ class MujocoBatchEngine:
             out[:, :, draws] = ok
             if xy is not None:
                 paths[:, lo : lo + xy.shape[1]] = xy
-        return out, paths
-
-    def _run_shared(self, physics, base_state, plans, goal_order, noises, draws, early_stop, keep):
-        """Open-loop rollouts of every plan under every regime on the noise ``draws``, sharing equal physics.
-
-        Under common random numbers, rollout j of every plan and every regime uses the
-        same uniforms. Two of them therefore have bit-identical physics for as long as
-        their start cells and their executed moves agree: plans that begin with the same
-        actions, and regimes that draw the same start and in which the same actions slip
-        (a slip happens where the uniform is below p_slip, so regimes differ only on
-        draws between their p_slips). Each simulation carries a set of members, pairs
-        (regime, plan) of one draw, as the bits ``regime * K + plan`` of a uint64: it
-        starts with every member that starts in its cell, and before an action whose
-        executed move differs among its members it is split, the new simulations
-        starting from copies of its MuJoCo state (``mjSTATE_INTEGRATION``, exact). A
-        member's outcome is decided as in :meth:`_run` (goal met, plan ended, or settled
-        with fewer actions left than moves needed); a simulation stops once all its
-        members are decided. Outcomes and paths are those of simulating every member on
-        its own (tested), at about half the physics for the paper's candidate sets.
-
-        Returns:
-            Success (R, K, len(draws)), and the paths (K, keep, T, 2) of the first ``keep`` draws or None.
-        """
-        arena = physics.arena
-        g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
-        k_plans, d, r = len(plans), draws.size, len(noises)
-        if r * k_plans > 64:
-            raise ValueError(f"{r} regimes x {k_plans} plans do not fit the 64 member bits of a simulation")
-        lengths = np.array([p.length for p in plans], dtype=np.int64)
-        width = int(lengths.max())
-        bit = np.left_shift(np.uint64(1), np.arange(k_plans, dtype=np.uint64))  # plan k's bit (regime 0)
-        # by_action[t, a]: the plans whose action t is a; slips[t, c, a]: those whose
-        # action t becomes a when it slips with choice c; ended[t]: the plans of t
-        # actions or fewer. Built for regime 0, then repeated for every regime.
-        by_action = np.zeros((width, 4), dtype=np.uint64)
-        slips = np.zeros((width, 3, 4), dtype=np.uint64)
-        for k, plan in enumerate(plans):
-            for t, a in enumerate(plan.actions):
-                by_action[t, a] |= bit[k]
-                for c in range(3):
-                    slips[t, c, OTHER_ACTIONS[a, c]] |= bit[k]
-        order = np.argsort(lengths, kind="stable")
-        by_length = lengths[order]
-        shorter_than = np.zeros(k_plans + 1, dtype=np.uint64)  # [i]: the i shortest plans
-        shorter_than[1:] = np.bitwise_or.accumulate(bit[order])
-        ended = shorter_than[np.searchsorted(by_length, np.arange(width + 1), side="right")]  # [t]: lengths <= t
-        # a mask of plans times `every` is that mask in every regime (the copies do not overlap)
-        every = np.uint64(sum(1 << (rho * k_plans) for rho in range(r)))
-        by_action, slips, shorter_than, ended = (m * every for m in (by_action, slips, shorter_than, ended))
-        all_plans = int(np.bitwise_or.reduce(bit))
-        regime_bits = np.array([all_plans << (rho * k_plans) for rho in range(r)], dtype=np.uint64)
-        regimes = _RegimeStarts.of(noises, draws, physics.task.start, g, regime_bits)
-        n = regimes.draw.size  # simulations in use
-        moves = move_table(g)
-        centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
-        cap = r * k_plans * d  # every simulation holds at least one member, each member in one simulation
-        sim = self._batch_for(physics.model, cap)
-        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
-        sim.state[:n] = physics.shifted_state(base_state, regimes.start_rc)
-        target = np.empty(cap, dtype=np.int64)  # each simulation's current target cell index
-        target[:n] = regimes.start_idx
-        draw_of = np.empty(cap, dtype=np.int64)  # local draw index of each simulation
-        draw_of[:n] = regimes.draw
-        members = np.zeros(cap, dtype=np.uint64)
-        members[:n] = regimes.members
-        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
-        first = physics.cell_indices(qpos[:n, :2])
-        truth.observe(np.arange(n), first[:, None])
-        here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
-        here[:n] = first
-        out = np.zeros((r, k_plans, d), dtype=bool)
-        paths = None
-        if keep:  # one regime: simulation j is draw j
-            paths = np.full((k_plans, keep, width * steps + 1, 2), np.nan)
-            paths[:, :, 0] = qpos[:keep, :2]
-
-        def members_of(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            """(row, member bit) of every member bit set in ``masks``."""
-            bits = np.unpackbits(masks.astype("<u8").view(np.uint8).reshape(-1, 8), axis=1, bitorder="little")
-            return np.nonzero(bits[:, : r * k_plans])
-
-        def decide(ids, t, settled=None):
-            """Decide the members of simulations ``ids`` after ``t`` actions; returns the simulations still running."""
-            mine = members[ids]
-            done = truth.complete(ids)
-            decided = np.full(len(ids), ended[t], dtype=np.uint64)
-            if early_stop:
-                decided[done] = ~np.uint64(0)  # the goal is met: every member succeeds
-                if settled is not None:
-                    # settled with fewer actions left than moves needed: those members fail
-                    look = np.flatnonzero(settled & ~done)
-                    need = truth.min_moves(ids[look], here[ids[look]])  # here: cell indices
-                    # the plans with lengths - t < need are the first of them by length
-                    decided[look] |= shorter_than[np.searchsorted(by_length, need + t)]
-            decided &= mine
-            won = np.flatnonzero(done & (decided != 0))
-            if won.size:
-                rows, bits = members_of(decided[won])
-                out[bits // k_plans, bits % k_plans, draw_of[ids[won[rows]]]] = True
-            mine &= ~decided
-            members[ids] = mine
-            return ids[mine != 0]
-
-        alive = decide(np.arange(n), 0)
-        for t in range(width):
-            if alive.size == 0:
-                break
-            # Split before action t where members execute different moves: the group of
-            # the smallest move stays, the others move to fresh simulations.
-            j = draw_of[alive]
-            slip = regimes.slipping_at(draws.slip_u[j, t])
-            choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
-            groups = (by_action[t][:, None] & ~slip) | (slips[t][choice].T & slip)
-            groups &= members[alive]  # (4, m): the members of each simulation by executed move
-            present = groups != 0
-            stay = np.argmax(present, axis=0)
-            members[alive] = groups[stay, np.arange(alive.size)]
-            present[stay, np.arange(alive.size)] = False
-            act, src = np.nonzero(present)
-            executed = stay
-            if src.size:
-                new = np.arange(n, n + src.size)
-                n += src.size
-                origin = alive[src]
-                members[new] = groups[act, src]
-                draw_of[new] = draw_of[origin]
-                truth.done[new] = truth.done[origin]
-                here[new] = here[origin]
-                target[new] = target[origin]
-                sim.state[new] = sim.state[origin]
-                ids = np.concatenate([alive, new])
-                executed = np.concatenate([stay, act])
-            else:
-                ids = alive
-            target[ids] = moves[target[ids], executed]
-            goal_xy = centres[target[ids]]
-            rec = self._act(sim, ctrl, ids, goal_xy, steps)
-            step_cells = physics.cell_indices(rec)
-            truth.observe(ids, step_cells)
-            here[ids] = step_cells[:, -1]
-            if keep:
-                shown = np.flatnonzero(draw_of[ids] < keep)
-                rows, ks = members_of(members[ids[shown]])
-                paths[ks, draw_of[ids[shown[rows]]], 1 + t * steps : 1 + (t + 1) * steps] = rec[shown[rows]]
-            settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
-            alive = decide(ids, t + 1, settled if early_stop else None)
         return out, paths
 
     def _evaluate_closed_shared(self, physics, base_state, plans, goal_order, noises, batch):
@@ -664,15 +511,10 @@ class MujocoBatchEngine:
         g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d, horizon = len(plans), len(noises), draws.size, draws.horizon
         cells = g * g
-        p_slip = np.array([nz.p_slip for nz in noises])
-        starts = np.stack([start_cells(nz, draws, physics.task.start, g) for nz in noises])  # (R, d, 2)
-        # members, plan-major: member m is plan m_plan[m] under regime m_rho[m] on draw m_draw[m]
-        m_plan = np.repeat(np.arange(k_plans), r * d)
-        m_rho = np.tile(np.repeat(np.arange(r), d), k_plans)
-        m_draw = np.tile(np.arange(d), k_plans * r)
-        m_start = (starts[..., 0] * g + starts[..., 1])[m_rho, m_draw]
+        members = _Members.of(k_plans, noises, draws, physics.task.start, g)
+        m_plan, m_rho, m_draw = members.plan, members.regime, members.draw
         # the first simulations: one per plan and start cell
-        keys, sim_of = np.unique(m_plan * cells + m_start, return_inverse=True)
+        keys, sim_of = np.unique(m_plan * cells + members.start, return_inverse=True)
         n = keys.size  # simulations in use
         cap = m_plan.size  # every simulation holds at least one member, each member in one simulation
         sim = self._batch_for(physics.model, cap)
@@ -714,29 +556,8 @@ class MujocoBatchEngine:
             c = table[here[alive], progress.next_goal(alive)]
             command[alive] = np.where(c < 0, 0, c)  # as the controller: never reached by a running rollout
             j = m_draw[running]
-            choice = np.minimum((draws.choice_u[j, t] * 3).astype(np.int64), 2)
-            cmd = command[mine]
-            executed = np.where(draws.slip_u[j, t] < p_slip[m_rho[running]], OTHER_ACTIONS[cmd, choice], cmd)
-            # split by executed move: a simulation's first group stays, the others move to fresh ones
-            groups, group_of = np.unique(mine * 4 + executed, return_inverse=True)
-            g_sim, g_move = groups // 4, groups % 4
-            stays = np.ones(groups.size, dtype=bool)
-            stays[1:] = g_sim[1:] != g_sim[:-1]
-            extra = np.flatnonzero(~stays)
-            target_sim = g_sim.copy()
-            ids, move = g_sim[stays], g_move[stays]
-            if extra.size:
-                new = np.arange(n, n + extra.size)
-                n += extra.size
-                origin = g_sim[extra]
-                target_sim[extra] = new
-                truth.done[new] = truth.done[origin]
-                progress.done[new] = progress.done[origin]
-                progress.goal_of[new] = progress.goal_of[origin]
-                here[new] = here[origin]
-                sim.state[new] = sim.state[origin]
-                ids, move = np.concatenate([ids, new]), np.concatenate([move, g_move[extra]])
-            sim_of[running] = target_sim[group_of]
+            executed = slipped(members.p_slip[running], command[mine], draws.slip_u[j, t], draws.choice_u[j, t])
+            ids, move, n = _split(sim, sim_of, running, executed, n, (truth.done, progress.done, progress.goal_of, here))
             goal_xy = centres[moves[here[ids], move]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)
             step_cells = physics.cell_indices(rec)
@@ -751,6 +572,99 @@ class MujocoBatchEngine:
             stopped[ids[stop]] = True
             running = finish(running)
         return out
+
+    def _run_shared(self, physics, base_state, plans, goal_order, noises, draws, early_stop, keep):
+        """Open-loop rollouts of every plan under every regime on the noise ``draws``, sharing equal physics.
+
+        A rollout is a member (plan, regime, draw). Two members have bit-identical physics
+        for as long as they start in the same cell and execute the same moves: under
+        common random numbers that covers plans that begin with the same actions,
+        regimes in which the same actions slip (a slip happens where the draw's uniform
+        is below p_slip), and draws that start alike and have not slipped differently.
+        So every member that starts in a cell starts in one simulation, and before each
+        action a simulation is split by its members' executed moves, the new simulations
+        starting from copies of its MuJoCo state (``mjSTATE_INTEGRATION``, exact). A
+        member is decided as in :meth:`_run` (goal met, plan ended, or settled with
+        fewer actions left than moves needed); a simulation stops costing physics once
+        all its members are decided. Outcomes and paths are those of simulating every
+        rollout on its own (tested).
+
+        Returns:
+            Success (R, K, len(draws)), and the paths (K, keep, T, 2) of the first
+            ``keep`` draws (one regime only) or None.
+        """
+        arena = physics.arena
+        g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
+        k_plans, r, d = len(plans), len(noises), draws.size
+        cells = g * g
+        lengths = np.array([p.length for p in plans], dtype=np.int64)
+        width = int(lengths.max())
+        actions = np.zeros((k_plans, width), dtype=np.int64)
+        for k, plan in enumerate(plans):
+            actions[k, : plan.length] = plan.actions
+        members = _Members.of(k_plans, noises, draws, physics.task.start, g)
+        m_plan, m_rho, m_draw = members.plan, members.regime, members.draw
+        m_len = lengths[m_plan]
+        # the first simulations: one per start cell (plans share until their moves differ)
+        keys, sim_of = np.unique(members.start, return_inverse=True)
+        n = keys.size
+        cap = m_plan.size
+        sim = self._batch_for(physics.model, cap)
+        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
+        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys, g), axis=1))
+        target = np.empty(cap, dtype=np.int64)
+        target[:n] = keys
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
+        first = physics.cell_indices(qpos[:n, :2])
+        truth.observe(np.arange(n), first[:, None])
+        here = np.zeros(cap, dtype=np.int64)
+        here[:n] = first
+        settled = np.zeros(cap, dtype=bool)
+        moves = move_table(g)
+        centres = physics.cells_xy(np.stack(np.divmod(np.arange(cells), g), axis=1))
+        out = np.zeros((r, k_plans, d), dtype=bool)
+        paths = shown = None
+        if keep:  # one regime: member k * d + j is plan k on draw j
+            shown = np.flatnonzero(m_draw < keep)
+            paths = np.full((k_plans, keep, width * steps + 1, 2), np.nan)
+            paths[m_plan[shown], m_draw[shown], 0] = qpos[sim_of[shown], :2]
+
+        def decide(running, t):
+            """Decide members after ``t`` actions; returns those still running."""
+            s = sim_of[running]
+            done = truth.complete(s)
+            decided = m_len[running] <= t
+            if early_stop:
+                decided |= done
+                look = np.flatnonzero(settled[s] & ~decided)
+                if look.size:
+                    need = truth.min_moves(s[look], here[s[look]])
+                    decided[look] |= m_len[running[look]] - t < need
+            won = running[decided & done]
+            out[m_rho[won], m_plan[won], m_draw[won]] = True
+            return running[~decided]
+
+        running = decide(np.arange(cap), 0)
+        for t in range(width):
+            if running.size == 0:
+                break
+            j = m_draw[running]
+            cmd = actions[m_plan[running], t]
+            executed = slipped(members.p_slip[running], cmd, draws.slip_u[j, t], draws.choice_u[j, t])
+            ids, move, n = _split(sim, sim_of, running, executed, n, (truth.done, here, target))
+            target[ids] = moves[target[ids], move]
+            goal_xy = centres[target[ids]]
+            rec = self._act(sim, ctrl, ids, goal_xy, steps)
+            step_cells = physics.cell_indices(rec)
+            truth.observe(ids, step_cells)
+            here[ids] = step_cells[:, -1]
+            if keep:
+                mine = running[m_draw[running] < keep]
+                rows = np.searchsorted(ids, sim_of[mine])  # ids are sorted
+                paths[m_plan[mine], m_draw[mine], 1 + t * steps : 1 + (t + 1) * steps] = rec[rows]
+            settled[ids] = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
+            running = decide(running, t + 1)
+        return out, paths
 
     def _run(self, physics, base_state, ctl, goal_order, early_stop, record=None):
         """Simulate the controller's rollouts; ``record`` lists the simulations whose paths to return."""

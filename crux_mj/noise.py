@@ -82,13 +82,15 @@ def start_cells(noise: NoiseConfig, batch: NoiseBatch, start: Cell, grid_size: i
     return np.minimum(np.maximum(cells, 0, out=cells), grid_size - 1, out=cells)
 
 
-def slipped(noise: NoiseConfig, commanded: np.ndarray, slip_u: np.ndarray, choice_u: np.ndarray) -> np.ndarray:
+def slipped(p_slip: float | np.ndarray, commanded: np.ndarray, slip_u: np.ndarray, choice_u: np.ndarray) -> np.ndarray:
     """The executed actions: where ``slip_u < p_slip`` the command becomes the other move ``choice_u`` picks.
 
-    All arguments broadcast together: the commands and the uniforms of the same actions.
+    All arguments broadcast together: the slip probability (one, or one per action
+    when the actions come from several noise regimes), the commands and the uniforms
+    of the same actions.
     """
     choice = np.minimum((choice_u * 3).astype(np.int64), 2)
-    return np.where(slip_u < noise.p_slip, OTHER_ACTIONS[commanded, choice], commanded)
+    return np.where(slip_u < p_slip, OTHER_ACTIONS[commanded, choice], commanded)
 
 
 def executed_actions(noise: NoiseConfig, batch: NoiseBatch, actions: np.ndarray) -> np.ndarray:
@@ -104,7 +106,7 @@ def executed_actions(noise: NoiseConfig, batch: NoiseBatch, actions: np.ndarray)
     actions = np.asarray(actions, dtype=np.int64)
     length = actions.shape[-1]
     cmd = np.broadcast_to(actions, (batch.size, length))
-    return slipped(noise, cmd, batch.slip_u[:, :length], batch.choice_u[:, :length])
+    return slipped(noise.p_slip, cmd, batch.slip_u[:, :length], batch.choice_u[:, :length])
 
 
 def target_cells(

@@ -215,7 +215,7 @@ class ClosedLoopController:
         here_idx = here[:, 0] * g + here[:, 1]
         commanded = self.table[here_idx, self.progress.next_goal(ids)]
         commanded = np.where(commanded < 0, 0, commanded)  # only for finished rollouts, which do not run
-        executed = slipped(self.noise, commanded, self.slip_u[ids, t], self.choice_u[ids, t])
+        executed = slipped(self.noise.p_slip, commanded, self.slip_u[ids, t], self.choice_u[ids, t])
         return np.clip(here + ACTION_DELTAS[executed], 0, g - 1)
 
     def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:

@@ -78,11 +78,8 @@ def test_identical_across_threads_chunk_sizes_and_early_stopping(arena, closed_l
         assert np.array_equal(results[0], r)
     assert 0 < results[0].sum() < results[0].size
     # early stopping saves physics without changing a single outcome
-    assert steps[0] == steps[1] < steps[3]
-    if closed_loop:  # draws that start alike share physics within a chunk: smaller chunks share less
-        assert steps[0] < steps[2]
-    else:  # open loop shares only within a draw
-        assert steps[0] == steps[2]
+    # draws that start alike share physics within a chunk: smaller chunks share less
+    assert steps[0] == steps[1] < steps[2] and steps[0] < steps[3]
 
 
 @pytest.mark.parametrize("closed_loop", [False, True])
@@ -156,7 +153,7 @@ def test_one_batch_serves_tasks_of_any_layout_and_size(arena):
 
 @pytest.mark.parametrize("early_stop", [True, False])
 def test_sharing_plan_prefixes_changes_no_outcome_and_no_path(arena, early_stop):
-    """Simulating common action prefixes once gives bit-identical outcomes and paths, with less physics."""
+    """Simulating equal physics once gives bit-identical outcomes and paths, with less physics."""
     task, ph, plans = _setup(arena, 6, k=8)
     assert any(a.actions[:1] == b.actions[:1] for i, a in enumerate(plans) for b in plans[i + 1 :])  # something to share
     noise = NoiseConfig(0.3, 2)
@@ -172,7 +169,7 @@ def test_sharing_plan_prefixes_changes_no_outcome_and_no_path(arena, early_stop)
         assert np.array_equal(ok, ok0)
         assert np.array_equal(paths, paths0, equal_nan=True)
         assert steps < steps0
-    assert shared[0][2] == shared[1][2]  # chunking by draws shares exactly as much
+    assert shared[0][2] < shared[1][2]  # one draw per chunk: no sharing across draws
 
 
 def test_min_moves_is_the_manhattan_length_of_the_remaining_legs():
@@ -268,7 +265,7 @@ def test_plans_longer_than_the_draws_are_refused_whatever_the_path(arena):
 
 
 def test_no_draws_give_empty_paths_without_sharing_too(arena):
-    task, ph, plans = _setup(arena, 10)
+    _, ph, plans = _setup(arena, 10)
     none = draw_noise_batch(np.random.SeedSequence(0), 0, 30)
     with MujocoBatchEngine(nthread=1, share_prefixes=False) as eng:
         ok, paths = eng.rollouts_with_paths(ph, ph.get_state(), plans, NoiseConfig(), none)
