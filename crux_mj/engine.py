@@ -214,6 +214,14 @@ class _Members:
         return cls(plan, regime, draw, p_slip[regime], (starts[..., 0] * g + starts[..., 1])[regime, draw])
 
 
+def _sorted_unique(values: np.ndarray, bound: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(values, return_inverse=True)`` for integers in [0, bound), by marking instead of sorting."""
+    seen = np.zeros(bound, dtype=bool)
+    seen[values] = True
+    rank = np.cumsum(seen) - 1
+    return np.flatnonzero(seen), rank[values]
+
+
 def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, executed: np.ndarray, n: int, copied):
     """Split simulations whose running members execute different moves.
 
@@ -225,7 +233,8 @@ def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, exe
     Returns:
         The simulations to run this action (sorted), their executed moves, and the new ``n``.
     """
-    groups, group_of = np.unique(sim_of[running] * 4 + executed, return_inverse=True)
+    key = sim_of[running] * 4 + executed
+    groups, group_of = _sorted_unique(key, 4 * n)
     g_sim, g_move = groups // 4, groups % 4
     stays = np.ones(groups.size, dtype=bool)
     stays[1:] = g_sim[1:] != g_sim[:-1]
@@ -292,6 +301,7 @@ class MujocoBatchEngine:
         self.early_stop = early_stop
         self.share_prefixes = share_prefixes
         self._cache: tuple[mujoco.MjModel, int, mujoco.batch.Batch] | None = None
+        self._views: tuple[mujoco.batch.Batch, np.ndarray, np.ndarray] | None = None  # a batch's qpos and ctrl
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
         self.physics_seconds = 0.0  #: wall time spent inside ``Batch.rollout``, for benchmarks
         self._closed = False
@@ -317,6 +327,12 @@ class MujocoBatchEngine:
         size = max(nsim, 1, self._cache[1] if self._cache is not None else 0)  # a batch needs one simulation
         self._cache = (model, size, mujoco.batch.Batch(model, size, nthread=self.nthread))
         return self._cache[2]
+
+    def _bound(self, sim: mujoco.batch.Batch) -> tuple[np.ndarray, np.ndarray]:
+        """``sim``'s qpos and ctrl: views of its state rows, which neither ``set_models`` nor a call replaces."""
+        if self._views is None or self._views[0] is not sim:
+            self._views = (sim, sim.bind("qpos"), sim.bind("ctrl"))
+        return self._views[1], self._views[2]
 
     def evaluate(self, physics, base_state, plans, goal_order, noise, batch, closed_loop=False):  # noqa: D102
         return self.evaluate_keeping_paths(physics, base_state, plans, goal_order, noise, batch, 0, closed_loop)[0]
@@ -518,7 +534,7 @@ class MujocoBatchEngine:
         n = keys.size  # simulations in use
         cap = m_plan.size  # every simulation holds at least one member, each member in one simulation
         sim = self._batch_for(physics.model, cap)
-        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
+        qpos, ctrl = self._bound(sim)
         sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys % cells, g), axis=1))
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
         plan_of = np.zeros(cap, dtype=np.int64)
@@ -552,7 +568,7 @@ class MujocoBatchEngine:
             if running.size == 0:
                 break
             mine = sim_of[running]
-            alive = np.unique(mine)
+            alive = _sorted_unique(mine, n)[0]
             c = table[here[alive], progress.next_goal(alive)]
             command[alive] = np.where(c < 0, 0, c)  # as the controller: never reached by a running rollout
             j = m_draw[running]
@@ -610,7 +626,7 @@ class MujocoBatchEngine:
         n = keys.size
         cap = m_plan.size
         sim = self._batch_for(physics.model, cap)
-        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
+        qpos, ctrl = self._bound(sim)
         sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys, g), axis=1))
         target = np.empty(cap, dtype=np.int64)
         target[:n] = keys
@@ -675,7 +691,7 @@ class MujocoBatchEngine:
         n = len(start)
         sim = self._batch_for(physics.model, n)
         sim.state[:n] = physics.shifted_state(base_state, start)
-        qpos, ctrl = sim.bind("qpos"), sim.bind("ctrl")
+        qpos, ctrl = self._bound(sim)
         everyone = np.arange(n)
         truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), n, g)
         first = physics.cell_indices(qpos[:n, :2])
@@ -716,7 +732,7 @@ class MujocoBatchEngine:
 
     def close(self) -> None:
         """Release the batch and its threads."""
-        self._cache = None
+        self._cache = self._views = None
         self._closed = True
 
     def __enter__(self) -> "MujocoBatchEngine":
