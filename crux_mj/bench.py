@@ -147,7 +147,7 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
 
     regimes = list(ReproduceConfig().regimes().values())
     model = work[0][0].model
-    runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup", "scaling")}
+    runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup", "scaling", "cl_sep", "cl_tog")}
     for _ in range(max(1, min(3, cfg.repeats))):
         s_sep, steps_sep, res_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False)
         s_tog, steps_tog, res_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True)
@@ -161,6 +161,8 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
         runs["ms_tog"].append(s_tog * 1e3 / len(work))
         runs["cl_speedup"].append(c_sep / c_tog)
         runs["scaling"].append(s_one / s_tog)
+        runs["cl_sep"].append(c_sep * 1e3 / len(work))
+        runs["cl_tog"].append(c_tog * 1e3 / len(work))
     med = {k: float(np.median(v)) for k, v in runs.items()}
     same = all(np.array_equal(a, b) for a, b in zip(res_sep + cres_sep + res_one, res_tog + cres_tog + res_tog))
     return {
@@ -172,6 +174,8 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
         "ratio_to_limit_together": med["ratio"],
         "ratio_to_limit_together_spread": [min(runs["ratio"]), max(runs["ratio"])],
         "thread_scaling_together": med["scaling"],
+        "ms_per_task_closed_loop_separate": med["cl_sep"],
+        "ms_per_task_closed_loop_together": med["cl_tog"],
         "closed_loop_speedup_from_regime_sharing": med["cl_speedup"],
         "closed_loop_regime_sharing_saving": 1.0 - csteps_tog / csteps_sep,
         "identical_with_regime_sharing": bool(same),

@@ -111,6 +111,19 @@ def _print_episode(s: dict) -> None:
     print(f"success     : {s['success']}")
 
 
+def _plain(value) -> str:
+    """A bench figure for reading: whole numbers from 1000 on, else four significant digits; lists and dicts item by item."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:,.0f}" if abs(value) >= 1000 else f"{value:.4g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_plain(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {_plain(v)}" for k, v in value.items())
+    return str(value)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import BenchConfig, RecordingBenchConfig, run_bench, run_recording_bench
 
@@ -126,7 +139,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     else:
         width = max(len(key) for key in figures)
         for key, value in figures.items():
-            print(f"{key:>{width}}: {value}")
+            print(f"{key:>{width}}: {_plain(value)}")
     return 0
 
 

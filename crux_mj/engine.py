@@ -10,9 +10,9 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
   simulations stepped together by ``mujoco.batch.Batch`` on C++ threads without the
   GIL, targets set between actions with numpy, visits judged at every physics step.
   Rollouts stop once their outcome is decided, and rollouts that start in the same
-  cell and execute the same moves (any candidate, regime or draw: common random
-  numbers) share one simulation until their moves differ (split from exact state
-  copies).
+  cell and execute the same moves share one simulation until their moves differ
+  (split from exact state copies): open loop across candidates, noise regimes and
+  draws (common random numbers), closed loop across regimes and draws of one plan.
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
@@ -222,16 +222,20 @@ def _sorted_unique(values: np.ndarray, bound: int) -> tuple[np.ndarray, np.ndarr
     return np.flatnonzero(seen), rank[values]
 
 
-def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, executed: np.ndarray, n: int, copied):
+def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, executed: np.ndarray, n: int, progress, copied):
     """Split simulations whose running members execute different moves.
 
     Each simulation's members are grouped by executed move; the group of the smallest
     move keeps the simulation, each other group gets a new one (ids from ``n`` on),
-    started from an exact copy of the MuJoCo state and of the per-simulation arrays
-    ``copied``. ``sim_of`` is updated for the members ``running``.
+    started from an exact copy of the MuJoCo state, of the rows of the
+    :class:`VisitProgress` trackers ``progress`` and of the per-simulation arrays
+    ``copied``. Per-simulation state that is rewritten before it is next read (commands,
+    settled flags) need not be copied. ``sim_of`` is updated for the members
+    ``running``. The simulations returned are sorted and unique, as ``Batch.rollout``
+    needs: those that stay are below ``n``, the new ones from ``n`` on, in order.
 
     Returns:
-        The simulations to run this action (sorted), their executed moves, and the new ``n``.
+        The simulations to run this action, their executed moves, and the new ``n``.
     """
     key = sim_of[running] * 4 + executed
     groups, group_of = _sorted_unique(key, 4 * n)
@@ -242,6 +246,8 @@ def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, exe
     new, origin = np.arange(n, n + extra.size), g_sim[extra]
     if extra.size:
         sim.state[new] = sim.state[origin]
+        for tracker in progress:
+            tracker.copy_rows(new, origin)
         for arr in copied:
             arr[new] = arr[origin]
     target_sim = g_sim.copy()
@@ -250,7 +256,7 @@ def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, exe
     return np.concatenate([g_sim[stays], new]), np.concatenate([g_move[stays], g_move[extra]]), n + extra.size
 
 
-class MujocoBatchEngine:
+class MujocoBatchEngine(OneRunAtATime):
     """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
 
     All K x B rollouts of a decision run in one ``mujoco.batch.Batch``. Each starts
@@ -261,9 +267,11 @@ class MujocoBatchEngine:
 
     Rollouts whose physics is identical so far share one simulation (``share_prefixes``,
     on by default): under common random numbers, those that start in the same cell and
-    have executed the same moves, whichever candidate, noise regime or draw they belong
-    to. A simulation is split from exact copies of its state where its rollouts' moves
-    part (see :meth:`_run_shared` and :meth:`_run_closed_shared`).
+    have executed the same moves; open loop whichever candidate, noise regime or draw
+    they belong to, closed loop within one candidate. A simulation is split from exact
+    copies of its state where its rollouts' moves part (see :meth:`_run_shared` and
+    :meth:`_run_closed_shared`). Closed-loop rollouts whose paths are kept (for
+    recordings) do not share.
 
     A simulation stops costing physics once its outcome is decided: the true goal
     has been satisfied; its policy has ended (open-loop plan done, closed-loop
@@ -276,8 +284,8 @@ class MujocoBatchEngine:
     Args:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
         max_sims: Simulations per batch; larger decisions run in chunks, bounding memory.
-            Chunks hold whole noise draws (the rollouts of all K plans and all R regimes
-            of a draw), so a chunk has room for at least K x R rollouts even when
+            With sharing on, chunks hold whole noise draws (the rollouts of all K plans and
+            all R regimes of a draw), so a chunk has room for at least K x R rollouts even when
             ``max_sims`` is smaller. Rollouts share physics only within a chunk, and each
             chunk ends with a tail of few simulations, which steps less efficiently, so
             fewer chunks are faster: the default holds a reproduction
@@ -364,7 +372,7 @@ class MujocoBatchEngine:
         if self._shares(plans, closed_loop):
             ok, paths = self._evaluate_shared(physics, base_state, plans, goal_order, [noise], batch, keep, self.early_stop)
             return ok[0], paths
-        if closed_loop and self.share_prefixes and plans and not keep:
+        if self._shares_closed(plans, closed_loop) and not keep:
             return self._evaluate_closed_shared(physics, base_state, plans, goal_order, [noise], batch)[0], None
         total = k_plans * b
         out = np.empty(total, dtype=bool)
@@ -398,9 +406,9 @@ class MujocoBatchEngine:
             raise RuntimeError("the rollout engine was closed")
         for _, batch in runs:
             self._check_horizon(plans, batch, closed_loop)
-        shared_closed = closed_loop and self.share_prefixes and len(plans) > 0
+        shared_closed = self._shares_closed(plans, closed_loop)
         if not (shared_closed or self._shares(plans, closed_loop)):
-            return OneRunAtATime.evaluate_many(self, physics, base_state, plans, goal_order, runs, closed_loop)
+            return super().evaluate_many(physics, base_state, plans, goal_order, runs, closed_loop)
         out: list[np.ndarray | None] = [None] * len(runs)
         same_draws: dict[int, list[int]] = {}
         for i, (_, batch) in enumerate(runs):
@@ -467,6 +475,10 @@ class MujocoBatchEngine:
         longest = max((p.length for p in plans), default=0)
         if not closed_loop and longest > batch.horizon:
             raise ValueError(f"the noise draws cover {batch.horizon} actions, fewer than the longest plan's {longest}")
+
+    def _shares_closed(self, plans: Sequence[Plan], closed_loop: bool) -> bool:
+        """Whether these rollouts run in :meth:`_run_closed_shared`: closed loop, some plan."""
+        return self.share_prefixes and closed_loop and len(plans) > 0
 
     def _shares(self, plans: Sequence[Plan], closed_loop: bool) -> bool:
         """Whether these rollouts run in :meth:`_run_shared`: open loop, some plan not empty."""
@@ -573,7 +585,8 @@ class MujocoBatchEngine:
             command[alive] = np.where(c < 0, 0, c)  # as the controller: never reached by a running rollout
             j = m_draw[running]
             executed = slipped(members.p_slip[running], command[mine], draws.slip_u[j, t], draws.choice_u[j, t])
-            ids, move, n = _split(sim, sim_of, running, executed, n, (truth.done, progress.done, progress.goal_of, here))
+            ids, move, n = _split(sim, sim_of, running, executed, n, (truth, progress), (here,))
+            assert n <= cap, "each simulation keeps at least one member"
             goal_xy = centres[moves[here[ids], move]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)
             step_cells = physics.cell_indices(rec)
@@ -639,8 +652,8 @@ class MujocoBatchEngine:
         moves = move_table(g)
         centres = physics.cells_xy(np.stack(np.divmod(np.arange(cells), g), axis=1))
         out = np.zeros((r, k_plans, d), dtype=bool)
-        paths = shown = None
-        if keep:  # one regime: member k * d + j is plan k on draw j
+        paths = None
+        if keep:  # one regime
             shown = np.flatnonzero(m_draw < keep)
             paths = np.full((k_plans, keep, width * steps + 1, 2), np.nan)
             paths[m_plan[shown], m_draw[shown], 0] = qpos[sim_of[shown], :2]
@@ -667,7 +680,8 @@ class MujocoBatchEngine:
             j = m_draw[running]
             cmd = actions[m_plan[running], t]
             executed = slipped(members.p_slip[running], cmd, draws.slip_u[j, t], draws.choice_u[j, t])
-            ids, move, n = _split(sim, sim_of, running, executed, n, (truth.done, here, target))
+            ids, move, n = _split(sim, sim_of, running, executed, n, (truth,), (here, target))
+            assert n <= cap, "each simulation keeps at least one member"
             target[ids] = moves[target[ids], move]
             goal_xy = centres[target[ids]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)

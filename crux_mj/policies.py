@@ -100,6 +100,11 @@ class VisitProgress:
     def _lookup(self, table: np.ndarray, ids: np.ndarray | slice, col: np.ndarray) -> np.ndarray:
         return table[0, col] if self._single else table[self.goal_of[ids], col]
 
+    def copy_rows(self, new: np.ndarray, origin: np.ndarray) -> None:
+        """Give rollouts ``new`` the goal sequences and progress of rollouts ``origin``."""
+        self.goal_of[new] = self.goal_of[origin]
+        self.done[new] = self.done[origin]
+
     def observe(self, ids: np.ndarray, cells: np.ndarray) -> None:
         """Advance rollouts ``ids`` through the cells (len(ids), steps) they occupied, in time order."""
         done = self.done[ids]

@@ -40,7 +40,12 @@ def test_bench_smoke_json():
     assert figures["identical_across_threads"] is True
     assert figures["identical_with_and_without_prefix_sharing"] is True
     assert figures["identical_with_regime_sharing"] is True
-    assert 0.0 <= figures["regime_sharing_saving"] < 1.0
+    for key in ("regime_sharing_saving", "closed_loop_regime_sharing_saving"):
+        assert 0.0 <= figures[key] < 1.0, key
+    low, high = figures["ratio_to_limit_together_spread"]
+    assert low <= figures["ratio_to_limit_together"] <= high
+    assert figures["thread_scaling_together"] > 0
+    assert figures["ms_per_task_closed_loop_together"] > 0 and figures["ms_per_task_closed_loop_separate"] > 0
 
 
 def test_recording_bench_smoke_json():

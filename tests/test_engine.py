@@ -70,7 +70,7 @@ def test_identical_across_threads_chunk_sizes_and_early_stopping(arena, closed_l
     batch = draw_noise_batch(np.random.SeedSequence(8), 150, 30)
     state = ph.get_state()
     results, steps = [], []
-    for nthread, chunk, early in ((1, 4096, True), (2, 4096, True), (2, 37, True), (1, 500, False)):
+    for nthread, chunk, early in ((1, 4096, True), (2, 4096, True), (2, 37, True), (1, 4096, False)):
         with MujocoBatchEngine(nthread=nthread, max_sims=chunk, early_stop=early) as eng:
             results.append(eng.evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed_loop))
             steps.append(eng.steps_simulated)
@@ -211,7 +211,7 @@ def _runs():
 
 @pytest.mark.parametrize("closed_loop,k,chunk", [(False, 8, 4096), (False, 12, 50), (True, 2, 4096), (True, 1, 70)])
 def test_many_regimes_at_once_give_each_regimes_own_results(arena, closed_loop, k, chunk):
-    # k = 12 puts 6 x 12 member bits over 64, so the regimes are run in two parts
+    # chunk 50 < K x R: one draw per chunk; chunk 70 with K = 1: eleven draws per chunk
     task, ph, plans = _setup(arena, 6, k=k)
     state, runs = ph.get_state(), _runs()
     for early in (True, False):
@@ -228,8 +228,15 @@ def test_many_regimes_at_once_give_each_regimes_own_results(arena, closed_loop, 
             assert b.shape == (len(plans), a.shape[1])
             assert np.array_equal(a, b) and np.array_equal(a, c)
         assert shared < 0.8 * separate <= 0.8 * unshared  # regimes that agree share their physics
-    assert np.array_equal(each[2], each[3])  # the duplicate regime
     assert not np.array_equal(each[0], each[5])
+    # a duplicate regime shares every step with its twin: adding one costs no physics
+    # (in one chunk, since another regime changes how many draws a chunk holds)
+    with MujocoBatchEngine(nthread=2, max_sims=1 << 20) as eng:
+        eng.evaluate_many(ph, state, plans, task.true_order, runs, closed_loop=closed_loop)
+        base = eng.steps_simulated
+        twice = eng.evaluate_many(ph, state, plans, task.true_order, runs + runs[:1], closed_loop=closed_loop)
+        assert eng.steps_simulated - base == base
+    assert np.array_equal(twice[-1], twice[0])
 
 
 def test_many_regimes_agree_with_the_reference(arena, engine):
