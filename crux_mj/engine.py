@@ -11,8 +11,8 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
   GIL, targets set between actions with numpy, visits judged at every physics step.
   Rollouts stop once their outcome is decided, and rollouts that start in the same
   cell and execute the same moves share one simulation until their moves differ
-  (split from exact state copies): open loop across candidates, noise regimes and
-  draws (common random numbers), closed loop across regimes and draws of one plan.
+  (split from exact state copies): across candidates, noise regimes and draws
+  (common random numbers), open and closed loop.
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
@@ -267,8 +267,8 @@ class MujocoBatchEngine(OneRunAtATime):
 
     Rollouts whose physics is identical so far share one simulation (``share_prefixes``,
     on by default): under common random numbers, those that start in the same cell and
-    have executed the same moves; open loop whichever candidate, noise regime or draw
-    they belong to, closed loop within one candidate. A simulation is split from exact
+    have executed the same moves, whichever candidate, noise regime or draw they
+    belong to, open or closed loop. A simulation is split from exact
     copies of its state where its rollouts' moves part (see :meth:`_run_shared` and
     :meth:`_run_closed_shared`). Closed-loop rollouts whose paths are kept (for
     recordings) do not share.
@@ -521,16 +521,17 @@ class MujocoBatchEngine(OneRunAtATime):
         """Closed-loop rollouts of every plan under every regime on the noise ``draws``, sharing equal physics.
 
         A rollout is a member (plan, regime, draw); members whose physics is the same so
-        far share one simulation. Under common random numbers that is every member of a
-        plan that starts in the same cell, until their moves differ: the command comes
-        from the physical state, as :class:`~crux_mj.policies.ClosedLoopController` gives
-        it (the first BFS move from the agent's cell to the plan's next unreached
-        subgoal), so it is the same for every member of a simulation, and the executed
-        move differs only where one member's draw slips and another's does not, or slips
-        another way. Before each action a simulation is split by executed move, the new
-        simulations starting from copies of its MuJoCo state (``mjSTATE_INTEGRATION``,
-        exact). Members of one simulation share progress, stopping and outcome. Outcomes
-        are those of simulating every rollout on its own (tested).
+        far share one simulation. Every member that starts in a cell starts in one
+        simulation. Before each action each member's command comes from the physical
+        state, as :class:`~crux_mj.policies.ClosedLoopController` gives it (the first
+        BFS move from the agent's cell to its plan's next unreached subgoal, so plans
+        chasing the same subgoal command alike), its executed move from its own draw
+        and regime, and the simulation is split by executed move, the new simulations
+        starting from copies of its MuJoCo state (``mjSTATE_INTEGRATION``, exact). Each
+        member keeps its own subgoal progress and stops on its own (its subgoals done or
+        the horizon reached); a simulation stops once the true goal is met or cannot be
+        met in time, or all its members stopped. Outcomes are those of simulating every
+        rollout on its own (tested).
 
         Returns:
             Success (R, K, len(draws)).
@@ -538,68 +539,59 @@ class MujocoBatchEngine(OneRunAtATime):
         arena = physics.arena
         g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d, horizon = len(plans), len(noises), draws.size, draws.horizon
-        cells = g * g
         members = _Members.of(k_plans, noises, draws, physics.task.start, g)
         m_plan, m_rho, m_draw = members.plan, members.regime, members.draw
-        # the first simulations: one per plan and start cell
-        keys, sim_of = np.unique(m_plan * cells + members.start, return_inverse=True)
+        keys, sim_of = np.unique(members.start, return_inverse=True)  # the first simulations: one per start cell
         n = keys.size  # simulations in use
         cap = m_plan.size  # every simulation holds at least one member, each member in one simulation
         sim = self._batch_for(physics.model, cap)
         qpos, ctrl = self._bound(sim)
-        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys % cells, g), axis=1))
-        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
-        plan_of = np.zeros(cap, dtype=np.int64)
-        plan_of[:n] = keys // cells
-        progress = VisitProgress([[sg.cell.row * g + sg.cell.col for sg in p.subgoals] for p in plans], plan_of, g)
+        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys, g), axis=1))
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)  # per simulation
+        progress = VisitProgress([[sg.cell.row * g + sg.cell.col for sg in p.subgoals] for p in plans], m_plan, g)  # per member
         first = physics.cell_indices(qpos[:n, :2])
-        everyone = np.arange(n)
-        truth.observe(everyone, first[:, None])
-        progress.observe(everyone, first[:, None])
+        truth.observe(np.arange(n), first[:, None])
+        everyone = np.arange(cap)
+        progress.observe(everyone, first[sim_of][:, None])
         here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
         here[:n] = first
-        command = np.zeros(cap, dtype=np.int64)
-        stopped = np.zeros(cap, dtype=bool)
         table, moves = first_move_table(g), move_table(g)
-        centres = physics.cells_xy(np.stack(np.divmod(np.arange(cells), g), axis=1))
+        centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
         out = np.zeros((r, k_plans, d), dtype=bool)
 
-        def finish(running: np.ndarray) -> np.ndarray:
-            """Record the outcome of the members of stopped simulations; returns the members still running."""
-            over = stopped[sim_of[running]]
-            done = running[over]
+        def finish(running: np.ndarray, stop: np.ndarray) -> np.ndarray:
+            """Record the outcome of the ``stop`` members of ``running``; returns the others."""
+            done = running[stop]
             out[m_rho[done], m_plan[done], m_draw[done]] = truth.complete(sim_of[done])
-            return running[~over]
+            return running[~stop]
 
         stop = progress.complete(everyone) | (horizon <= 0)
         if self.early_stop:
-            stop |= truth.complete(everyone)
-        stopped[everyone[stop]] = True
-        running = finish(np.arange(cap))
+            stop |= truth.complete(sim_of)
+        running = finish(everyone, stop)
         for t in range(horizon):
             if running.size == 0:
                 break
             mine = sim_of[running]
-            alive = _sorted_unique(mine, n)[0]
-            c = table[here[alive], progress.next_goal(alive)]
-            command[alive] = np.where(c < 0, 0, c)  # as the controller: never reached by a running rollout
+            c = table[here[mine], progress.next_goal(running)]
+            command = np.where(c < 0, 0, c)  # as the controller: never reached by a running rollout
             j = m_draw[running]
-            executed = slipped(members.p_slip[running], command[mine], draws.slip_u[j, t], draws.choice_u[j, t])
-            ids, move, n = _split(sim, sim_of, running, executed, n, (truth, progress), (here,))
+            executed = slipped(members.p_slip[running], command, draws.slip_u[j, t], draws.choice_u[j, t])
+            ids, move, n = _split(sim, sim_of, running, executed, n, (truth,), (here,))
             assert n <= cap, "each simulation keeps at least one member"
             goal_xy = centres[moves[here[ids], move]]
             rec = self._act(sim, ctrl, ids, goal_xy, steps)
             step_cells = physics.cell_indices(rec)
             truth.observe(ids, step_cells)
-            progress.observe(ids, step_cells)
             here[ids] = step_cells[:, -1]
-            stop = progress.complete(ids) | (t + 1 >= horizon)
+            rows = np.searchsorted(ids, sim_of[running])  # each running member's row in this action (ids are sorted)
+            progress.observe(running, step_cells[rows])
+            stop = progress.complete(running) | (t + 1 >= horizon)
             if self.early_stop:
                 settled = np.square(rec[:, -1] - goal_xy).sum(axis=1) <= tol * tol
                 hopeless = settled & (truth.min_moves(ids, step_cells[:, -1]) > horizon - (t + 1))
-                stop |= truth.complete(ids) | hopeless
-            stopped[ids[stop]] = True
-            running = finish(running)
+                stop |= (truth.complete(ids) | hopeless)[rows]
+            running = finish(running, stop)
         return out
 
     def _run_shared(self, physics, base_state, plans, goal_order, noises, draws, early_stop, keep):

@@ -297,3 +297,18 @@ def test_evaluate_many_falls_back_to_evaluate_for_world_models_without_it(arena)
     assert model.calls == len(runs)
     for (nz, b), ok in zip(runs, got):
         assert np.array_equal(ok, GridWorldModel().evaluate(ph, ph.get_state(), plans, task.true_order, nz, b))
+
+
+def test_closed_loop_plans_chasing_the_same_subgoal_share_physics(arena):
+    task, ph, plans = _setup(arena, 12, k=8)
+    firsts = [p.subgoals[0].cell for p in plans]
+    assert len(set(firsts)) < len(firsts)  # something to share: plans with the same first subgoal
+    state, noise = ph.get_state(), NoiseConfig(0.2, 2)
+    batch = draw_noise_batch(np.random.SeedSequence(13), 80, 30)
+    with MujocoBatchEngine(nthread=2, max_sims=1 << 20) as eng:
+        alone = [eng.evaluate(ph, state, [p], task.true_order, noise, batch, closed_loop=True)[0] for p in plans]
+        separate = eng.steps_simulated
+        together = eng.evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=True)
+        shared = eng.steps_simulated - separate
+    assert np.array_equal(together, np.stack(alone))
+    assert shared < 0.9 * separate
