@@ -517,6 +517,31 @@ class MujocoBatchEngine(OneRunAtATime):
             out[:, :, draws] = self._run_closed_shared(physics, base_state, plans, goal_order, noises, batch.subset(draws))
         return out
 
+    def _first_simulations(self, physics, base_state, k_plans, goal_order, noises, draws):
+        """The members of ``k_plans`` plans under ``noises`` on ``draws``, and their first simulations.
+
+        Every member that starts in a cell starts in one simulation (plans, regimes and
+        draws alike). The batch has room for one simulation per member (``cap``): a
+        simulation is only made for a group of members that leaves another one.
+
+        Returns:
+            The members, each member's simulation, the simulations in use ``n``, ``cap``,
+            the batch, its qpos and ctrl, the true goal's progress per simulation (its
+            first cells seen), and each simulation's cell index.
+        """
+        g = physics.arena.grid_size
+        members = _Members.of(k_plans, noises, draws, physics.task.start, g)
+        keys, sim_of = np.unique(members.start, return_inverse=True)
+        n, cap = keys.size, members.plan.size
+        sim = self._batch_for(physics.model, cap)
+        qpos, ctrl = self._bound(sim)
+        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys, g), axis=1))
+        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
+        here = np.zeros(cap, dtype=np.int64)
+        here[:n] = physics.cell_indices(qpos[:n, :2])
+        truth.observe(np.arange(n), here[:n, None])
+        return members, sim_of, n, cap, sim, qpos, ctrl, truth, here
+
     def _run_closed_shared(self, physics, base_state, plans, goal_order, noises, draws):
         """Closed-loop rollouts of every plan under every regime on the noise ``draws``, sharing equal physics.
 
@@ -539,24 +564,14 @@ class MujocoBatchEngine(OneRunAtATime):
         arena = physics.arena
         g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d, horizon = len(plans), len(noises), draws.size, draws.horizon
-        members = _Members.of(k_plans, noises, draws, physics.task.start, g)
+        members, sim_of, n, cap, sim, _, ctrl, truth, here = self._first_simulations(
+            physics, base_state, k_plans, goal_order, noises, draws
+        )
         m_plan, m_rho, m_draw = members.plan, members.regime, members.draw
-        keys, sim_of = np.unique(members.start, return_inverse=True)  # the first simulations: one per start cell
-        n = keys.size  # simulations in use
-        cap = m_plan.size  # every simulation holds at least one member, each member in one simulation
-        sim = self._batch_for(physics.model, cap)
-        qpos, ctrl = self._bound(sim)
-        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys, g), axis=1))
-        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)  # per simulation
         progress = VisitProgress([[sg.cell.row * g + sg.cell.col for sg in p.subgoals] for p in plans], m_plan, g)  # per member
-        first = physics.cell_indices(qpos[:n, :2])
-        truth.observe(np.arange(n), first[:, None])
         everyone = np.arange(cap)
-        progress.observe(everyone, first[sim_of][:, None])
-        here = np.zeros(cap, dtype=np.int64)  # each simulation's physical cell index
-        here[:n] = first
-        table, moves = first_move_table(g), move_table(g)
-        centres = physics.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
+        progress.observe(everyone, here[sim_of][:, None])
+        table, moves, centres = first_move_table(g), move_table(g), physics.centres_xy
         out = np.zeros((r, k_plans, d), dtype=bool)
 
         def finish(running: np.ndarray, stop: np.ndarray) -> np.ndarray:
@@ -615,34 +630,22 @@ class MujocoBatchEngine(OneRunAtATime):
             ``keep`` draws (one regime only) or None.
         """
         arena = physics.arena
-        g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
+        steps, tol = arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d = len(plans), len(noises), draws.size
-        cells = g * g
         lengths = np.array([p.length for p in plans], dtype=np.int64)
         width = int(lengths.max())
         actions = np.zeros((k_plans, width), dtype=np.int64)
         for k, plan in enumerate(plans):
             actions[k, : plan.length] = plan.actions
-        members = _Members.of(k_plans, noises, draws, physics.task.start, g)
+        members, sim_of, n, cap, sim, qpos, ctrl, truth, here = self._first_simulations(
+            physics, base_state, k_plans, goal_order, noises, draws
+        )
         m_plan, m_rho, m_draw = members.plan, members.regime, members.draw
         m_len = lengths[m_plan]
-        # the first simulations: one per start cell (plans share until their moves differ)
-        keys, sim_of = np.unique(members.start, return_inverse=True)
-        n = keys.size
-        cap = m_plan.size
-        sim = self._batch_for(physics.model, cap)
-        qpos, ctrl = self._bound(sim)
-        sim.state[:n] = physics.shifted_state(base_state, np.stack(np.divmod(keys, g), axis=1))
-        target = np.empty(cap, dtype=np.int64)
-        target[:n] = keys
-        truth = VisitProgress.shared(physics.goal_cell_indices(goal_order), cap, g)
-        first = physics.cell_indices(qpos[:n, :2])
-        truth.observe(np.arange(n), first[:, None])
-        here = np.zeros(cap, dtype=np.int64)
-        here[:n] = first
+        target = np.empty(cap, dtype=np.int64)  # each simulation's target cell: its start cell to begin with
+        target[sim_of] = members.start
         settled = np.zeros(cap, dtype=bool)
-        moves = move_table(g)
-        centres = physics.cells_xy(np.stack(np.divmod(np.arange(cells), g), axis=1))
+        moves, centres = move_table(arena.grid_size), physics.centres_xy
         out = np.zeros((r, k_plans, d), dtype=bool)
         paths = None
         if keep:  # one regime

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 
@@ -41,6 +43,12 @@ class Physics:
     def cells_xy(self, rowcol: np.ndarray) -> np.ndarray:
         """World (x, y) of an array ``(..., 2)`` of (row, col) cells."""
         return cells_rowcol_to_xy(rowcol, self.arena.grid_size, self.arena.cell_size_m)
+
+    @functools.cached_property
+    def centres_xy(self) -> np.ndarray:
+        """World (x, y) of every cell centre, by row-major cell index, shape (cells, 2)."""
+        g = self.arena.grid_size
+        return self.cells_xy(np.stack(np.divmod(np.arange(g * g), g), axis=1))
 
     def cell_indices(self, xy: np.ndarray) -> np.ndarray:
         """Row-major cell index of each point in ``(..., 2)``."""

@@ -201,7 +201,8 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
     candidates, plans = crux_plans(physics, agent_cfg, generator(streams, STREAM_CANDIDATES), horizon)
     if plans[0].actions != baseline.chosen.plan.actions:
         raise AssertionError("the base candidate must be the baseline's plan")
-    noises = list(cfg.regimes().values())
+    named = cfg.regimes()
+    noises = list(named.values())
     runs = [(noise, selection) for noise in noises] + [(noise, fresh) for noise in noises]
     scored = evaluate_many(world_model, physics, base_state, plans, task.true_order, runs)
     closed = [None] * len(noises)
@@ -210,7 +211,7 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> dict:
         closed_ok = evaluate_many(world_model, physics, base_state, plans[:1], task.true_order, fresh_runs, closed_loop=True)
         closed = [int(ok.sum()) for ok in closed_ok]
     regimes = {}
-    for i, name in enumerate(cfg.regimes()):
+    for i, name in enumerate(named):
         crux = crux_decision(candidates, plans, scored[i], agent_cfg)
         ok = scored[len(noises) + i]
         regimes[name] = RegimeOutcome(
