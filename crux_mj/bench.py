@@ -11,6 +11,7 @@ import resource
 import threading
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -88,6 +89,20 @@ def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
     return nthread * steps / (time.perf_counter() - t0)
 
 
+class _Pass(NamedTuple):
+    """One engine pass: wall seconds, physics steps, the results, wall seconds inside
+    ``Batch.rollout``, and CPU seconds of the calling thread outside it (all the
+    engine's own Python and numpy, noise included) and drawing noise alone. CPU time
+    of one thread is not inflated when other processes take the cores, unlike wall time."""
+
+    seconds: float
+    steps: int
+    results: list
+    physics_seconds: float
+    python_cpu_s: float
+    noise_cpu_s: float
+
+
 def _engine_pass(
     work,
     noise: NoiseConfig,
@@ -102,16 +117,19 @@ def _engine_pass(
     """One full evaluation pass: noise sampling, controls, stepping, judging.
 
     Returns:
-        Wall seconds, physics steps, the results, and the seconds spent inside ``Batch.rollout``.
+        A :class:`_Pass`.
     """
     results = []
+    noise_cpu = 0.0
     with MujocoBatchEngine(nthread=nthread, max_sims=max_sims, early_stop=early_stop, share_prefixes=share_prefixes) as eng:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         for ph, plans, stream in work:
+            n0 = time.thread_time()
             batch = draw_noise_batch(stream, rollouts, horizon)
+            noise_cpu += time.thread_time() - n0
             results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
-        seconds = time.perf_counter() - t0
-        return seconds, eng.steps_simulated, results, eng.physics_seconds
+        seconds, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        return _Pass(seconds, eng.steps_simulated, results, eng.physics_seconds, cpu - eng.physics_thread_seconds, noise_cpu)
 
 
 def _task_pass(work, regimes, rollouts: int, horizon: int, nthread: int, together: bool, closed_loop: bool = False):
@@ -199,29 +217,30 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     # seconds, so each ratio is taken between measurements made back to back (engine
     # pass, then the C loop for about as long) and the figure is the median over
     # ``repeats`` such pairs; the spread is reported beside it.
-    keys = ("e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys", "speedup_sharing")
+    keys = ("e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys", "speedup_sharing", "py", "nz", "ceiling")
     runs: dict[str, list[float]] = {k: [] for k in keys}
     for _ in range(cfg.repeats):
-        s2, steps2, res2, phys2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
+        s2, steps2, res2, phys2, py2, nz2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
         l2 = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        s1, steps1, res1, _ = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
+        s1, steps1, res1, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
         l1 = _limit(work[0][0].model, 1, cfg.limit_steps)
-        scl, steps_cl, _, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
+        scl, steps_cl, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
         l2b = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        sfull, steps_full, _, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
+        sfull, steps_full, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
         l2c = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        sun, steps_un, res_un, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, share_prefixes=False)
+        sun, steps_un, res_un, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, share_prefixes=False)
         l2d = _limit(work[0][0].model, nthread, cfg.limit_steps)
         for key, value in (
             ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
             ("ratio", steps2 / s2 / l2), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
             ("ratio_unshared", steps_un / sun / l2d), ("speedup_sharing", sun / s2),
             ("scaling", s1 / s2), ("lscaling", l2 / l1), ("phys", phys2 / s2),
+            ("py", py2 * 1e3 / len(work)), ("nz", nz2 * 1e3 / len(work)), ("ceiling", (steps2 / l2) / (steps2 / l2 + py2)),
         ):
             runs[key].append(value)
     med = {k: float(np.median(v)) for k, v in runs.items()}
     sec2 = steps2 / med["e2"]  # the median pass, for the per-rollout figures
-    _, _, res_chunked, _ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97)
+    res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97).results
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
     identical_sharing = all(np.array_equal(a, u) for a, u in zip(res2, res_un))
 
@@ -275,6 +294,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "ratio_to_limit": med["ratio"],
         "ratio_to_limit_spread": [min(runs["ratio"]), max(runs["ratio"])],
         "physics_time_fraction": med["phys"],
+        "python_ms_per_evaluation": med["py"],
+        "noise_ms_per_evaluation": med["nz"],
+        "ratio_ceiling_from_python": med["ceiling"],
         "effective_steps_per_s": full_steps / sec2,
         "ratio_to_limit_without_early_stop": med["ratio_full"],
         "steps_per_s_engine_closed_loop": med["cl"],

@@ -312,6 +312,9 @@ class MujocoBatchEngine(OneRunAtATime):
         self._views: tuple[mujoco.batch.Batch, np.ndarray, np.ndarray] | None = None  # a batch's qpos and ctrl
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
         self.physics_seconds = 0.0  #: wall time spent inside ``Batch.rollout``, for benchmarks
+        #: CPU time of the calling thread inside ``Batch.rollout``, for benchmarks: the
+        #: rest of that thread's CPU time is the engine's own Python and numpy
+        self.physics_thread_seconds = 0.0
         self._closed = False
 
     def _batch_for(self, model: mujoco.MjModel, nsim: int) -> mujoco.batch.Batch:
@@ -464,9 +467,10 @@ class MujocoBatchEngine(OneRunAtATime):
     def _act(self, sim: mujoco.batch.Batch, ctrl: np.ndarray, ids: np.ndarray, goal_xy: np.ndarray, steps: int) -> np.ndarray:
         """Set the targets of simulations ``ids`` and run one action; agent (x, y) after each step, (n, steps, 2)."""
         ctrl[ids, :2] = goal_xy
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         rec = sim.rollout(steps, record=("qpos",), ids=ids)["qpos"][:, :, :2]
         self.physics_seconds += time.perf_counter() - t0
+        self.physics_thread_seconds += time.thread_time() - c0
         self.steps_simulated += ids.size * steps
         return rec
 

@@ -13,6 +13,9 @@ KEYS = {
     "thread_scaling": float,
     "limit_thread_scaling": float,
     "physics_time_fraction": float,
+    "python_ms_per_evaluation": float,
+    "noise_ms_per_evaluation": float,
+    "ratio_ceiling_from_python": float,
     "rollouts_per_s": float,
     "ms_per_decision": float,
     "peak_rss_mb": float,
@@ -34,6 +37,9 @@ def test_bench_smoke_json():
         if kind is float:
             assert figures[key] > 0
     assert figures["physics_time_fraction"] <= 1.0
+    # noise is drawn by the calling thread outside the physics: part of its Python time
+    assert figures["noise_ms_per_evaluation"] < figures["python_ms_per_evaluation"]
+    assert figures["ratio_ceiling_from_python"] < 1.0
     low, high = figures["ratio_to_limit_spread"]
     assert low <= figures["ratio_to_limit"] <= high
     # determinism is a property, not a timing: it must hold even on the smoke workload
