@@ -64,4 +64,8 @@ def test_recording_bench_smoke_json():
         assert isinstance(figures[key], float) and figures[key] > 0, key
     low, high = figures["logging_overhead_spread"]
     assert low <= figures["logging_overhead"] <= high
+    for key in ("loop_ms_per_episode_plain", "loop_ms_per_episode_keeping_paths", "loop_ms_per_episode_recorded"):
+        assert isinstance(figures[key], float) and figures[key] > 0, key
+    low, high = figures["loop_overhead_spread"]
+    assert low <= figures["loop_overhead"] <= high
     assert figures["workload"]["episodes"] == 2
