@@ -256,6 +256,9 @@ def test_many_regimes_of_the_grid_world_are_its_single_evaluations(arena):
     runs = _runs()
     grid = GridWorldModel()
     many = grid.evaluate_many(ph, ph.get_state(), plans, task.true_order, runs)
+    assert len(many) == len(runs)
+    # the runs give different outcomes, so results in the wrong order would not match
+    assert len({ok.tobytes() for ok in many}) > 1
     for (nz, b), ok in zip(runs, many):
         assert np.array_equal(ok, grid.evaluate(ph, ph.get_state(), plans, task.true_order, nz, b))
 
