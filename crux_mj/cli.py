@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--force", action="store_true", help="replace results already in --out")
     rep.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it (default: all cores)")
     rep.add_argument("--config", default=None, help="JSON file of ReproduceConfig fields")
-    rep.add_argument("--tasks", type=int, default=None, help="tasks per regime")
+    rep.add_argument("--tasks", type=int, default=None, help="tasks, shared by all seven regimes")
     rep.add_argument("--selection-rollouts", type=int, default=None, help="N, CRUX's rollouts per candidate")
     rep.add_argument("--eval-rollouts", type=int, default=None, help="M, fresh rollouts per task for robust success")
     rep.add_argument("--candidates", type=int, default=None, help="K, CRUX's candidate cap")

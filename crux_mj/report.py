@@ -197,8 +197,8 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def _ci(ci: list[float]) -> str:
-    return f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+def _ci(ci: list[float], digits: int = 3) -> str:
+    return f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
 
 
 def table1_md(rows: list[dict], paired: list[dict]) -> str:
@@ -221,7 +221,7 @@ def table1_md(rows: list[dict], paired: list[dict]) -> str:
         lines.append(
             f"| {regime} | {b['p_slip']}, {b['start_radius']} | {b['clean_success']:.3f} | {c['clean_success']:.3f} | "
             f"{b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
-            f"{p['difference']:+.4f} {_ci(p['ci95'])} | {paper_txt} |"
+            f"{p['difference']:+.4f} {_ci(p['ci95'], 4)} | {paper_txt} |"
         )
     lines += ["", f"Tasks per regime: {rows[0]['tasks']}. 95 % CIs: normal approximation over tasks (as in the paper)."]
     return "\n".join(lines) + "\n"
@@ -243,7 +243,7 @@ def table2_md(rows: list[dict], paired: list[dict]) -> str:
         paper = PAPER_TABLE2.get(round(p, 2), (float("nan"), float("nan")))
         lines.append(
             f"| {p:g} | {b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
-            f"{d['difference']:+.4f} {_ci(d['ci95'])} | {paper[0]:.3f} | {paper[1]:.3f} |"
+            f"{d['difference']:+.4f} {_ci(d['ci95'], 4)} | {paper[0]:.3f} | {paper[1]:.3f} |"
         )
     lines += ["", f"Tasks per point: {rows[0]['tasks']}."]
     return "\n".join(lines) + "\n"
@@ -259,7 +259,7 @@ def paired_md(paired: list[dict]) -> str:
     ]
     for p in paired:
         lines.append(
-            f"| {p['regime']} | {p['p_slip']}, {p['start_radius']} | {p['difference']:+.4f} {_ci(p['ci95'])} | "
+            f"| {p['regime']} | {p['p_slip']}, {p['start_radius']} | {p['difference']:+.4f} {_ci(p['ci95'], 4)} | "
             f"{p['crux_chose_non_base']:.3f} | {p['selection_estimate_of_chosen']:.4f} | {p['fresh_estimate_of_chosen']:.4f} | "
             f"{p['regret_vs_best_candidate']:.4f} | {p['regret_above_theorem3_gap']:.3f} (gap {p['theorem3_gap']:.3f}) |"
         )

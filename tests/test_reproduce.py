@@ -9,7 +9,11 @@ import pytest
 from crux_mj.errors import ConfigError, OutputPathError, ResultsMismatchError
 from crux_mj.reproduce import TASKS_FILE, ReproduceConfig, load_config_file, read_tasks, run_reproduction
 
-DETERMINISTIC = ["tasks.jsonl", "table1.json", "table1.csv", "table1.md", "table2.json", "table2.csv", "table2.md", "paired.json", "paired.csv"]
+DETERMINISTIC = [
+    "tasks.jsonl",
+    *(f"{name}.{ext}" for name in ("table1", "table2", "paired", "extension") for ext in ("json", "csv", "md")),
+    "figure1.png",
+]
 
 
 def tiny(**kw):
