@@ -93,7 +93,8 @@ class _Pass(NamedTuple):
     """One engine pass: wall seconds, physics steps, the results, wall seconds inside
     ``Batch.rollout``, and CPU seconds of the calling thread outside it (all the
     engine's own Python and numpy, noise included) and drawing noise alone. CPU time
-    of one thread is not inflated when other processes take the cores, unlike wall time."""
+    of one thread is less inflated than wall time when other processes take the cores,
+    though not immune (the cores share caches)."""
 
     seconds: float
     steps: int
