@@ -6,13 +6,16 @@ if each of the ``plans`` is executed (open loop, as in the paper, or closed loop
 satisfy the ordered visit of ``goal_order``? All plans are scored on the same draws
 (common random numbers).
 
-* ``mujoco`` - :class:`MujocoBatchEngine`: real physics for every rollout, many
-  simulations stepped together by ``mujoco.batch.Batch`` on C++ threads without the
-  GIL, targets set between actions with numpy, visits judged at every physics step.
-  Rollouts stop once their outcome is decided, and rollouts that start in the same
-  cell and execute the same moves share one simulation until their moves differ
-  (split from exact state copies): across candidates, noise regimes and draws
-  (common random numbers), open and closed loop.
+* ``mujoco`` - :class:`MujocoBatchEngine`: real physics for every rollout, visits
+  judged at every physics step. Rollouts stop once their outcome is decided, and
+  rollouts that start in the same cell and execute the same moves share one
+  simulation until their moves differ (split from exact state copies): across
+  candidates, noise regimes and draws (common random numbers), open and closed loop.
+  Open-loop rollouts run in one compiled call (:func:`crux_mj.kernels.run_open_shared`)
+  that steps MuJoCo with its own ``mj_step`` on one ``MjData`` per thread; closed-loop
+  rollouts, and open-loop ones whose paths are kept, run in ``mujoco.batch.Batch`` on
+  C++ threads without the GIL, their targets set between actions with numpy. Both give
+  the same outcomes (tested).
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
@@ -23,6 +26,7 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import time
 from collections.abc import Sequence
@@ -36,7 +40,7 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
-from .grid import cell_xy_to_rowcol, move_table
+from .grid import cell_xy_to_rowcol, manhattan_table, move_table
 from .noise import NoiseBatch, slipped, start_cells
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
@@ -256,6 +260,26 @@ def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, exe
     return np.concatenate([g_sim[stays], new]), np.concatenate([g_move[stays], g_move[extra]]), n + extra.size
 
 
+#: The integer size fields of ``MjModel`` (nq, nv, nbody, ...), read once: two models
+#: that agree on all of them have MjData of the same layout.
+_LAYOUT_FIELDS: tuple[str, ...] | None = None
+
+
+def _layout(model: mujoco.MjModel) -> tuple[int, ...]:
+    """The sizes that fix the layout of ``model``'s MjData."""
+    global _LAYOUT_FIELDS
+    if _LAYOUT_FIELDS is None:
+        _LAYOUT_FIELDS = tuple(a for a in dir(model) if a.startswith("n") and isinstance(getattr(model, a), int))
+    return tuple(getattr(model, a) for a in _LAYOUT_FIELDS)
+
+
+@functools.lru_cache(maxsize=64)
+def _truth_tables(goal_cells: tuple[int, ...], grid_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """One goal sequence's cells in order and the moves still needed after each (:class:`VisitProgress`'s tables)."""
+    progress = VisitProgress.shared(goal_cells, 1, grid_size)
+    return np.ascontiguousarray(progress._table[0, : len(goal_cells)]), np.ascontiguousarray(progress._tail[0])
+
+
 class MujocoBatchEngine(OneRunAtATime):
     """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
 
@@ -293,12 +317,24 @@ class MujocoBatchEngine(OneRunAtATime):
         early_stop: Stop simulating decided rollouts (default True).
         share_prefixes: Simulate rollouts together while their physics agrees (default
             True; see above). Off, every rollout is its own simulation.
+        compiled: Run shared open-loop rollouts whose paths are not kept in one compiled
+            call (:func:`crux_mj.kernels.run_open_shared`, default True), which steps MuJoCo
+            from compiled code on one ``MjData`` per thread, with no Python between actions.
+            Off, they run in ``mujoco.batch.Batch`` with numpy between actions. The two give
+            the same outcomes and simulate the same steps (tested); the first call in a
+            process loads the compiled code (about 0.3 s; several seconds the first time
+            on a machine, when it is compiled).
     """
 
     name = "mujoco"
 
     def __init__(
-        self, nthread: int | None = None, max_sims: int = 16384, early_stop: bool = True, share_prefixes: bool = True
+        self,
+        nthread: int | None = None,
+        max_sims: int = 16384,
+        early_stop: bool = True,
+        share_prefixes: bool = True,
+        compiled: bool = True,
     ) -> None:
         if nthread is not None and nthread < 1:
             raise ConfigError(f"nthread must be at least 1, got {nthread}")
@@ -308,12 +344,17 @@ class MujocoBatchEngine(OneRunAtATime):
         self.max_sims = max_sims
         self.early_stop = early_stop
         self.share_prefixes = share_prefixes
+        self.compiled = compiled
+        #: the compiled path's MjData per worker thread, for models of one layout
+        self._datas: tuple[tuple[int, ...], list[mujoco.MjData], np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._layouts: dict[int, tuple[mujoco.MjModel, tuple[int, ...]]] = {}  # layout of each model seen, by id
         self._cache: tuple[mujoco.MjModel, int, mujoco.batch.Batch] | None = None
         self._views: tuple[mujoco.batch.Batch, np.ndarray, np.ndarray] | None = None  # a batch's qpos and ctrl
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
-        self.physics_seconds = 0.0  #: wall time spent inside ``Batch.rollout``, for benchmarks
-        #: CPU time of the calling thread inside ``Batch.rollout``, for benchmarks: the
-        #: rest of that thread's CPU time is the engine's own Python and numpy
+        #: wall time spent inside ``Batch.rollout`` and the compiled kernel, for benchmarks
+        self.physics_seconds = 0.0
+        #: CPU time of the calling thread inside ``Batch.rollout`` and the compiled kernel,
+        #: for benchmarks: the rest of that thread's CPU time is the engine's own Python and numpy
         self.physics_thread_seconds = 0.0
         self._closed = False
 
@@ -338,6 +379,36 @@ class MujocoBatchEngine(OneRunAtATime):
         size = max(nsim, 1, self._cache[1] if self._cache is not None else 0)  # a batch needs one simulation
         self._cache = (model, size, mujoco.batch.Batch(model, size, nthread=self.nthread))
         return self._cache[2]
+
+    def _worker_datas(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The compiled path's MjData, one per worker thread, for ``model``.
+
+        They are made once (an MjData costs about 0.7 ms) and reused for every model of the
+        same layout: a task's model differs from another's only in where its objects are,
+        and ``mj_setState`` overwrites everything a step reads from the data.
+
+        Returns:
+            The addresses of ``mj_step``, ``mj_setState`` and ``mj_getState``, and of each
+            worker's MjData, its qpos and its ctrl.
+        """
+        from . import kernels
+
+        hit = self._layouts.get(id(model))
+        if hit is None or hit[0] is not model:
+            if len(self._layouts) >= 64:
+                self._layouts.clear()
+            hit = self._layouts[id(model)] = (model, _layout(model))
+        if self._datas is None or self._datas[0] != hit[1]:
+            datas = [mujoco.MjData(model) for _ in range(self.nthread)]
+            self._datas = (
+                hit[1],
+                datas,
+                kernels.mujoco_functions(),
+                np.array([d._address for d in datas], dtype=np.int64),
+                np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
+                np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
+            )
+        return self._datas[2:]
 
     def _bound(self, sim: mujoco.batch.Batch) -> tuple[np.ndarray, np.ndarray]:
         """``sim``'s qpos and ctrl: views of its state rows, which neither ``set_models`` nor a call replaces."""
@@ -629,10 +700,15 @@ class MujocoBatchEngine(OneRunAtATime):
         all its members are decided. Outcomes and paths are those of simulating every
         rollout on its own (tested).
 
+        Without paths and with ``compiled`` on, all of it runs in one compiled call
+        (:meth:`_run_shared_compiled`).
+
         Returns:
             Success (R, K, len(draws)), and the paths (K, keep, T, 2) of the first
             ``keep`` draws (one regime only) or None.
         """
+        if self.compiled and not keep:
+            return self._run_shared_compiled(physics, base_state, plans, goal_order, noises, draws, early_stop), None
         arena = physics.arena
         steps, tol = arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d = len(plans), len(noises), draws.size
@@ -695,6 +771,48 @@ class MujocoBatchEngine(OneRunAtATime):
             running = decide(running, t + 1)
         return out, paths
 
+    def _run_shared_compiled(self, physics, base_state, plans, goal_order, noises, draws, early_stop):
+        """:meth:`_run_shared` without paths, as one call of :func:`crux_mj.kernels.run_open_shared`.
+
+        The same members, simulations, splits, physics and decisions; the kernel's
+        workers step their shares of each action's simulations on their own MjData.
+
+        Returns:
+            Success (R, K, len(draws)).
+        """
+        import numba
+
+        from . import kernels
+        from .grid import OTHER_ACTIONS
+
+        arena = physics.arena
+        g = arena.grid_size
+        k_plans, r, d = len(plans), len(noises), draws.size
+        lengths = np.array([p.length for p in plans], dtype=np.int64)
+        actions = np.zeros((k_plans, int(lengths.max())), dtype=np.int64)
+        for k, plan in enumerate(plans):
+            actions[k, : plan.length] = plan.actions
+        starts = np.empty((r, d), dtype=np.int64)
+        for rho, nz in enumerate(noises):
+            rc = start_cells(nz, draws, physics.task.start, g)
+            starts[rho] = rc[:, 0] * g + rc[:, 1]
+        goal_cells, tail = _truth_tables(tuple(physics.goal_cell_indices(goal_order)), g)
+        fns, dps, qpos, ctrl = self._worker_datas(physics.model)
+        out = np.zeros((r, k_plans, d), dtype=np.bool_)
+        numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))  # the work splits by nthread anyway
+        start = physics.task.start
+        t0, c0 = time.perf_counter(), time.thread_time()
+        self.steps_simulated += kernels.run_open_shared(
+            fns, physics.model._address, dps, qpos, ctrl, np.ascontiguousarray(base_state, dtype=np.float64),
+            int(STATE_SPEC), start.row * g + start.col, starts, np.array([nz.p_slip for nz in noises], dtype=np.float64),
+            lengths, actions, np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u), OTHER_ACTIONS,
+            move_table(g), physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action, g,
+            float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
+        )
+        self.physics_seconds += time.perf_counter() - t0
+        self.physics_thread_seconds += time.thread_time() - c0
+        return out
+
     def _run(self, physics, base_state, ctl, goal_order, early_stop, record=None):
         """Simulate the controller's rollouts; ``record`` lists the simulations whose paths to return."""
         arena = physics.arena
@@ -745,7 +863,8 @@ class MujocoBatchEngine(OneRunAtATime):
 
     def close(self) -> None:
         """Release the batch and its threads."""
-        self._cache = self._views = None
+        self._cache = self._views = self._datas = None
+        self._layouts.clear()
         self._closed = True
 
     def __enter__(self) -> "MujocoBatchEngine":

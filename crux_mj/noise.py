@@ -61,7 +61,22 @@ def draw_noise(rng: np.random.Generator, horizon: int) -> NoiseBatch:
 
 
 def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:
-    """Draw rollouts ``first .. first + count - 1``, each from its own child stream of ``parent``."""
+    """Draw rollouts ``first .. first + count - 1``, each from its own child stream of ``parent``.
+
+    Rollout j gets exactly what :func:`draw_noise` draws from ``generator(parent, first + j)``
+    (``Generator(PCG64(child SeedSequence))``, one call to ``random``), bit for bit; the
+    streams are computed in bulk by compiled kernels (:mod:`crux_mj.kernels`), about 1 us
+    a rollout against 5 us for a Generator each. :func:`draw_noise_batch_generators`
+    makes them with NumPy's own Generators (tested equal).
+    """
+    from . import kernels
+
+    u = kernels.noise_uniforms(kernels.child_seed_words(parent, first, count), 1 + 2 * horizon)
+    return NoiseBatch(u[:, 0].copy(), u[:, 1 : 1 + horizon], u[:, 1 + horizon :])
+
+
+def draw_noise_batch_generators(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:
+    """:func:`draw_noise_batch` with one NumPy ``Generator`` per rollout (the reference)."""
     u = np.empty((count, 1 + 2 * horizon))
     # the same streams as ``generator(parent, first + j)``, seeded in bulk (see seeding.py)
     for j, rng in enumerate(child_generators(parent, first, count)):

@@ -131,7 +131,9 @@ def test_kept_paths_are_the_physics_that_ran(arena, engine):
 
 
 def test_one_batch_serves_tasks_of_any_layout_and_size(arena):
-    """Switching a reused batch to another task's model changes no result, whatever came before."""
+    """Switching a reused batch to another task's model changes no result, whatever came before.
+
+    (The ``mujoco.batch`` path: ``compiled=False``, or closed loop; see test_kernels.py for the compiled path.)"""
     noise = NoiseConfig(0.3, 2)
     jobs = []
     for seed, n_objects, k, b in ((10, 3, 8, 50), (11, 3, 3, 20), (12, 4, 4, 30), (13, 3, 8, 60)):
@@ -141,10 +143,10 @@ def test_one_batch_serves_tasks_of_any_layout_and_size(arena):
         plans = [plan_for(c.goal, task.start, task.object_cells, arena.grid_size) for c in cands]
         jobs.append((ph, plans, draw_noise_batch(np.random.SeedSequence(seed), b, 40)))
     batches = []
-    with MujocoBatchEngine(nthread=2) as shared:
+    with MujocoBatchEngine(nthread=2, compiled=False) as shared:
         for ph, plans, batch in jobs:
             got = shared.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch)
-            with MujocoBatchEngine(nthread=2) as fresh:
+            with MujocoBatchEngine(nthread=2, compiled=False) as fresh:
                 assert np.array_equal(got, fresh.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch))
             batches.append(shared._cache[2])
     assert batches[1] is batches[0]  # same layout, fewer simulations: the batch is reused
