@@ -91,10 +91,11 @@ def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
 
 class _Pass(NamedTuple):
     """One engine pass: wall seconds, physics steps, the results, wall seconds inside
-    ``Batch.rollout``, and CPU seconds of the calling thread outside it (all the
-    engine's own Python and numpy, noise included) and drawing noise alone. CPU time
-    of one thread is less inflated than wall time when other processes take the cores,
-    though not immune (the cores share caches)."""
+    the engine's physics calls (``Batch.rollout``, or the compiled kernel, which also
+    does the bookkeeping between actions), and CPU seconds of the calling thread outside
+    them (the engine's own Python and numpy, noise included) and drawing noise alone.
+    CPU time of one thread is less inflated than wall time when other processes take
+    the cores, though not immune (the cores share caches)."""
 
     seconds: float
     steps: int
@@ -104,36 +105,27 @@ class _Pass(NamedTuple):
     noise_cpu_s: float
 
 
-def _engine_pass(
-    work,
-    noise: NoiseConfig,
-    rollouts: int,
-    horizon: int,
-    nthread: int,
-    max_sims: int = 16384,
-    closed_loop: bool = False,
-    early_stop: bool = True,
-    share_prefixes: bool = True,
-):
-    """One full evaluation pass: noise sampling, controls, stepping, judging.
+def _engine_pass(eng: MujocoBatchEngine, work, noise: NoiseConfig, rollouts: int, horizon: int, closed_loop: bool = False) -> _Pass:
+    """One full evaluation pass through ``eng``: noise sampling, controls, stepping, judging.
 
-    Returns:
-        A :class:`_Pass`.
+    The engine is reused from pass to pass, as a reproduction uses one for the whole
+    run, so its threads and buffers are made once; only the work of evaluations is timed.
     """
     results = []
     noise_cpu = 0.0
-    with MujocoBatchEngine(nthread=nthread, max_sims=max_sims, early_stop=early_stop, share_prefixes=share_prefixes) as eng:
-        t0, c0 = time.perf_counter(), time.thread_time()
-        for ph, plans, stream in work:
-            n0 = time.thread_time()
-            batch = draw_noise_batch(stream, rollouts, horizon)
-            noise_cpu += time.thread_time() - n0
-            results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
-        seconds, cpu = time.perf_counter() - t0, time.thread_time() - c0
-        return _Pass(seconds, eng.steps_simulated, results, eng.physics_seconds, cpu - eng.physics_thread_seconds, noise_cpu)
+    steps0, phys0, phys_cpu0 = eng.steps_simulated, eng.physics_seconds, eng.physics_thread_seconds
+    t0, c0 = time.perf_counter(), time.thread_time()
+    for ph, plans, stream in work:
+        n0 = time.thread_time()
+        batch = draw_noise_batch(stream, rollouts, horizon)
+        noise_cpu += time.thread_time() - n0
+        results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
+    seconds, cpu = time.perf_counter() - t0, time.thread_time() - c0
+    phys_cpu = eng.physics_thread_seconds - phys_cpu0
+    return _Pass(seconds, eng.steps_simulated - steps0, results, eng.physics_seconds - phys0, cpu - phys_cpu, noise_cpu)
 
 
-def _task_pass(work, regimes, rollouts: int, horizon: int, nthread: int, together: bool, closed_loop: bool = False):
+def _task_pass(eng: MujocoBatchEngine, work, regimes, rollouts: int, horizon: int, together: bool, closed_loop: bool = False):
     """The engine work of one reproduction task per workload task: every regime on a selection and a fresh batch.
 
     Closed loop scores the base plan on the fresh batch, as the reproduction's extension
@@ -144,36 +136,40 @@ def _task_pass(work, regimes, rollouts: int, horizon: int, nthread: int, togethe
         Wall seconds, physics steps and the results.
     """
     results = []
-    with MujocoBatchEngine(nthread=nthread) as eng:
-        t0 = time.perf_counter()
-        for ph, plans, stream in work:
-            selection = draw_noise_batch(child(stream, 0), rollouts, horizon)
-            fresh = draw_noise_batch(child(stream, 1), rollouts, horizon)
-            batches = (fresh,) if closed_loop else (selection, fresh)
-            runs = [(noise, batch) for batch in batches for noise in regimes]
-            mine = plans[:1] if closed_loop else plans
-            state = ph.get_state()
-            if together:
-                results.extend(eng.evaluate_many(ph, state, mine, ph.task.true_order, runs, closed_loop=closed_loop))
-            else:
-                results.extend(eng.evaluate(ph, state, mine, ph.task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs)
-        return time.perf_counter() - t0, eng.steps_simulated, results
+    steps0 = eng.steps_simulated
+    t0 = time.perf_counter()
+    for ph, plans, stream in work:
+        selection = draw_noise_batch(child(stream, 0), rollouts, horizon)
+        fresh = draw_noise_batch(child(stream, 1), rollouts, horizon)
+        batches = (fresh,) if closed_loop else (selection, fresh)
+        runs = [(noise, batch) for batch in batches for noise in regimes]
+        mine = plans[:1] if closed_loop else plans
+        state = ph.get_state()
+        if together:
+            results.extend(eng.evaluate_many(ph, state, mine, ph.task.true_order, runs, closed_loop=closed_loop))
+        else:
+            results.extend(eng.evaluate(ph, state, mine, ph.task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs)
+    return time.perf_counter() - t0, eng.steps_simulated - steps0, results
 
 
-def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int) -> dict:
-    """Figures of the reproduction's per-task workload, with and without simulating regimes together."""
+def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int, engines) -> dict:
+    """Figures of the reproduction's per-task workload, with and without simulating regimes together.
+
+    ``engines``: warm engines of ``nthread`` threads and of one thread.
+    """
     from .reproduce import ReproduceConfig  # imports rerun (for its reports): only after the memory figures
 
     regimes = list(ReproduceConfig().regimes().values())
     model = work[0][0].model
     runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup", "scaling", "cl_sep", "cl_tog")}
+    two, one = engines
     for _ in range(max(1, min(3, cfg.repeats))):
-        s_sep, steps_sep, res_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False)
-        s_tog, steps_tog, res_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True)
+        s_sep, steps_sep, res_sep = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=False)
+        s_tog, steps_tog, res_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True)
         limit = _limit(model, nthread, cfg.limit_steps)
-        s_one, _, res_one = _task_pass(work, regimes, cfg.rollouts, horizon, 1, together=True)
-        c_sep, csteps_sep, cres_sep = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=False, closed_loop=True)
-        c_tog, csteps_tog, cres_tog = _task_pass(work, regimes, cfg.rollouts, horizon, nthread, together=True, closed_loop=True)
+        s_one, _, res_one = _task_pass(one, work, regimes, cfg.rollouts, horizon, together=True)
+        c_sep, csteps_sep, cres_sep = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=False, closed_loop=True)
+        c_tog, csteps_tog, cres_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True, closed_loop=True)
         runs["speedup"].append(s_sep / s_tog)
         runs["ratio"].append(steps_tog / s_tog / limit)
         runs["ms_sep"].append(s_sep * 1e3 / len(work))
@@ -213,36 +209,60 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     full_steps = sum(p.length for _, plans, _ in work for p in plans) * cfg.rollouts * arena.steps_per_action
     n_rollouts = cfg.tasks * len(work[0][1]) * cfg.rollouts
 
-    _engine_pass(work[:1], noise, min(cfg.rollouts, 20), horizon, nthread)  # warm up
+    # One engine per setting, reused from pass to pass (as a reproduction uses one), each
+    # warmed up first: its threads, buffers and compiled code are ready before timing.
+    settings = {
+        "two": dict(nthread=nthread),
+        "one": dict(nthread=1),
+        "full": dict(nthread=nthread, early_stop=False),
+        "unshared": dict(nthread=nthread, share_prefixes=False),
+        "batch": dict(nthread=nthread, compiled=False),
+        "batch_one": dict(nthread=1, compiled=False),
+        "chunked": dict(nthread=nthread, max_sims=97),
+    }
+    t0 = time.perf_counter()
+    engines = {name: MujocoBatchEngine(**kw) for name, kw in settings.items()}
+    for eng in engines.values():
+        _engine_pass(eng, work[:1], noise, min(cfg.rollouts, 20), horizon)
+    warm_up_s = time.perf_counter() - t0
     # The machines here are shared and their speed drifts by tens of percent within
     # seconds, so each ratio is taken between measurements made back to back (engine
     # pass, then the C loop for about as long) and the figure is the median over
     # ``repeats`` such pairs; the spread is reported beside it.
-    keys = ("e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys", "speedup_sharing", "py", "nz", "ceiling")
+    keys = (
+        "e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys",
+        "speedup_sharing", "py", "nz", "ceiling", "ratio_batch", "scaling_batch", "speedup_compiled",
+    )
     runs: dict[str, list[float]] = {k: [] for k in keys}
+    model = work[0][0].model
     for _ in range(cfg.repeats):
-        s2, steps2, res2, phys2, py2, nz2 = _engine_pass(work, noise, cfg.rollouts, horizon, nthread)
-        l2 = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        s1, steps1, res1, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, 1)
-        l1 = _limit(work[0][0].model, 1, cfg.limit_steps)
-        scl, steps_cl, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, closed_loop=True)
-        l2b = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        sfull, steps_full, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, early_stop=False)
-        l2c = _limit(work[0][0].model, nthread, cfg.limit_steps)
-        sun, steps_un, res_un, *_ = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, share_prefixes=False)
-        l2d = _limit(work[0][0].model, nthread, cfg.limit_steps)
+        s2, steps2, res2, phys2, py2, nz2 = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon)
+        l2 = _limit(model, nthread, cfg.limit_steps)
+        s1, steps1, res1, *_ = _engine_pass(engines["one"], work, noise, cfg.rollouts, horizon)
+        l1 = _limit(model, 1, cfg.limit_steps)
+        scl, steps_cl, *_ = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon, closed_loop=True)
+        l2b = _limit(model, nthread, cfg.limit_steps)
+        sfull, steps_full, *_ = _engine_pass(engines["full"], work, noise, cfg.rollouts, horizon)
+        l2c = _limit(model, nthread, cfg.limit_steps)
+        sun, steps_un, res_un, *_ = _engine_pass(engines["unshared"], work, noise, cfg.rollouts, horizon)
+        l2d = _limit(model, nthread, cfg.limit_steps)
+        sb, steps_b, res_b, *_ = _engine_pass(engines["batch"], work, noise, cfg.rollouts, horizon)
+        l2e = _limit(model, nthread, cfg.limit_steps)
+        sb1, *_ = _engine_pass(engines["batch_one"], work, noise, cfg.rollouts, horizon)
         for key, value in (
             ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
             ("ratio", steps2 / s2 / l2), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
             ("ratio_unshared", steps_un / sun / l2d), ("speedup_sharing", sun / s2),
             ("scaling", s1 / s2), ("lscaling", l2 / l1), ("phys", phys2 / s2),
             ("py", py2 * 1e3 / len(work)), ("nz", nz2 * 1e3 / len(work)), ("ceiling", (steps2 / l2) / (steps2 / l2 + py2)),
+            ("ratio_batch", steps_b / sb / l2e), ("scaling_batch", sb1 / sb), ("speedup_compiled", sb / s2),
         ):
             runs[key].append(value)
     med = {k: float(np.median(v)) for k, v in runs.items()}
     sec2 = steps2 / med["e2"]  # the median pass, for the per-rollout figures
-    res_chunked = _engine_pass(work, noise, cfg.rollouts, horizon, nthread, max_sims=97).results
+    res_chunked = _engine_pass(engines["chunked"], work, noise, cfg.rollouts, horizon).results
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
+    identical_compiled = steps_b == steps2 and all(np.array_equal(a, b) for a, b in zip(res2, res_b))
     identical_sharing = all(np.array_equal(a, u) for a, u in zip(res2, res_un))
 
     # the naive loop on a subset, scaled per rollout
@@ -258,12 +278,11 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
 
     # a whole decision, as CRUX makes it (candidates, plans, noise, rollouts, selection)
     agent_cfg = AgentConfig(max_candidates=cfg.candidates, rollouts=cfg.rollouts)
-    with MujocoBatchEngine(nthread=nthread) as eng:
-        t0 = time.perf_counter()
-        for ph, _, stream in work:
-            batch = draw_noise_batch(stream, cfg.rollouts, horizon)
-            decide_crux(ph, eng, noise, agent_cfg, generator(stream, 99), batch, horizon)
-        ms_decision = (time.perf_counter() - t0) * 1e3 / len(work)
+    t0 = time.perf_counter()
+    for ph, _, stream in work:
+        batch = draw_noise_batch(stream, cfg.rollouts, horizon)
+        decide_crux(ph, engines["two"], noise, agent_cfg, generator(stream, 99), batch, horizon)
+    ms_decision = (time.perf_counter() - t0) * 1e3 / len(work)
 
     # memory of a large decision: K candidates need more objects than the default three
     mem_objects = 4 if cfg.memory_candidates > 8 else 3
@@ -274,7 +293,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         ph, plans, stream = big[0]
         eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, draw_noise_batch(stream, cfg.memory_rollouts, big_horizon))
     peak_rss = _peak_rss_mb()
-    sharing = _regime_sharing(cfg, work, horizon, nthread)
+    sharing = _regime_sharing(cfg, work, horizon, nthread, (engines["two"], engines["one"]))
+    for eng in engines.values():
+        eng.close()
     return {
         "workload": {
             "grid_size": arena.grid_size,
@@ -299,6 +320,11 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "noise_ms_per_evaluation": med["nz"],
         "ratio_ceiling_from_python": med["ceiling"],
         "effective_steps_per_s": full_steps / sec2,
+        "ratio_to_limit_batch_path": med["ratio_batch"],
+        "thread_scaling_batch_path": med["scaling_batch"],
+        "speedup_from_compiled_kernel": med["speedup_compiled"],
+        "identical_compiled_and_batch_path": bool(identical_compiled),
+        "warm_up_s": warm_up_s,
         "ratio_to_limit_without_early_stop": med["ratio_full"],
         "steps_per_s_engine_closed_loop": med["cl"],
         "ratio_to_limit_closed_loop": med["ratio_cl"],

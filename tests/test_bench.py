@@ -25,6 +25,10 @@ KEYS = {
     "speedup_from_regime_sharing": float,
     "ratio_to_limit_together": float,
     "closed_loop_speedup_from_regime_sharing": float,
+    "ratio_to_limit_batch_path": float,
+    "thread_scaling_batch_path": float,
+    "speedup_from_compiled_kernel": float,
+    "warm_up_s": float,
 }
 
 
@@ -44,6 +48,7 @@ def test_bench_smoke_json():
     assert low <= figures["ratio_to_limit"] <= high
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True
+    assert figures["identical_compiled_and_batch_path"] is True
     assert figures["identical_with_and_without_prefix_sharing"] is True
     assert figures["identical_with_regime_sharing"] is True
     for key in ("regime_sharing_saving", "closed_loop_regime_sharing_saving"):
