@@ -76,7 +76,13 @@ def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
 
 
 def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
-    """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps)."""
+    """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps).
+
+    It starts after a pause of 0.1 s: the compiled kernel's OpenMP workers keep spinning
+    for a moment after each call, and a limit measured under them would be too low
+    (about 10 % in a test), which would flatter the engine.
+    """
+    time.sleep(0.1)
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     for d in datas:
         mujoco.mj_step(model, d, nstep=100)

@@ -169,12 +169,12 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> 
 @numba.njit(cache=True)
 def split_targets(
     t, n, n_running, running, sim_of, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other, moves, centres,
-    target, here, done, seen, key_target, keys,
+    target, here, done, seen, key_target, keys, sim_seen,
 ):
     """Executed moves, the split into (simulation, move) groups, the target update; as ``_run_shared``.
 
-    ``seen`` (4 * cap bool, all False, left so) and ``key_target``, ``keys`` are
-    scratch. New simulations get ids from ``n`` on in (simulation, move) order; the
+    ``seen`` (4 * cap bool) and ``sim_seen`` (cap bool), all False and left so, and
+    ``key_target``, ``keys`` are scratch. New simulations get ids from ``n`` on in (simulation, move) order; the
     group of the smallest move of each simulation keeps it (``engine._split``). The
     rows of ``target``, ``here`` and ``done`` are copied to the new
     simulations, ``sim_of`` is updated for the running members and ``target`` moved.
@@ -183,6 +183,8 @@ def split_targets(
         The simulations to run (sorted: those that stay, then the new ones), their
         targets' (x, y), the origin of each new simulation, and the new ``n``.
     """
+    active = np.empty(n_running, dtype=np.int64)  # the distinct simulations of the running members
+    n_active = 0
     for i in range(n_running):
         m = running[i]
         cmd = actions[m_plan[m], t]
@@ -192,31 +194,40 @@ def split_targets(
             if choice > 2:
                 choice = 2
             cmd = other[cmd, choice]
-        key = sim_of[m] * 4 + cmd
+        s = sim_of[m]
+        key = s * 4 + cmd
         keys[i] = key
         seen[key] = True
-    stay_sim = np.empty(n_running, dtype=np.int64)
-    stay_move = np.empty(n_running, dtype=np.int64)
-    new_origin = np.empty(n_running, dtype=np.int64)
-    new_move = np.empty(n_running, dtype=np.int64)
+        if not sim_seen[s]:
+            sim_seen[s] = True
+            active[n_active] = s
+            n_active += 1
+    active = np.sort(active[:n_active])
+    stay_sim = np.empty(n_active, dtype=np.int64)
+    stay_move = np.empty(n_active, dtype=np.int64)
+    new_origin = np.empty(3 * n_active, dtype=np.int64)
+    new_move = np.empty(3 * n_active, dtype=np.int64)
     n_stay = 0
     n_new = 0
-    prev = -1
-    for key in range(4 * n):  # the sorted unique keys, by marking
-        if not seen[key]:
-            continue
-        s = key // 4
-        if s != prev:
-            stay_sim[n_stay] = s
-            stay_move[n_stay] = key % 4
-            key_target[key] = s
-            n_stay += 1
-            prev = s
-        else:
-            new_origin[n_new] = s
-            new_move[n_new] = key % 4
-            key_target[key] = n + n_new
-            n_new += 1
+    for a in range(n_active):  # the sorted unique (simulation, move) keys
+        s = active[a]
+        sim_seen[s] = False
+        first = True
+        for mv in range(4):
+            key = s * 4 + mv
+            if not seen[key]:
+                continue
+            if first:
+                stay_sim[n_stay] = s
+                stay_move[n_stay] = mv
+                key_target[key] = s
+                n_stay += 1
+                first = False
+            else:
+                new_origin[n_new] = s
+                new_move[n_new] = mv
+                key_target[key] = n + n_new
+                n_new += 1
     for i in range(n_running):
         key = keys[i]
         sim_of[running[i]] = key_target[key]
@@ -288,6 +299,19 @@ def _decide(t, n_running, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m
 
 # ---- MuJoCo's C functions, called from compiled code -------------------------------
 _I8P = ir.IntType(8).as_pointer()
+_CHUNK = 2  # simulations a worker takes at a time: about 0.05 ms of physics
+
+
+@intrinsic
+def _fetch_add(typingctx, counter, value):
+    """Atomically add ``value`` to ``counter[0]`` (an int64 array); returns the value before."""
+    sig = types.int64(types.Array(types.int64, 1, "C"), types.int64)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.atomic_rmw("add", ary.data, args[1], "seq_cst")
+
+    return sig, codegen
 
 
 @intrinsic
@@ -344,9 +368,12 @@ def mujoco_functions() -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _physics_part(fns, mp, dp, qaddr, caddr, states, spec, ids, goal_xy, lo, hi, steps, g, cell_size, tol2, done, m_goal,
-                  goal_cells, here, settled):
+def _physics_part(fns, mp, dp, qaddr, caddr, state_in, state_out, src, ids, goal_xy, lo, hi, spec, steps, g, cell_size, tol2,
+                  done, m_goal, goal_cells, here, settled):
     """One worker's share of an action: simulations ``ids[lo:hi]`` on the worker's own MjData, judged at every step.
+
+    Simulation ``ids[i]`` starts from row ``src[i]`` of ``state_in`` (its own row, or its
+    origin's when it was split off at this action) and ends in its row of ``state_out``.
 
     ``qaddr`` and ``caddr`` are the addresses of that MjData's qpos and ctrl; the agent's
     (x, y) is qpos[0:2], its servo targets ctrl[0:2] (``arena.build_model``).
@@ -356,7 +383,7 @@ def _physics_part(fns, mp, dp, qaddr, caddr, states, spec, ids, goal_xy, lo, hi,
     half = g / 2.0
     for i in range(lo, hi):
         s = ids[i]
-        _call_mdsi(fns[1], mp, dp, states[s].ctypes.data, spec)
+        _call_mdsi(fns[1], mp, dp, state_in[src[i]].ctypes.data, spec)
         ctrl[0] = goal_xy[i, 0]
         ctrl[1] = goal_xy[i, 1]
         d = done[s]
@@ -375,7 +402,7 @@ def _physics_part(fns, mp, dp, qaddr, caddr, states, spec, ids, goal_xy, lo, hi,
         dx = qpos[0] - goal_xy[i, 0]
         dy = qpos[1] - goal_xy[i, 1]
         settled[s] = dx * dx + dy * dy <= tol2
-        _call_mdsi(fns[2], mp, dp, states[s].ctypes.data, spec)
+        _call_mdsi(fns[2], mp, dp, state_out[s].ctypes.data, spec)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -426,7 +453,13 @@ def run_open_shared(
             sim_of_cell[c] = n
             n += 1
     nstate = base_state.shape[0]
+    # Two buffers of states, read and written by turns: an action reads every state from
+    # ``states`` and writes to ``after``, so a simulation split off reads its origin's
+    # state before the action while the origin's new state goes elsewhere (no copies, no
+    # races between workers). A simulation that did not run at an action never runs again
+    # (its members are decided), so its stale row is never read.
     states = np.empty((cap, nstate), dtype=np.float64)
+    after = np.empty((cap, nstate), dtype=np.float64)
     target = np.empty(cap, dtype=np.int64)
     here = np.zeros(cap, dtype=np.int64)
     done = np.zeros(cap, dtype=np.int64)
@@ -457,8 +490,10 @@ def run_open_shared(
     seen = np.zeros(4 * cap, dtype=np.bool_)
     key_target = np.empty(4 * cap, dtype=np.int64)
     keys = np.empty(cap, dtype=np.int64)
+    sim_seen = np.zeros(cap, dtype=np.bool_)
     running = np.arange(cap)
     tol2 = tol * tol
+    chunk = np.zeros(1, dtype=np.int64)  # the next chunk of simulations a worker takes
     n_run = _decide(0, cap, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m_goal, goal_cells, tail, dist, here,
                     settled, early_stop, out)
     total_steps = 0
@@ -467,18 +502,26 @@ def run_open_shared(
             break
         ids, goal_xy, origin, n = split_targets(
             t, n, n_run, running, sim_of, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other, moves, centres,
-            target, here, done, seen, key_target, keys,
+            target, here, done, seen, key_target, keys, sim_seen,
         )
-        n_new = origin.shape[0]
-        for q in range(n_new):
-            states[n - n_new + q, :] = states[origin[q], :]
         k = ids.shape[0]
-        per = (k + nw - 1) // nw
+        n_new = origin.shape[0]
+        src = ids.copy()  # where each simulation's state comes from: its own row, or its origin's
+        src[k - n_new :] = origin
+        # Workers take chunks of CHUNK simulations in turn (an atomic counter), so a worker
+        # whose core is slowed by other load takes fewer; each simulation's physics is the
+        # same whichever worker runs it.
+        n_chunks = (k + _CHUNK - 1) // _CHUNK
+        chunk[0] = 0
         for w in numba.prange(nw):
-            lo = w * per
-            hi = min(k, lo + per)
-            _physics_part(fns, mp, dps[w], qaddrs[w], caddrs[w], states, spec, ids, goal_xy, lo, hi, steps, g, cell_size,
-                          tol2, done, m_goal, goal_cells, here, settled)
+            while True:
+                c = _fetch_add(chunk, 1)
+                if c >= n_chunks:
+                    break
+                _physics_part(fns, mp, dps[w], qaddrs[w], caddrs[w], states, after, src, ids, goal_xy, c * _CHUNK,
+                              min(k, (c + 1) * _CHUNK), spec, steps, g, cell_size, tol2, done, m_goal, goal_cells, here,
+                              settled)
+        states, after = after, states  # each active simulation's state is now in its row of states
         total_steps += k * steps
         n_run = _decide(t + 1, n_run, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m_goal, goal_cells, tail, dist,
                         here, settled, early_stop, out)
