@@ -41,7 +41,7 @@ from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
 from .grid import cell_xy_to_rowcol, manhattan_table, move_table
-from .noise import NoiseBatch, slipped, start_cells
+from .noise import NoiseBatch, l1_offsets, slipped, start_cells
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
 from .policies import VisitProgress, first_move_table, make_controller
@@ -271,6 +271,16 @@ def _layout(model: mujoco.MjModel) -> tuple[int, ...]:
     if _LAYOUT_FIELDS is None:
         _LAYOUT_FIELDS = tuple(a for a in dir(model) if a.startswith("n") and isinstance(getattr(model, a), int))
     return tuple(getattr(model, a) for a in _LAYOUT_FIELDS)
+
+
+@functools.lru_cache(maxsize=64)
+def _start_offsets(radii: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The start offsets of each radius (:func:`crux_mj.noise.l1_offsets`), padded into one array, and their counts."""
+    tables = [l1_offsets(r) for r in radii]
+    out = np.zeros((len(tables), max(len(t) for t in tables), 2), dtype=np.int64)
+    for i, t in enumerate(tables):
+        out[i, : len(t)] = t
+    return out, np.array([len(t) for t in tables], dtype=np.int64)
 
 
 @functools.lru_cache(maxsize=64)
@@ -573,9 +583,10 @@ class MujocoBatchEngine(OneRunAtATime):
         paths = np.full((k_plans, keep, width, 2), np.nan) if keep else None
         per_chunk = max(1, self.max_sims // (k_plans * r))  # every member of a draw in the same chunk
         for lo in range(0, b, per_chunk):
-            draws = np.arange(lo, min(lo + per_chunk, b))
+            hi = min(lo + per_chunk, b)
+            draws = slice(lo, hi)  # views, not copies
             ok, xy = self._run_shared(
-                physics, base_state, plans, goal_order, noises, batch.subset(draws), early_stop, max(0, min(keep - lo, len(draws)))
+                physics, base_state, plans, goal_order, noises, batch.subset(draws), early_stop, max(0, min(keep - lo, hi - lo))
             )
             out[:, :, draws] = ok
             if xy is not None:
@@ -588,7 +599,7 @@ class MujocoBatchEngine(OneRunAtATime):
         out = np.empty((r, k_plans, b), dtype=bool)
         per_chunk = max(1, self.max_sims // max(r * k_plans, 1))
         for lo in range(0, b, per_chunk):
-            draws = np.arange(lo, min(lo + per_chunk, b))
+            draws = slice(lo, min(lo + per_chunk, b))
             out[:, :, draws] = self._run_closed_shared(physics, base_state, plans, goal_order, noises, batch.subset(draws))
         return out
 
@@ -792,10 +803,7 @@ class MujocoBatchEngine(OneRunAtATime):
         actions = np.zeros((k_plans, int(lengths.max())), dtype=np.int64)
         for k, plan in enumerate(plans):
             actions[k, : plan.length] = plan.actions
-        starts = np.empty((r, d), dtype=np.int64)
-        for rho, nz in enumerate(noises):
-            rc = start_cells(nz, draws, physics.task.start, g)
-            starts[rho] = rc[:, 0] * g + rc[:, 1]
+        offsets, n_offsets = _start_offsets(tuple(nz.start_radius for nz in noises))
         goal_cells, tail = _truth_tables(tuple(physics.goal_cell_indices(goal_order)), g)
         fns, dps, qpos, ctrl = self._worker_datas(physics.model)
         out = np.zeros((r, k_plans, d), dtype=np.bool_)
@@ -804,7 +812,8 @@ class MujocoBatchEngine(OneRunAtATime):
         t0, c0 = time.perf_counter(), time.thread_time()
         self.steps_simulated += kernels.run_open_shared(
             fns, physics.model._address, dps, qpos, ctrl, np.ascontiguousarray(base_state, dtype=np.float64),
-            int(STATE_SPEC), start.row * g + start.col, starts, np.array([nz.p_slip for nz in noises], dtype=np.float64),
+            int(STATE_SPEC), start.row * g + start.col, offsets, n_offsets, np.ascontiguousarray(draws.start_u, dtype=np.float64),
+            np.array([nz.p_slip for nz in noises], dtype=np.float64),
             lengths, actions, np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u), OTHER_ACTIONS,
             move_table(g), physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action, g,
             float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,

@@ -407,14 +407,16 @@ def _physics_part(fns, mp, dp, qaddr, caddr, state_in, state_out, src, ids, goal
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def run_open_shared(
-    fns, mp, dps, qaddrs, caddrs, base_state, spec, start_cell, starts, p_slip, lengths, actions, slip_u, choice_u, other,
-    moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol, early_stop, out,
+    fns, mp, dps, qaddrs, caddrs, base_state, spec, start_cell, offsets, n_offsets, start_u, p_slip, lengths, actions, slip_u,
+    choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol, early_stop, out,
 ):
     """The whole of ``MujocoBatchEngine._run_shared`` (no paths) in one call.
 
     Members are plan-major, then regime, then draw (``engine._Members``): member m runs
-    plan ``m // (R * D)`` under regime ``(m // D) % R`` on draw ``m % D``, from the cell
-    ``starts[regime, draw]``. Members that start in a cell start in one simulation
+    plan ``m // (R * D)`` under regime ``(m // D) % R`` on draw ``m % D``, from the
+    perturbed start of that draw under that regime (``noise.start_cells``: regime rho's
+    ``n_offsets[rho]`` offsets are ``offsets[rho, :n]``, picked by ``start_u``, and the
+    cell is clamped to the grid). Members that start in a cell start in one simulation
     (simulations in ascending start cell, as ``np.unique``); before each action the
     simulations are split by executed move (:func:`split_targets`), then each worker
     ``w`` steps its share of them on its own MjData (``dps[w]``) with MuJoCo's
@@ -425,7 +427,17 @@ def run_open_shared(
     Returns:
         Physics steps simulated.
     """
-    r, d = starts.shape
+    r, d = n_offsets.shape[0], start_u.shape[0]
+    starts = np.empty((r, d), dtype=np.int64)
+    row0, col0 = start_cell // g, start_cell % g
+    for rho in range(r):
+        for j in range(d):
+            i = np.int64(start_u[j] * n_offsets[rho])
+            if i > n_offsets[rho] - 1:
+                i = n_offsets[rho] - 1
+            row = min(max(row0 + offsets[rho, i, 0], 0), g - 1)
+            col = min(max(col0 + offsets[rho, i, 1], 0), g - 1)
+            starts[rho, j] = row * g + col
     k_plans = lengths.shape[0]
     cap = k_plans * r * d
     nw = dps.shape[0]
