@@ -100,6 +100,22 @@ _U32 = np.uint64(0xFFFFFFFF)
 _X16 = np.uint64(16)
 
 
+@numba.njit(cache=True, inline="always")
+def _hashmix(value, h):
+    """seed_seq's ``hashmix`` of ``value`` with the running multiplier ``h``; returns (hashed, next h)."""
+    value = value ^ h
+    h = (h * np.uint64(0x931E8875)) & _U32
+    value = (value * h) & _U32
+    return value ^ (value >> _X16), h
+
+
+@numba.njit(cache=True, inline="always")
+def _mix(x, y):
+    """seed_seq's ``mix`` of two 32-bit words (held in uint64)."""
+    r = (np.uint64(0xCA01F9DD) * x - np.uint64(0x4973F715) * y) & _U32
+    return r ^ (r >> _X16)
+
+
 @numba.njit(cache=True)
 def _child_words_kernel(prefix, keys, pool_size, n_words):
     """``seeding.child_seed_words`` for entropy rows ``prefix + [key]``; 32-bit arithmetic on uint64, masked."""
@@ -110,44 +126,30 @@ def _child_words_kernel(prefix, keys, pool_size, n_words):
     for i in range(prefix.shape[0]):
         entropy[i] = prefix[i]
     pool = np.empty(pool_size, dtype=np.uint64)
-    mult_a, mult_b = np.uint64(0x931E8875), np.uint64(0x58F38DED)
-    mix_l, mix_r = np.uint64(0xCA01F9DD), np.uint64(0x4973F715)
+    mult_b = np.uint64(0x58F38DED)
     for j in range(count):
         entropy[n_ent - 1] = keys[j] & _U32
         h = np.uint64(0x43B0D7E5)
         for i in range(pool_size):
-            v = entropy[i] if i < n_ent else np.uint64(0)
-            v = v ^ h
-            h = (h * mult_a) & _U32
-            v = (v * h) & _U32
-            pool[i] = v ^ (v >> _X16)
+            pool[i], h = _hashmix(entropy[i] if i < n_ent else np.uint64(0), h)
         for src in range(pool_size):
             for dst in range(pool_size):
                 if src != dst:
-                    v = pool[src] ^ h
-                    h = (h * mult_a) & _U32
-                    v = (v * h) & _U32
-                    v = v ^ (v >> _X16)
-                    r = (mix_l * pool[dst] - mix_r * v) & _U32
-                    pool[dst] = r ^ (r >> _X16)
+                    v, h = _hashmix(pool[src], h)
+                    pool[dst] = _mix(pool[dst], v)
         for src in range(pool_size, n_ent):
             for dst in range(pool_size):
-                v = entropy[src] ^ h
-                h = (h * mult_a) & _U32
-                v = (v * h) & _U32
-                v = v ^ (v >> _X16)
-                r = (mix_l * pool[dst] - mix_r * v) & _U32
-                pool[dst] = r ^ (r >> _X16)
+                v, h = _hashmix(entropy[src], h)
+                pool[dst] = _mix(pool[dst], v)
         hb = np.uint64(0x8B51F9DD)
-        for w in range(n_words):
-            pair = np.empty(2, dtype=np.uint64)
+        for w in range(n_words):  # two 32-bit words of output make one uint64, low first
+            word = np.uint64(0)
             for half in range(2):
-                i = 2 * w + half
-                v = pool[i % pool_size] ^ hb
+                v = pool[(2 * w + half) % pool_size] ^ hb
                 hb = (hb * mult_b) & _U32
                 v = (v * hb) & _U32
-                pair[half] = v ^ (v >> _X16)
-            out[j, w] = pair[0] | (pair[1] << _S32)
+                word |= (v ^ (v >> _X16)) << (_S32 * np.uint64(half))
+            out[j, w] = word
     return out
 
 

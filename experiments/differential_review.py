@@ -5,8 +5,9 @@ random plans (candidates, truncated, random, empty, duplicated; K up to 65), up 
 regimes (duplicates, ties, p_slip 0 and 1), batches of 0 to 60 draws with uniforms placed on
 the slip and choice thresholds, open or closed loop, 1 or 2 threads and chunk sizes from 1 to
 4096. It then checks that ``evaluate_many``, one ``evaluate`` per run (on a fresh and on a
-reused engine) and the unshared engine (``share_prefixes=False``, early stop flipped) give
-identical outcomes, or all raise.
+reused engine), the engine with the compiled kernel off (``compiled=False``: open loop in
+``mujoco.batch.Batch`` with numpy between actions) and the unshared engine
+(``share_prefixes=False``, early stop flipped) give identical outcomes, or all raise.
 
 Usage: python experiments/differential_review.py START COUNT [--verbose]
 
@@ -202,11 +203,14 @@ def run_case(i, verbose=False):
         each_same_engine = call(lambda: [eng.evaluate(ph, st, plans, go, nz, b, cl) for nz, b in runs])
     with MujocoBatchEngine(nthread=c["nthread2"], max_sims=c["max_sims2"], early_stop=c["early"]) as eng2:
         each = call(lambda: [eng2.evaluate(ph, st, plans, go, nz, b, cl) for nz, b in runs])
+    with MujocoBatchEngine(nthread=c["nthread2"], max_sims=c["max_sims"], early_stop=c["early"], compiled=False) as eng4:
+        batch_path = call(lambda: eng4.evaluate_many(ph, st, plans, go, runs, closed_loop=cl))
     with MujocoBatchEngine(nthread=c["nthread2"], max_sims=c["max_sims2"], early_stop=not c["early"], share_prefixes=False) as eng3:
         generic = call(lambda: [eng3.evaluate(ph, st, plans, go, nz, b, cl) for nz, b in runs])
         generic_many = call(lambda: eng3.evaluate_many(ph, st, plans, go, runs, closed_loop=cl))
     res = {
         "many_vs_each": same(many, each),
+        "many_vs_batch_path": same(many, batch_path),
         "many_vs_generic": same(many, generic),
         "each_vs_generic": same(each, generic),
         "each_same_engine": same(each_same_engine, each),
