@@ -48,12 +48,12 @@ class BenchConfig:
     candidates: int = 8
     rollouts: int = 200
     naive_rollouts: int = 10
-    limit_steps: int = 120_000
+    limit_steps: int = 40_000
     memory_candidates: int = 10
     memory_rollouts: int = 1000
     seed: int = 0
     noise: str = "moderate"
-    repeats: int = 5
+    repeats: int = 9
 
     @classmethod
     def smoke(cls) -> "BenchConfig":

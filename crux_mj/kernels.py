@@ -68,7 +68,7 @@ def _step(s_hi, s_lo, i_hi, i_lo):
     return hi + i_hi + carry, lo2
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def noise_uniforms(words, width):
     """``Generator(PCG64(seed words)).random(width)`` for every row of ``words`` (count, 4) uint64.
 
@@ -77,7 +77,7 @@ def noise_uniforms(words, width):
     """
     count = words.shape[0]
     u = np.empty((count, width), dtype=np.float64)
-    for j in range(count):
+    for j in numba.prange(count):  # each row its own stream: the same whichever thread draws it
         # pcg64_set_seed: initstate = (w0, w1), initseq = (w2, w3); pcg_setseq_128_srandom_r
         i_hi = (words[j, 2] << _ONE) | (words[j, 3] >> _S63)
         i_lo = (words[j, 3] << _ONE) | _ONE
@@ -116,19 +116,18 @@ def _mix(x, y):
     return r ^ (r >> _X16)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _child_words_kernel(prefix, keys, pool_size, n_words):
     """``seeding.child_seed_words`` for entropy rows ``prefix + [key]``; 32-bit arithmetic on uint64, masked."""
     count = keys.shape[0]
     n_ent = prefix.shape[0] + 1
     out = np.empty((count, n_words), dtype=np.uint64)
-    entropy = np.empty(n_ent, dtype=np.uint64)
-    for i in range(prefix.shape[0]):
-        entropy[i] = prefix[i]
-    pool = np.empty(pool_size, dtype=np.uint64)
     mult_b = np.uint64(0x58F38DED)
-    for j in range(count):
+    for j in numba.prange(count):  # each child on its own
+        entropy = np.empty(n_ent, dtype=np.uint64)
+        entropy[: n_ent - 1] = prefix
         entropy[n_ent - 1] = keys[j] & _U32
+        pool = np.empty(pool_size, dtype=np.uint64)
         h = np.uint64(0x43B0D7E5)
         for i in range(pool_size):
             pool[i], h = _hashmix(entropy[i] if i < n_ent else np.uint64(0), h)
