@@ -21,7 +21,7 @@ from .config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig, noise_pre
 from .engine import MujocoBatchEngine, ReferenceWorldModel
 from .interpret import generate_candidates
 from .noise import draw_noise_batch
-from .physics import Physics
+from .physics import STATE_SPEC, Physics
 from .planner import plan_for
 from .seeding import STREAM_SELECTION, child, generator, root
 from .tasks import sample_task
@@ -75,17 +75,20 @@ def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
     return out
 
 
-def _limit(model: mujoco.MjModel, nthread: int, steps: int) -> float:
+def _limit(physics: Physics, nthread: int, steps: int) -> float:
     """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps).
 
-    It starts after a pause of 0.1 s: the compiled kernel's OpenMP workers keep spinning
-    for a moment after each call, and a limit measured under them would be too low
-    (about 10 % in a test), which would flatter the engine.
+    Each thread steps its own copy of the live state the engine's rollouts start from
+    (the same model; about 2 % faster here than from the model's reference pose). It
+    starts after a pause of 0.1 s: the compiled kernel's OpenMP workers keep spinning for
+    a moment after each call, and a limit measured under them would be too low (about
+    10 % in a test), which would flatter the engine.
     """
     time.sleep(0.1)
+    model, state = physics.model, physics.get_state()
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     for d in datas:
-        mujoco.mj_step(model, d, nstep=100)
+        mujoco.mj_setState(model, d, state, STATE_SPEC)
     threads = [threading.Thread(target=mujoco.mj_step, args=(model, d), kwargs={"nstep": steps}) for d in datas]
     t0 = time.perf_counter()
     for t in threads:
@@ -166,13 +169,12 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int, engines)
     from .reproduce import ReproduceConfig  # imports rerun (for its reports): only after the memory figures
 
     regimes = list(ReproduceConfig().regimes().values())
-    model = work[0][0].model
     runs: dict[str, list[float]] = {k: [] for k in ("speedup", "ratio", "ms_sep", "ms_tog", "cl_speedup", "scaling", "cl_sep", "cl_tog")}
     two, one = engines
     for _ in range(max(1, min(3, cfg.repeats))):
         s_sep, steps_sep, res_sep = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=False)
         s_tog, steps_tog, res_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True)
-        limit = _limit(model, nthread, cfg.limit_steps)
+        limit = _limit(work[0][0], nthread, cfg.limit_steps)
         s_one, _, res_one = _task_pass(one, work, regimes, cfg.rollouts, horizon, together=True)
         c_sep, csteps_sep, cres_sep = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=False, closed_loop=True)
         c_tog, csteps_tog, cres_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True, closed_loop=True)
@@ -218,13 +220,13 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     # One engine per setting, reused from pass to pass (as a reproduction uses one), each
     # warmed up first: its threads, buffers and compiled code are ready before timing.
     settings = {
-        "two": dict(nthread=nthread),
-        "one": dict(nthread=1),
-        "full": dict(nthread=nthread, early_stop=False),
-        "unshared": dict(nthread=nthread, share_prefixes=False),
-        "batch": dict(nthread=nthread, compiled=False),
-        "batch_one": dict(nthread=1, compiled=False),
-        "chunked": dict(nthread=nthread, max_sims=97),
+        "two": {"nthread": nthread},
+        "one": {"nthread": 1},
+        "full": {"nthread": nthread, "early_stop": False},
+        "unshared": {"nthread": nthread, "share_prefixes": False},
+        "batch": {"nthread": nthread, "compiled": False},
+        "batch_one": {"nthread": 1, "compiled": False},
+        "chunked": {"nthread": nthread, "max_sims": 97},
     }
     t0 = time.perf_counter()
     engines = {name: MujocoBatchEngine(**kw) for name, kw in settings.items()}
@@ -240,20 +242,19 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "speedup_sharing", "py", "nz", "ceiling", "ratio_batch", "scaling_batch", "speedup_compiled",
     )
     runs: dict[str, list[float]] = {k: [] for k in keys}
-    model = work[0][0].model
     for _ in range(cfg.repeats):
         s2, steps2, res2, phys2, py2, nz2 = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon)
-        l2 = _limit(model, nthread, cfg.limit_steps)
+        l2 = _limit(work[0][0], nthread, cfg.limit_steps)
         s1, steps1, res1, *_ = _engine_pass(engines["one"], work, noise, cfg.rollouts, horizon)
-        l1 = _limit(model, 1, cfg.limit_steps)
+        l1 = _limit(work[0][0], 1, cfg.limit_steps)
         scl, steps_cl, *_ = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon, closed_loop=True)
-        l2b = _limit(model, nthread, cfg.limit_steps)
+        l2b = _limit(work[0][0], nthread, cfg.limit_steps)
         sfull, steps_full, *_ = _engine_pass(engines["full"], work, noise, cfg.rollouts, horizon)
-        l2c = _limit(model, nthread, cfg.limit_steps)
+        l2c = _limit(work[0][0], nthread, cfg.limit_steps)
         sun, steps_un, res_un, *_ = _engine_pass(engines["unshared"], work, noise, cfg.rollouts, horizon)
-        l2d = _limit(model, nthread, cfg.limit_steps)
+        l2d = _limit(work[0][0], nthread, cfg.limit_steps)
         sb, steps_b, res_b, *_ = _engine_pass(engines["batch"], work, noise, cfg.rollouts, horizon)
-        l2e = _limit(model, nthread, cfg.limit_steps)
+        l2e = _limit(work[0][0], nthread, cfg.limit_steps)
         sb1, *_ = _engine_pass(engines["batch_one"], work, noise, cfg.rollouts, horizon)
         for key, value in (
             ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
