@@ -14,8 +14,10 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import mujoco
+import numba
 import numpy as np
 
+from . import kernels
 from .agents import decide_crux
 from .config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig, noise_preset
 from .engine import MujocoBatchEngine, ReferenceWorldModel
@@ -315,6 +317,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
             "threads": nthread,
             "repeats": cfg.repeats,
             "mujoco": mujoco.__version__,
+            "numba": numba.__version__,
+            "threading_layer": kernels.threading_layer(),
+            "compiled_kernel": engines["two"].uses_kernel,
         },
         "steps_per_s_engine": med["e2"],
         "steps_per_s_limit": med["l2"],

@@ -12,7 +12,8 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
   simulation until their moves differ (split from exact state copies): across
   candidates, noise regimes and draws (common random numbers), open and closed loop.
   Open-loop rollouts run in one compiled call (:func:`crux_mj.kernels.run_open_shared`)
-  that steps MuJoCo with its own ``mj_step`` on one ``MjData`` per thread; closed-loop
+  that steps MuJoCo with its own ``mj_step`` on one ``MjData`` per thread (when numba's
+  thread pool is OpenMP or TBB; on its workqueue they take the ``Batch`` path); closed-loop
   rollouts, and open-loop ones whose paths are kept, run in ``mujoco.batch.Batch`` on
   C++ threads without the GIL, their targets set between actions with numpy. Both give
   the same outcomes (tested).
@@ -328,12 +329,15 @@ class MujocoBatchEngine(OneRunAtATime):
         share_prefixes: Simulate rollouts together while their physics agrees (default
             True; see above). Off, every rollout is its own simulation.
         compiled: Run shared open-loop rollouts whose paths are not kept in one compiled
-            call (:func:`crux_mj.kernels.run_open_shared`, default True), which steps MuJoCo
-            from compiled code on one ``MjData`` per thread, with no Python between actions.
-            Off, they run in ``mujoco.batch.Batch`` with numpy between actions. The two give
-            the same outcomes and simulate the same steps (tested); the first call in a
-            process loads the compiled code (about 0.3 s; several seconds the first time
-            on a machine, when it is compiled).
+            call (:func:`crux_mj.kernels.run_open_shared`), which steps MuJoCo from compiled
+            code on one ``MjData`` per thread, with no Python between actions. False: they
+            run in ``mujoco.batch.Batch`` with numpy between actions. None (default): the
+            compiled call when numba's thread pool is OpenMP or TBB
+            (:data:`crux_mj.kernels.FAST_LAYERS`), the ``Batch`` path on numba's workqueue,
+            where the compiled call is slower; :attr:`uses_kernel` tells which. Both give
+            the same outcomes and simulate the same steps (tested). The first compiled call
+            in a process loads the compiled code (about 0.3 s; 10-20 s the first time on a
+            machine, when it is compiled).
     """
 
     name = "mujoco"
@@ -344,7 +348,7 @@ class MujocoBatchEngine(OneRunAtATime):
         max_sims: int = 16384,
         early_stop: bool = True,
         share_prefixes: bool = True,
-        compiled: bool = True,
+        compiled: bool | None = None,
     ) -> None:
         if nthread is not None and nthread < 1:
             raise ConfigError(f"nthread must be at least 1, got {nthread}")
@@ -355,6 +359,7 @@ class MujocoBatchEngine(OneRunAtATime):
         self.early_stop = early_stop
         self.share_prefixes = share_prefixes
         self.compiled = compiled
+        self._uses_kernel: bool | None = None if compiled is None else compiled
         #: the compiled path's MjData per worker thread, for models of one layout
         self._datas: tuple[tuple[int, ...], list[mujoco.MjData], np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._layouts: dict[int, tuple[mujoco.MjModel, tuple[int, ...]]] = {}  # layout of each model seen, by id
@@ -389,6 +394,15 @@ class MujocoBatchEngine(OneRunAtATime):
         size = max(nsim, 1, self._cache[1] if self._cache is not None else 0)  # a batch needs one simulation
         self._cache = (model, size, mujoco.batch.Batch(model, size, nthread=self.nthread))
         return self._cache[2]
+
+    @property
+    def uses_kernel(self) -> bool:
+        """Whether shared open-loop rollouts run in the compiled kernel (see ``compiled``)."""
+        if self._uses_kernel is None:
+            from . import kernels
+
+            self._uses_kernel = kernels.threading_layer() in kernels.FAST_LAYERS
+        return self._uses_kernel
 
     def _worker_datas(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The compiled path's MjData, one per worker thread, for ``model``.
@@ -711,14 +725,14 @@ class MujocoBatchEngine(OneRunAtATime):
         all its members are decided. Outcomes and paths are those of simulating every
         rollout on its own (tested).
 
-        Without paths and with ``compiled`` on, all of it runs in one compiled call
-        (:meth:`_run_shared_compiled`).
+        Without paths and with the compiled kernel in use (:attr:`uses_kernel`), all of it
+        runs in one compiled call (:meth:`_run_shared_compiled`).
 
         Returns:
             Success (R, K, len(draws)), and the paths (K, keep, T, 2) of the first
             ``keep`` draws (one regime only) or None.
         """
-        if self.compiled and not keep:
+        if not keep and self.uses_kernel:
             return self._run_shared_compiled(physics, base_state, plans, goal_order, noises, draws, early_stop), None
         arena = physics.arena
         steps, tol = arena.steps_per_action, arena.settle_tolerance_m

@@ -298,6 +298,38 @@ def _decide(t, n_running, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m
     return kept
 
 
+# ---- the thread pool -----------------------------------------------------------------
+@numba.njit(cache=True, parallel=True)
+def _probe_threads(a):
+    """A trivial parallel loop: running it makes numba load its threading layer."""
+    for i in numba.prange(a.shape[0]):
+        a[i] += 1.0
+    return a
+
+
+_LAYER: list[str] = []
+
+
+def threading_layer() -> str:
+    """The threading layer numba runs parallel kernels on in this process: ``omp``, ``tbb`` or ``workqueue``.
+
+    numba takes TBB when its library is installed and compatible, then OpenMP (the
+    system's ``libgomp``), then its own ``workqueue``; ``NUMBA_THREADING_LAYER`` can force
+    one. On the workqueue the kernel's many short parallel regions (one per action) cost
+    more than the physics they share out (see :data:`FAST_LAYERS`).
+    """
+    if not _LAYER:
+        _probe_threads(np.zeros(2))
+        _LAYER.append(numba.threading_layer())
+    return _LAYER[0]
+
+
+#: Threading layers whose parallel regions start in microseconds. On numba's workqueue the
+#: open-loop kernel ran at half the speed of the ``mujoco.batch`` path (session 5, bench
+#: workload: ratio to the C loop 0.51 against 0.71), so the engine does not use it there.
+FAST_LAYERS = ("omp", "tbb")
+
+
 # ---- MuJoCo's C functions, called from compiled code -------------------------------
 _I8P = ir.IntType(8).as_pointer()
 _CHUNK = 2  # simulations a worker takes at a time: about 0.05 ms of physics

@@ -1,6 +1,9 @@
 """The compiled kernels (``crux_mj.kernels``) against the numpy and ``mujoco.batch`` code they stand for: bit for bit."""
 
+import json
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -88,13 +91,13 @@ def test_compiled_engine_agrees_with_the_reference(arena):
     noise = NoiseConfig(0.2, 1)
     batch = draw_noise_batch(np.random.SeedSequence(9), 12, 30)
     ref = ReferenceWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch)
-    with MujocoBatchEngine(nthread=2) as eng:
+    with MujocoBatchEngine(nthread=2, compiled=True) as eng:
         assert np.array_equal(eng.evaluate(ph, state, plans, task.true_order, noise, batch), ref)
 
 
 def test_worker_data_is_reused_for_models_of_one_layout(arena):
     noise = NoiseConfig(0.3, 2)
-    with MujocoBatchEngine(nthread=2) as eng:
+    with MujocoBatchEngine(nthread=2, compiled=True) as eng:
         datas = []
         for seed, n_objects in ((10, 3), (11, 3), (12, 4), (13, 3)):
             task, ph, plans = _setup(arena, seed, k=3, n_objects=n_objects)
@@ -115,3 +118,42 @@ def test_the_kernel_calls_the_library_the_bindings_loaded():
         mapped = {line.split()[-1] for line in maps if "libmujoco" in line}
     assert len(mapped) == 1, mapped  # one copy of libmujoco, shared with the bindings
     assert os.path.dirname(next(iter(mapped))) == os.path.dirname(os.path.realpath(mujoco.__file__))
+
+
+def test_the_engine_uses_the_kernel_only_on_a_fast_thread_pool(arena):
+    assert MujocoBatchEngine(nthread=2).uses_kernel == (kernels.threading_layer() in kernels.FAST_LAYERS)
+    assert MujocoBatchEngine(nthread=2, compiled=False).uses_kernel is False
+    assert MujocoBatchEngine(nthread=2, compiled=True).uses_kernel is True
+    # on numba's workqueue the default is the Batch path, with the same outcomes as the kernel forced onto it
+    code = """
+import json, numpy as np
+from crux_mj import kernels
+from crux_mj.config import ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.engine import MujocoBatchEngine
+from crux_mj.interpret import generate_candidates
+from crux_mj.noise import draw_noise_batch
+from crux_mj.physics import Physics
+from crux_mj.planner import plan_for
+from crux_mj.tasks import sample_task
+arena = ArenaConfig()
+task = sample_task(arena, TaskConfig(), np.random.default_rng(3))
+ph = Physics(arena, task)
+plans = [plan_for(c.goal, task.start, task.object_cells, 6) for c in generate_candidates(task.true_order, 4, np.random.default_rng(3))]
+batch = draw_noise_batch(np.random.SeedSequence(3), 30, 30)
+got = {}
+for name, compiled in (("auto", None), ("kernel", True)):
+    with MujocoBatchEngine(nthread=2, compiled=compiled) as eng:
+        got[name] = eng.evaluate(ph, ph.get_state(), plans, task.true_order, NoiseConfig(0.2, 1), batch).tolist()
+        got[name + "_batch_made"] = eng._cache is not None
+        got[name + "_uses_kernel"] = eng.uses_kernel
+got["layer"] = kernels.threading_layer()
+print(json.dumps(got))
+"""
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["layer"] == "workqueue"
+    assert got["auto_uses_kernel"] is False and got["auto_batch_made"] is True
+    assert got["kernel_uses_kernel"] is True and got["kernel_batch_made"] is False
+    assert got["auto"] == got["kernel"]
