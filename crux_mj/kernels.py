@@ -325,8 +325,8 @@ def threading_layer() -> str:
 
 
 #: Threading layers whose parallel regions start in microseconds. On numba's workqueue the
-#: open-loop kernel ran at half the speed of the ``mujoco.batch`` path (session 5, bench
-#: workload: ratio to the C loop 0.51 against 0.71), so the engine does not use it there.
+#: open-loop kernel was slower than the ``mujoco.batch`` path (session 5, bench workload:
+#: ratio to the C loop 0.51 against 0.71, thread scaling 1.22), so the engine does not use it there.
 FAST_LAYERS = ("omp", "tbb")
 
 
