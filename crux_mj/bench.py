@@ -81,23 +81,36 @@ def _limit(physics: Physics, nthread: int, steps: int) -> float:
     """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps).
 
     Each thread steps its own copy of the live state the engine's rollouts start from
-    (the same model; about 2 % faster here than from the model's reference pose). It
-    starts after a pause of 0.1 s: the compiled kernel's OpenMP workers keep spinning for
-    a moment after each call, and a limit measured under them would be too low (about
-    10 % in a test), which would flatter the engine.
+    (the same model; about 2 % faster here than from the model's reference pose), and the
+    limit is the sum of the threads' own rates: a thread slowed by other load on its core
+    does not hold the others back, as the engine's workers, which share out their work,
+    are not held back either. It starts after the same pause as every engine pass
+    (:func:`_pause`).
     """
-    time.sleep(0.1)
+    _pause()
     model, state = physics.model, physics.get_state()
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     for d in datas:
         mujoco.mj_setState(model, d, state, STATE_SPEC)
-    threads = [threading.Thread(target=mujoco.mj_step, args=(model, d), kwargs={"nstep": steps}) for d in datas]
-    t0 = time.perf_counter()
+    seconds = [0.0] * nthread
+
+    def run(i: int) -> None:
+        t0 = time.perf_counter()
+        mujoco.mj_step(model, datas[i], nstep=steps)
+        seconds[i] = time.perf_counter() - t0
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(nthread)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    return nthread * steps / (time.perf_counter() - t0)
+    return sum(steps / s for s in seconds)
+
+
+def _pause() -> None:
+    """0.1 s of idle before each timed run, so that no thread of the run before (the compiled
+    kernel's OpenMP workers spin for a moment after each call) takes a core from this one."""
+    time.sleep(0.1)
 
 
 class _Pass(NamedTuple):
@@ -124,6 +137,7 @@ def _engine_pass(eng: MujocoBatchEngine, work, noise: NoiseConfig, rollouts: int
     """
     results = []
     noise_cpu = 0.0
+    _pause()
     steps0, phys0, phys_cpu0 = eng.steps_simulated, eng.physics_seconds, eng.physics_thread_seconds
     t0, c0 = time.perf_counter(), time.thread_time()
     for ph, plans, stream in work:
@@ -147,6 +161,7 @@ def _task_pass(eng: MujocoBatchEngine, work, regimes, rollouts: int, horizon: in
         Wall seconds, physics steps and the results.
     """
     results = []
+    _pause()
     steps0 = eng.steps_simulated
     t0 = time.perf_counter()
     for ph, plans, stream in work:
@@ -261,10 +276,13 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         for key, value in (
             ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
             ("ratio", steps2 / s2 / l2), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
-            ("ratio_unshared", steps_un / sun / l2d), ("speedup_sharing", sun / s2),
+            # wall-time speed-ups between passes made at different moments, each pass's time
+            # times the speed of its own C-loop run (so the machine's drift cancels): sharing on the
+            # Batch path against no sharing (also Batch), and the kernel against the Batch path
+            ("ratio_unshared", steps_un / sun / l2d), ("speedup_sharing", (sun * l2d) / (sb * l2e)),
             ("scaling", s1 / s2), ("lscaling", l2 / l1), ("phys", phys2 / s2),
             ("py", py2 * 1e3 / len(work)), ("nz", nz2 * 1e3 / len(work)), ("ceiling", (steps2 / l2) / (steps2 / l2 + py2)),
-            ("ratio_batch", steps_b / sb / l2e), ("scaling_batch", sb1 / sb), ("speedup_compiled", sb / s2),
+            ("ratio_batch", steps_b / sb / l2e), ("scaling_batch", sb1 / sb), ("speedup_compiled", (sb * l2e) / (s2 * l2)),
         ):
             runs[key].append(value)
     med = {k: float(np.median(v)) for k, v in runs.items()}

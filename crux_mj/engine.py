@@ -401,7 +401,7 @@ class MujocoBatchEngine(OneRunAtATime):
         if self._uses_kernel is None:
             from . import kernels
 
-            self._uses_kernel = kernels.threading_layer() in kernels.FAST_LAYERS
+            self._uses_kernel = kernels.threading_layer() in kernels.FAST_LAYERS and kernels.mujoco_functions_found()
         return self._uses_kernel
 
     def _worker_datas(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -819,19 +819,27 @@ class MujocoBatchEngine(OneRunAtATime):
             actions[k, : plan.length] = plan.actions
         offsets, n_offsets = _start_offsets(tuple(nz.start_radius for nz in noises))
         goal_cells, tail = _truth_tables(tuple(physics.goal_cell_indices(goal_order)), g)
+        base_state = np.ascontiguousarray(base_state, dtype=np.float64)
+        if base_state.shape != (physics.state_size(),):  # the kernel writes whole rows of this width
+            raise ValueError(f"base_state must have shape ({physics.state_size()},), got {base_state.shape}")
         fns, dps, qpos, ctrl = self._worker_datas(physics.model)
         out = np.zeros((r, k_plans, d), dtype=np.bool_)
+        caller_threads = numba.get_num_threads()  # thread-local in numba: restored below
         numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))  # the work splits by nthread anyway
         start = physics.task.start
         t0, c0 = time.perf_counter(), time.thread_time()
-        self.steps_simulated += kernels.run_open_shared(
-            fns, physics.model._address, dps, qpos, ctrl, np.ascontiguousarray(base_state, dtype=np.float64),
-            int(STATE_SPEC), start.row * g + start.col, offsets, n_offsets, np.ascontiguousarray(draws.start_u, dtype=np.float64),
-            np.array([nz.p_slip for nz in noises], dtype=np.float64),
-            lengths, actions, np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u), OTHER_ACTIONS,
-            move_table(g), physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action, g,
-            float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
-        )
+        try:
+            steps = kernels.run_open_shared(
+                fns, physics.model._address, dps, qpos, ctrl, base_state, int(STATE_SPEC), start.row * g + start.col,
+                offsets, n_offsets, np.ascontiguousarray(draws.start_u, dtype=np.float64),
+                np.array([nz.p_slip for nz in noises], dtype=np.float64), lengths, actions,
+                np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u), OTHER_ACTIONS, move_table(g),
+                physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action, g,
+                float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
+            )
+        finally:
+            numba.set_num_threads(caller_threads)
+        self.steps_simulated += steps
         self.physics_seconds += time.perf_counter() - t0
         self.physics_thread_seconds += time.thread_time() - c0
         return out

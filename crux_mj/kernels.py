@@ -24,13 +24,22 @@ seconds, later processes load it.
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 
-import numba
-import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
+# GNU OpenMP's workers spin for about 300 000 iterations after each parallel region
+# before they sleep: 7-8 ms of a core after every kernel call here, taken from whatever runs
+# next (the mujoco.batch threads of closed-loop rollouts, say). 10 000 still bridges the
+# gaps between one action's parallel region and the next inside a kernel (tens of us)
+# and burns about 0.5 ms after a call. Read by libgomp when numba first loads it, so it
+# must be set before any parallel kernel runs; a value the user set is kept.
+os.environ.setdefault("GOMP_SPINCOUNT", "10000")
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+from llvmlite import ir  # noqa: E402
+from numba import types  # noqa: E402
+from numba.extending import intrinsic  # noqa: E402
 
 # ---- PCG64 (NumPy's), 128-bit values as (high, low) uint64 pairs --------------------
 _M32 = np.uint64(0xFFFFFFFF)
@@ -387,6 +396,16 @@ def _call_mdsi(typingctx, fn, m, d, s, spec):
     return sig, codegen
 
 
+def mujoco_functions_found() -> bool:
+    """Whether :func:`mujoco_functions` finds the library (a Linux ``libmujoco.so`` next to the bindings)."""
+    try:
+        mujoco_functions()
+    except (RuntimeError, OSError, AttributeError):
+        return False
+    return True
+
+
+@functools.lru_cache(maxsize=1)
 def mujoco_functions() -> np.ndarray:
     """Addresses of ``mj_step``, ``mj_setState`` and ``mj_getState`` in the ``libmujoco`` the bindings loaded."""
     import glob

@@ -49,6 +49,12 @@ def test_bench_smoke_json():
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True
     assert figures["identical_compiled_and_batch_path"] is True
+    # and that compared two paths: the kernel ran wherever numba's thread pool is a fast one
+    from crux_mj import kernels
+
+    layer = figures["workload"]["threading_layer"]
+    assert layer in ("omp", "tbb", "workqueue")
+    assert figures["workload"]["compiled_kernel"] is (layer in kernels.FAST_LAYERS and kernels.mujoco_functions_found())
     assert figures["identical_with_and_without_prefix_sharing"] is True
     assert figures["identical_with_regime_sharing"] is True
     for key in ("regime_sharing_saving", "closed_loop_regime_sharing_saving"):

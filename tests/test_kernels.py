@@ -157,3 +157,25 @@ print(json.dumps(got))
     assert got["auto_uses_kernel"] is False and got["auto_batch_made"] is True
     assert got["kernel_uses_kernel"] is True and got["kernel_batch_made"] is False
     assert got["auto"] == got["kernel"]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_state_of_the_wrong_length_is_refused_on_both_paths(arena, compiled):
+    task, ph, plans = _setup(arena, 2, k=2)
+    batch = draw_noise_batch(np.random.SeedSequence(2), 5, 30)
+    state = ph.get_state()
+    with MujocoBatchEngine(nthread=2, compiled=compiled) as eng:
+        for bad in (state[:5], np.concatenate([state, np.zeros(7)])):
+            with pytest.raises(ValueError):
+                eng.evaluate(ph, bad, plans, task.true_order, NoiseConfig(0.1, 1), batch)
+
+
+def test_the_kernel_leaves_the_callers_numba_thread_count_alone(arena):
+    import numba
+
+    task, ph, plans = _setup(arena, 2, k=2)
+    batch = draw_noise_batch(np.random.SeedSequence(2), 5, 30)
+    before = numba.get_num_threads()
+    with MujocoBatchEngine(nthread=1, compiled=True) as eng:
+        eng.evaluate(ph, ph.get_state(), plans, task.true_order, NoiseConfig(0.1, 1), batch)
+    assert numba.get_num_threads() == before
