@@ -77,7 +77,7 @@ def _step(s_hi, s_lo, i_hi, i_lo):
     return hi + i_hi + carry, lo2
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def noise_uniforms(words, width):
     """``Generator(PCG64(seed words)).random(width)`` for every row of ``words`` (count, 4) uint64.
 
@@ -86,7 +86,7 @@ def noise_uniforms(words, width):
     """
     count = words.shape[0]
     u = np.empty((count, width), dtype=np.float64)
-    for j in numba.prange(count):  # each row its own stream: the same whichever thread draws it
+    for j in range(count):
         # pcg64_set_seed: initstate = (w0, w1), initseq = (w2, w3); pcg_setseq_128_srandom_r
         i_hi = (words[j, 2] << _ONE) | (words[j, 3] >> _S63)
         i_lo = (words[j, 3] << _ONE) | _ONE
@@ -125,14 +125,14 @@ def _mix(x, y):
     return r ^ (r >> _X16)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _child_words_kernel(prefix, keys, pool_size, n_words):
     """``seeding.child_seed_words`` for entropy rows ``prefix + [key]``; 32-bit arithmetic on uint64, masked."""
     count = keys.shape[0]
     n_ent = prefix.shape[0] + 1
     out = np.empty((count, n_words), dtype=np.uint64)
     mult_b = np.uint64(0x58F38DED)
-    for j in numba.prange(count):  # each child on its own
+    for j in range(count):
         entropy = np.empty(n_ent, dtype=np.uint64)
         entropy[: n_ent - 1] = prefix
         entropy[n_ent - 1] = keys[j] & _U32
@@ -458,6 +458,30 @@ def _physics_part(fns, mp, dp, qaddr, caddr, state_in, state_out, src, ids, goal
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
+def _physics_action(fns, mp, dps, qaddrs, caddrs, states, after, src, ids, goal_xy, k, spec, steps, g, cell_size, tol2, done,
+                    m_goal, goal_cells, here, settled, chunk):
+    """One action's physics of simulations ``ids[:k]``, shared out over ``len(dps)`` workers.
+
+    Workers take chunks of ``_CHUNK`` simulations in turn (an atomic counter), so a worker
+    whose core is slowed by other load takes fewer; each simulation's physics is the same
+    whichever worker runs it. This is the engine's only parallel region: everything around
+    it runs serially in :func:`run_open_shared`, which is not compiled ``parallel`` because
+    numba would turn its array set-up into parallel regions of their own, each waking the
+    workers.
+    """
+    nw = dps.shape[0]
+    n_chunks = (k + _CHUNK - 1) // _CHUNK
+    chunk[0] = 0
+    for w in numba.prange(nw):
+        while True:
+            c = _fetch_add(chunk, 1)
+            if c >= n_chunks:
+                break
+            _physics_part(fns, mp, dps[w], qaddrs[w], caddrs[w], states, after, src, ids, goal_xy, c * _CHUNK,
+                          min(k, (c + 1) * _CHUNK), spec, steps, g, cell_size, tol2, done, m_goal, goal_cells, here, settled)
+
+
+@numba.njit(cache=True, nogil=True)
 def run_open_shared(
     fns, mp, dps, qaddrs, caddrs, base_state, spec, start_cell, offsets, n_offsets, start_u, p_slip, lengths, actions, slip_u,
     choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol, early_stop, out,
@@ -492,7 +516,6 @@ def run_open_shared(
             starts[rho, j] = row * g + col
     k_plans = lengths.shape[0]
     cap = k_plans * r * d
-    nw = dps.shape[0]
     m_goal = goal_cells.shape[0]
     m_plan = np.empty(cap, dtype=np.int64)
     m_rho = np.empty(cap, dtype=np.int64)
@@ -570,21 +593,11 @@ def run_open_shared(
         )
         k = ids.shape[0]
         n_new = origin.shape[0]
-        src = ids.copy()  # where each simulation's state comes from: its own row, or its origin's
-        src[k - n_new :] = origin
-        # Workers take chunks of CHUNK simulations in turn (an atomic counter), so a worker
-        # whose core is slowed by other load takes fewer; each simulation's physics is the
-        # same whichever worker runs it.
-        n_chunks = (k + _CHUNK - 1) // _CHUNK
-        chunk[0] = 0
-        for w in numba.prange(nw):
-            while True:
-                c = _fetch_add(chunk, 1)
-                if c >= n_chunks:
-                    break
-                _physics_part(fns, mp, dps[w], qaddrs[w], caddrs[w], states, after, src, ids, goal_xy, c * _CHUNK,
-                              min(k, (c + 1) * _CHUNK), spec, steps, g, cell_size, tol2, done, m_goal, goal_cells, here,
-                              settled)
+        src = np.empty(k, dtype=np.int64)  # where each simulation's state comes from: its own row, or its origin's
+        for i in range(k):
+            src[i] = ids[i] if i < k - n_new else origin[i - (k - n_new)]
+        _physics_action(fns, mp, dps, qaddrs, caddrs, states, after, src, ids, goal_xy, k, spec, steps, g, cell_size, tol2,
+                        done, m_goal, goal_cells, here, settled, chunk)
         states, after = after, states  # each active simulation's state is now in its row of states
         total_steps += k * steps
         n_run = _decide(t + 1, n_run, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m_goal, goal_cells, tail, dist,
