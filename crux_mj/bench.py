@@ -78,6 +78,11 @@ def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
 
 
 def _limit(physics: Physics, nthread: int, steps: int) -> float:
+    """The C-loop limit of :func:`_limits`: the sum of the threads' own rates."""
+    return _limits(physics, nthread, steps)[0]
+
+
+def _limits(physics: Physics, nthread: int, steps: int) -> tuple[float, float]:
     """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps).
 
     Each thread steps its own copy of the live state the engine's rollouts start from
@@ -86,6 +91,10 @@ def _limit(physics: Physics, nthread: int, steps: int) -> float:
     does not hold the others back, as the engine's workers, which share out their work,
     are not held back either. It starts after the same pause as every engine pass
     (:func:`_pause`).
+
+    Returns:
+        The sum of the threads' rates, and all steps over the wall time until the last
+        thread finished (lower when the threads' cores run at different speeds).
     """
     _pause()
     model, state = physics.model, physics.get_state()
@@ -104,7 +113,7 @@ def _limit(physics: Physics, nthread: int, steps: int) -> float:
         t.start()
     for t in threads:
         t.join()
-    return sum(steps / s for s in seconds)
+    return sum(steps / s for s in seconds), nthread * steps / max(seconds)
 
 
 def _pause() -> None:
@@ -256,12 +265,12 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     # ``repeats`` such pairs; the spread is reported beside it.
     keys = (
         "e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys",
-        "speedup_sharing", "py", "nz", "ceiling", "ratio_batch", "scaling_batch", "speedup_compiled",
+        "speedup_sharing", "py", "nz", "ceiling", "ratio_wall", "ratio_batch", "scaling_batch", "speedup_compiled",
     )
     runs: dict[str, list[float]] = {k: [] for k in keys}
     for _ in range(cfg.repeats):
         s2, steps2, res2, phys2, py2, nz2 = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon)
-        l2 = _limit(work[0][0], nthread, cfg.limit_steps)
+        l2, l2_wall = _limits(work[0][0], nthread, cfg.limit_steps)
         s1, steps1, res1, *_ = _engine_pass(engines["one"], work, noise, cfg.rollouts, horizon)
         l1 = _limit(work[0][0], 1, cfg.limit_steps)
         scl, steps_cl, *_ = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon, closed_loop=True)
@@ -275,7 +284,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         sb1, *_ = _engine_pass(engines["batch_one"], work, noise, cfg.rollouts, horizon)
         for key, value in (
             ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
-            ("ratio", steps2 / s2 / l2), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
+            ("ratio", steps2 / s2 / l2), ("ratio_wall", steps2 / s2 / l2_wall), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
             # wall-time speed-ups between passes made at different moments, each pass's time
             # times the speed of its own C-loop run (so the machine's drift cancels): sharing on the
             # Batch path against no sharing (also Batch), and the kernel against the Batch path
@@ -345,6 +354,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "steps_per_s_naive": naive_steps / naive_sec,
         "ratio_to_limit": med["ratio"],
         "ratio_to_limit_spread": [min(runs["ratio"]), max(runs["ratio"])],
+        # against the C loop timed until its slower thread finished (session 5's first
+        # measure): higher whenever the two cores run at different speeds
+        "ratio_to_limit_wall_clock_limit": med["ratio_wall"],
         "physics_time_fraction": med["phys"],
         "python_ms_per_evaluation": med["py"],
         "noise_ms_per_evaluation": med["nz"],
