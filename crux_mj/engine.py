@@ -41,7 +41,7 @@ import numpy as np
 from .config import NoiseConfig
 from .errors import ConfigError
 from .formal import compress_trace, holds, ordered_visit
-from .grid import cell_xy_to_rowcol, manhattan_table, move_table
+from .grid import OTHER_ACTIONS, cell_xy_to_rowcol, manhattan_table, move_table
 from .noise import NoiseBatch, l1_offsets, slipped, start_cells
 from .physics import STATE_SPEC, Physics
 from .planner import Plan
@@ -274,6 +274,16 @@ def _layout(model: mujoco.MjModel) -> tuple[int, ...]:
     return tuple(getattr(model, a) for a in _LAYOUT_FIELDS)
 
 
+@functools.lru_cache(maxsize=1)
+def _compiled_modules():
+    """numba and :mod:`crux_mj.kernels`, imported on first use (numba takes about 0.4 s to import)."""
+    import numba
+
+    from . import kernels
+
+    return numba, kernels
+
+
 @functools.lru_cache(maxsize=64)
 def _start_offsets(radii: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The start offsets of each radius (:func:`crux_mj.noise.l1_offsets`), padded into one array, and their counts."""
@@ -415,8 +425,7 @@ class MujocoBatchEngine(OneRunAtATime):
             The addresses of ``mj_step``, ``mj_setState`` and ``mj_getState``, and of each
             worker's MjData, its qpos and its ctrl.
         """
-        from . import kernels
-
+        kernels = _compiled_modules()[1]
         hit = self._layouts.get(id(model))
         if hit is None or hit[0] is not model:
             if len(self._layouts) >= 64:
@@ -805,11 +814,7 @@ class MujocoBatchEngine(OneRunAtATime):
         Returns:
             Success (R, K, len(draws)).
         """
-        import numba
-
-        from . import kernels
-        from .grid import OTHER_ACTIONS
-
+        numba, kernels = _compiled_modules()
         arena = physics.arena
         g = arena.grid_size
         k_plans, r, d = len(plans), len(noises), draws.size
@@ -825,7 +830,9 @@ class MujocoBatchEngine(OneRunAtATime):
         fns, dps, qpos, ctrl = self._worker_datas(physics.model)
         out = np.zeros((r, k_plans, d), dtype=np.bool_)
         caller_threads = numba.get_num_threads()  # thread-local in numba: restored below
-        numba.set_num_threads(min(self.nthread, numba.config.NUMBA_NUM_THREADS))  # the work splits by nthread anyway
+        threads = min(self.nthread, numba.config.NUMBA_NUM_THREADS)  # the work splits by nthread anyway
+        if threads != caller_threads:
+            numba.set_num_threads(threads)
         start = physics.task.start
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
@@ -838,7 +845,8 @@ class MujocoBatchEngine(OneRunAtATime):
                 float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
             )
         finally:
-            numba.set_num_threads(caller_threads)
+            if threads != caller_threads:
+                numba.set_num_threads(caller_threads)
         self.steps_simulated += steps
         self.physics_seconds += time.perf_counter() - t0
         self.physics_thread_seconds += time.thread_time() - c0
