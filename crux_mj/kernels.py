@@ -165,14 +165,11 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> 
     """:func:`crux_mj.seeding.child_seed_words` (4 words), compiled; the unusual parents go to it."""
     from . import seeding
 
-    keys = np.arange(first, first + count, dtype=np.int64)
-    plain = seeding._int_entropy(parent.entropy) and seeding._int_entropy(parent.spawn_key)
-    if not count or first < 0 or keys[-1] > 0xFFFFFFFF or not plain:
+    prefix = seeding.entropy_prefix(parent, first, count)
+    if not count or prefix is None:
         return np.ascontiguousarray(seeding.child_seed_words(parent, first, count), dtype=np.uint64)
-    run = seeding._uint32_words(parent.entropy)
-    run += [0] * max(0, parent.pool_size - len(run))
-    prefix = np.array(run + seeding._uint32_words(tuple(parent.spawn_key)), dtype=np.uint64)
-    return _child_words_kernel(prefix, keys, int(parent.pool_size), 4)
+    keys = np.arange(first, first + count, dtype=np.int64)
+    return _child_words_kernel(np.array(prefix, dtype=np.uint64), keys, int(parent.pool_size), 4)
 
 
 # ---- the open-loop shared engine ---------------------------------------------------

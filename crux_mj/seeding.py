@@ -97,6 +97,22 @@ def _mix(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return result ^ (result >> np.uint32(_XSHIFT))
 
 
+def entropy_prefix(parent: np.random.SeedSequence, first: int, count: int) -> list[int] | None:
+    """The 32-bit entropy words that children ``first .. first + count - 1`` of ``parent`` share.
+
+    Child j's entropy is these words followed by its own key ``first + j``. None when the
+    bulk computation does not apply: a key of more than one 32-bit word changes the
+    layout, and NumPy also takes strings and arrays as entropy (not worth vectorising:
+    ask NumPy).
+    """
+    plain = _int_entropy(parent.entropy) and _int_entropy(parent.spawn_key)
+    if count and (first < 0 or first + count - 1 > _MASK32 or not plain):
+        return None
+    run = _uint32_words(parent.entropy)
+    run += [0] * max(0, parent.pool_size - len(run))  # a spawn key is always present here
+    return run + _uint32_words(tuple(parent.spawn_key))
+
+
 def child_seed_words(parent: np.random.SeedSequence, first: int, count: int, n_words: int = 4) -> np.ndarray:
     """``child(parent, first + j).generate_state(n_words, np.uint64)`` for j in range(count).
 
@@ -104,14 +120,9 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int, n_w
         Shape (count, n_words), dtype uint64.
     """
     keys = np.arange(first, first + count, dtype=np.int64)
-    plain = _int_entropy(parent.entropy) and _int_entropy(parent.spawn_key)
-    if count and (first < 0 or keys[-1] > _MASK32 or not plain):
-        # a key of more than one 32-bit word changes the layout, and NumPy also takes
-        # strings and arrays as entropy: not worth vectorising, ask NumPy
+    prefix = entropy_prefix(parent, first, count)
+    if prefix is None:
         return np.array([child(parent, int(k)).generate_state(n_words, np.uint64) for k in keys]).reshape(count, n_words)
-    run = _uint32_words(parent.entropy)
-    run += [0] * max(0, parent.pool_size - len(run))  # a spawn key is always present here
-    prefix = run + _uint32_words(tuple(parent.spawn_key))
     entropy = np.empty((count, len(prefix) + 1), dtype=np.uint32)
     entropy[:, :-1] = np.array(prefix, dtype=np.uint32)
     entropy[:, -1] = keys.astype(np.uint32)
