@@ -368,11 +368,10 @@ class MujocoBatchEngine(OneRunAtATime):
         self.max_sims = max_sims
         self.early_stop = early_stop
         self.share_prefixes = share_prefixes
-        self.compiled = compiled
-        self._uses_kernel: bool | None = None if compiled is None else compiled
+        self._uses_kernel: bool | None = compiled  # None: decided on first use
         #: the compiled path's MjData per worker thread, for models of one layout
         self._datas: tuple[tuple[int, ...], list[mujoco.MjData], np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._layouts: dict[int, tuple[mujoco.MjModel, tuple[int, ...]]] = {}  # layout of each model seen, by id
+        self._datas_model: mujoco.MjModel | None = None  # the model they last served
         self._cache: tuple[mujoco.MjModel, int, mujoco.batch.Batch] | None = None
         self._views: tuple[mujoco.batch.Batch, np.ndarray, np.ndarray] | None = None  # a batch's qpos and ctrl
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
@@ -409,8 +408,7 @@ class MujocoBatchEngine(OneRunAtATime):
     def uses_kernel(self) -> bool:
         """Whether shared open-loop rollouts run in the compiled kernel (see ``compiled``)."""
         if self._uses_kernel is None:
-            from . import kernels
-
+            kernels = _compiled_modules()[1]
             self._uses_kernel = kernels.threading_layer() in kernels.FAST_LAYERS and kernels.mujoco_functions_found()
         return self._uses_kernel
 
@@ -425,22 +423,21 @@ class MujocoBatchEngine(OneRunAtATime):
             The addresses of ``mj_step``, ``mj_setState`` and ``mj_getState``, and of each
             worker's MjData, its qpos and its ctrl.
         """
-        kernels = _compiled_modules()[1]
-        hit = self._layouts.get(id(model))
-        if hit is None or hit[0] is not model:
-            if len(self._layouts) >= 64:
-                self._layouts.clear()
-            hit = self._layouts[id(model)] = (model, _layout(model))
-        if self._datas is None or self._datas[0] != hit[1]:
+        if self._datas is not None and model is self._datas_model:
+            return self._datas[2:]
+        layout = _layout(model)
+        if self._datas is None or self._datas[0] != layout:
+            kernels = _compiled_modules()[1]
             datas = [mujoco.MjData(model) for _ in range(self.nthread)]
             self._datas = (
-                hit[1],
+                layout,
                 datas,
                 kernels.mujoco_functions(),
                 np.array([d._address for d in datas], dtype=np.int64),
                 np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
                 np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
             )
+        self._datas_model = model
         return self._datas[2:]
 
     def _bound(self, sim: mujoco.batch.Batch) -> tuple[np.ndarray, np.ndarray]:
@@ -902,8 +899,7 @@ class MujocoBatchEngine(OneRunAtATime):
 
     def close(self) -> None:
         """Release the batch and its threads."""
-        self._cache = self._views = self._datas = None
-        self._layouts.clear()
+        self._cache = self._views = self._datas = self._datas_model = None
         self._closed = True
 
     def __enter__(self) -> "MujocoBatchEngine":

@@ -313,9 +313,7 @@ def _probe_threads(a):
     return a
 
 
-_LAYER: list[str] = []
-
-
+@functools.lru_cache(maxsize=1)
 def threading_layer() -> str:
     """The threading layer numba runs parallel kernels on in this process: ``omp``, ``tbb`` or ``workqueue``.
 
@@ -324,10 +322,8 @@ def threading_layer() -> str:
     one. On the workqueue the kernel's many short parallel regions (one per action) cost
     more than the physics they share out (see :data:`FAST_LAYERS`).
     """
-    if not _LAYER:
-        _probe_threads(np.zeros(2))
-        _LAYER.append(numba.threading_layer())
-    return _LAYER[0]
+    _probe_threads(np.zeros(2))
+    return numba.threading_layer()
 
 
 #: Threading layers whose parallel regions start in microseconds. On numba's workqueue the
