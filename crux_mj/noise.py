@@ -65,8 +65,9 @@ def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, f
 
     Rollout j gets exactly what :func:`draw_noise` draws from ``generator(parent, first + j)``
     (``Generator(PCG64(child SeedSequence))``, one call to ``random``), bit for bit; the
-    streams are computed in bulk by compiled kernels (:mod:`crux_mj.kernels`), about 1 us
-    a rollout against 5 us for a Generator each. :func:`draw_noise_batch_generators`
+    streams are computed in bulk by compiled kernels (:mod:`crux_mj.kernels`): 0.14 ms for
+    200 rollouts of 30 actions, against 0.85 ms with a Generator each (session 5).
+    :func:`draw_noise_batch_generators`
     makes them with NumPy's own Generators (tested equal).
     """
     from . import kernels
