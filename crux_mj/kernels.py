@@ -8,13 +8,14 @@ Each kernel computes, bit for bit, what the numpy code beside it computes (teste
   the child SeedSequences ``parent.spawn`` gives (:mod:`crux_mj.seeding`), with NumPy's
   seed hashing, PCG64 seeding, 128-bit LCG step (on pairs of uint64), XSL-RR output
   and ``next_double``.
-* :func:`run_open_shared` - the whole of ``MujocoBatchEngine._run_shared`` without
-  paths in one call: the executed moves, the split of simulations by move, MuJoCo's own
-  ``mj_step`` on one ``MjData`` per worker thread (from and back into each
-  simulation's ``mjSTATE_INTEGRATION`` row, with ``mj_setState`` / ``mj_getState``),
-  the true goal judged at every step, and the early-stop decisions. It calls the C
-  functions of the ``libmujoco`` the Python bindings loaded, at their addresses, so
-  no Python runs between physics steps or actions.
+* :func:`run_open_shared` - what ``MujocoBatchEngine._run_shared`` computes without
+  paths, in one call: the executed moves, the split of simulations by move, MuJoCo's
+  own ``mj_step`` on one ``MjData`` per worker thread, the true goal judged at every
+  step, and the early-stop decisions. Each worker carries a simulation from action to
+  action and takes the groups split off from a shared stack, so the workers never wait
+  for each other between actions. It calls the C functions of the ``libmujoco`` the
+  Python bindings loaded, at their addresses, so no Python runs between physics steps
+  or actions.
 
 Compiled code is cached on disk (numba's ``cache=True``, next to this file or in the
 user's cache when that is not writable): the first use on a machine compiles for a few
@@ -39,6 +40,7 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 from llvmlite import ir  # noqa: E402
 from numba import types  # noqa: E402
+from numba.core import cgutils  # noqa: E402
 from numba.extending import intrinsic  # noqa: E402
 
 # ---- PCG64 (NumPy's), 128-bit values as (high, low) uint64 pairs --------------------
@@ -172,95 +174,7 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> 
     return _child_words_kernel(np.array(prefix, dtype=np.uint64), keys, int(parent.pool_size), 4)
 
 
-# ---- the open-loop shared engine ---------------------------------------------------
-@numba.njit(cache=True)
-def split_targets(
-    t, n, n_running, running, sim_of, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other, moves, centres,
-    target, here, done, seen, key_target, keys, sim_seen,
-):
-    """Executed moves, the split into (simulation, move) groups, the target update; as ``_run_shared``.
-
-    ``seen`` (4 * cap bool) and ``sim_seen`` (cap bool), all False and left so, and
-    ``key_target``, ``keys`` are scratch. New simulations get ids from ``n`` on in (simulation, move) order; the
-    group of the smallest move of each simulation keeps it (``engine._split``). The
-    rows of ``target``, ``here`` and ``done`` are copied to the new
-    simulations, ``sim_of`` is updated for the running members and ``target`` moved.
-
-    Returns:
-        The simulations to run (sorted: those that stay, then the new ones), their
-        targets' (x, y), the origin of each new simulation, and the new ``n``.
-    """
-    active = np.empty(n_running, dtype=np.int64)  # the distinct simulations of the running members
-    n_active = 0
-    for i in range(n_running):
-        m = running[i]
-        cmd = actions[m_plan[m], t]
-        j = m_draw[m]
-        if slip_u[j, t] < m_pslip[m]:
-            choice = np.int64(choice_u[j, t] * 3.0)
-            if choice > 2:
-                choice = 2
-            cmd = other[cmd, choice]
-        s = sim_of[m]
-        key = s * 4 + cmd
-        keys[i] = key
-        seen[key] = True
-        if not sim_seen[s]:
-            sim_seen[s] = True
-            active[n_active] = s
-            n_active += 1
-    active = np.sort(active[:n_active])
-    stay_sim = np.empty(n_active, dtype=np.int64)
-    stay_move = np.empty(n_active, dtype=np.int64)
-    new_origin = np.empty(3 * n_active, dtype=np.int64)
-    new_move = np.empty(3 * n_active, dtype=np.int64)
-    n_stay = 0
-    n_new = 0
-    for a in range(n_active):  # the sorted unique (simulation, move) keys
-        s = active[a]
-        sim_seen[s] = False
-        first = True
-        for mv in range(4):
-            key = s * 4 + mv
-            if not seen[key]:
-                continue
-            if first:
-                stay_sim[n_stay] = s
-                stay_move[n_stay] = mv
-                key_target[key] = s
-                n_stay += 1
-                first = False
-            else:
-                new_origin[n_new] = s
-                new_move[n_new] = mv
-                key_target[key] = n + n_new
-                n_new += 1
-    for i in range(n_running):
-        key = keys[i]
-        sim_of[running[i]] = key_target[key]
-        seen[key] = False
-    total = n_stay + n_new
-    ids = np.empty(total, dtype=np.int64)
-    goal_xy = np.empty((total, 2), dtype=np.float64)
-    for q in range(n_new):
-        s = new_origin[q]
-        new = n + q
-        target[new] = target[s]
-        here[new] = here[s]
-        done[new] = done[s]
-    for i in range(total):
-        if i < n_stay:
-            sid, mv = stay_sim[i], stay_move[i]
-        else:
-            sid, mv = n + i - n_stay, new_move[i - n_stay]
-        ids[i] = sid
-        c = moves[target[sid], mv]
-        target[sid] = c
-        goal_xy[i, 0] = centres[c, 0]
-        goal_xy[i, 1] = centres[c, 1]
-    return ids, goal_xy, new_origin[:n_new], n + n_new
-
-
+# ---- a position's cell --------------------------------------------------------------
 @numba.njit(cache=True, inline="always")
 def _cell(v, g):
     """One coordinate's row or column as ``xy_to_cell_index_array`` computes it (x86 casts)."""
@@ -273,35 +187,6 @@ def _cell(v, g):
     if c > g - 1:
         c = g - 1
     return c
-
-
-@numba.njit(cache=True)
-def _decide(t, n_running, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m_goal, goal_cells, tail, dist, here, settled,
-            early_stop, out):
-    """``decide`` of ``_run_shared`` after ``t`` actions: compacts ``running`` in place, returns its new length."""
-    kept = 0
-    for i in range(n_running):
-        m = running[i]
-        s = sim_of[m]
-        d = done[s]
-        complete = d >= m_goal
-        decided = m_len[m] <= t
-        if early_stop:
-            decided = decided or complete
-            if settled[s] and not decided:
-                if complete:
-                    need = 0
-                else:
-                    last = d if d < m_goal - 1 else m_goal - 1
-                    need = dist[goal_cells[last], here[s]] + tail[last]
-                decided = m_len[m] - t < need
-        if decided:
-            if complete:
-                out[m_rho[m], m_plan[m], m_draw[m]] = True
-        else:
-            running[kept] = m
-            kept += 1
-    return kept
 
 
 # ---- the thread pool -----------------------------------------------------------------
@@ -334,19 +219,6 @@ FAST_LAYERS = ("omp", "tbb")
 
 # ---- MuJoCo's C functions, called from compiled code -------------------------------
 _I8P = ir.IntType(8).as_pointer()
-_CHUNK = 2  # simulations a worker takes at a time: about 0.05 ms of physics
-
-
-@intrinsic
-def _fetch_add(typingctx, counter, value):
-    """Atomically add ``value`` to ``counter[0]`` (an int64 array); returns the value before."""
-    sig = types.int64(types.Array(types.int64, 1, "C"), types.int64)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        return builder.atomic_rmw("add", ary.data, args[1], "seq_cst")
-
-    return sig, codegen
 
 
 @intrinsic
@@ -412,66 +284,238 @@ def mujoco_functions() -> np.ndarray:
     return np.array([ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step", "mj_setState", "mj_getState")], dtype=np.int64)
 
 
+# ---- the open-loop shared engine: a tree of simulations, no barrier between actions ----
+@intrinsic
+def _cas(typingctx, ary, i, expected, new):
+    """Atomic compare-and-swap of ``ary[i]`` (int64): sets ``new`` if it holds ``expected``; returns the old value."""
+    sig = types.int64(types.Array(types.int64, 1, "C"), types.intp, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.gep(a.data, [args[1]])
+        pair = builder.cmpxchg(ptr, args[2], args[3], "seq_cst", "seq_cst")
+        return builder.extract_value(pair, 0)
+
+    return sig, codegen
+
+
+@intrinsic
+def _add_at(typingctx, ary, i, value):
+    """Atomically add ``value`` to ``ary[i]`` (int64); returns the value before."""
+    sig = types.int64(types.Array(types.int64, 1, "C"), types.intp, types.int64)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.atomic_rmw("add", builder.gep(a.data, [args[1]]), args[2], "seq_cst")
+
+    return sig, codegen
+
+
+@intrinsic
+def _load_at(typingctx, ary, i):
+    """Atomic (sequentially consistent) load of ``ary[i]`` (int64)."""
+    sig = types.int64(types.Array(types.int64, 1, "C"), types.intp)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.load_atomic(builder.gep(a.data, [args[1]]), "seq_cst", 8)
+
+    return sig, codegen
+
+
+@intrinsic
+def _store_at(typingctx, ary, i, value):
+    """Atomic (sequentially consistent) store of ``value`` into ``ary[i]`` (int64)."""
+    sig = types.void(types.Array(types.int64, 1, "C"), types.intp, types.int64)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        builder.store_atomic(args[2], builder.gep(a.data, [args[1]]), "seq_cst", 8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# LLVM's spin-wait hint for this CPU, or none (numba's LLVM has no inline assembler)
+_PAUSE = {"x86_64": "llvm.x86.sse2.pause", "aarch64": "llvm.aarch64.hint"}.get(os.uname().machine)
+
+
+@intrinsic
+def _spin_pause(typingctx):
+    """The CPU's spin-wait hint (``pause`` on x86, ``yield`` on ARM), so a waiting worker spares its core's sibling."""
+    sig = types.void()
+
+    def codegen(context, builder, signature, args):
+        if _PAUSE == "llvm.x86.sse2.pause":
+            builder.call(cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), _PAUSE), [])
+        elif _PAUSE:  # hint 1: yield
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [ir.IntType(32)]), _PAUSE)
+            builder.call(fn, [ir.Constant(ir.IntType(32), 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# indices into the engine's shared control words (one int64 array): the stack's lock, its
+# height, the nodes not yet finished (waiting or running), the state rows taken
+_LOCK, _TOP, _OPEN, _ROWS = 0, 1, 2, 3
+
+
 @numba.njit(cache=True, nogil=True)
-def _physics_part(fns, mp, dp, qaddr, caddr, state_in, state_out, src, ids, goal_xy, lo, hi, spec, steps, g, cell_size, tol2,
-                  done, m_goal, goal_cells, here, settled):
-    """One worker's share of an action: simulations ``ids[lo:hi]`` on the worker's own MjData, judged at every step.
+def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target, st_done,
+                 st_here, st_move, perm, cmd, tmp, m_len, m_rho, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other,
+                 moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol2, early_stop, out, actions_run):
+    """One worker of :func:`run_open_shared`: takes nodes from the shared stack until no work is left anywhere.
 
-    Simulation ``ids[i]`` starts from row ``src[i]`` of ``state_in`` (its own row, or its
-    origin's when it was split off at this action) and ends in its row of ``state_out``.
-
-    ``qaddr`` and ``caddr`` are the addresses of that MjData's qpos and ctrl; the agent's
-    (x, y) is qpos[0:2], its servo targets ctrl[0:2] (``arena.build_model``).
+    Nothing in the loop calls a function with an array: numba counts references to an
+    array atomically at such calls, and two workers doing so on the same arrays stall
+    each other on that counter's cache line (about a tenth of the physics' time, measured).
     """
     qpos = numba.carray(_f64ptr(qaddr), 2)
     ctrl = numba.carray(_f64ptr(caddr), 2)
     half = g / 2.0
-    for i in range(lo, hi):
-        s = ids[i]
-        _call_mdsi(fns[1], mp, dp, state_in[src[i]].ctypes.data, spec)
-        ctrl[0] = goal_xy[i, 0]
-        ctrl[1] = goal_xy[i, 1]
-        d = done[s]
-        c = 0
-        for k in range(steps):
-            _call_md(fns[0], mp, dp)
-            x = qpos[0] / cell_size
-            x += half
-            y = qpos[1] / cell_size
-            y = half - y
-            c = _cell(y, g) * g + _cell(x, g)
-            if d < m_goal and c == goal_cells[d]:
-                d += 1
-        done[s] = d
-        here[s] = c
-        dx = qpos[0] - goal_xy[i, 0]
-        dy = qpos[1] - goal_xy[i, 1]
-        settled[s] = dx * dx + dy * dy <= tol2
-        _call_mdsi(fns[2], mp, dp, state_out[s].ctypes.data, spec)
+    m_goal = goal_cells.shape[0]
+    counts = np.zeros(4, dtype=np.int64)
+    at = np.empty(4, dtype=np.int64)
+    width = actions.shape[1]
+    n_run = 0
+    while True:
+        if _load_at(ctl, _TOP) == 0:  # no node waiting: wait for one, or for the end of all work
+            while _load_at(ctl, _TOP) == 0 and _load_at(ctl, _OPEN) != 0:
+                _spin_pause()
+            if _load_at(ctl, _OPEN) == 0:
+                break
+            continue
+        while _cas(ctl, _LOCK, 0, 1) != 0:
+            _spin_pause()
+        top = _load_at(ctl, _TOP)
+        if top == 0:
+            _store_at(ctl, _LOCK, 0)
+            continue
+        top -= 1
+        lo, hi, t, row = st_lo[top], st_hi[top], st_t[top], st_row[top]
+        target, d, here, move = st_target[top], st_done[top], st_here[top], st_move[top]
+        _store_at(ctl, _TOP, top)
+        _store_at(ctl, _LOCK, 0)
+        # The node: members perm[lo:hi] of a simulation in the state of ``row`` after t actions,
+        # in cell ``here`` with its target at cell ``target``; ``move`` is their executed move at
+        # action t when they were split off, or -1 when they are still to be decided and split.
+        _call_mdsi(fns[1], mp, dp, states[row].ctypes.data, spec)
+        settled = False  # only a root starts undecided (at t = 0), where nothing has settled yet
+        while True:
+            if move < 0:
+                # decided after t actions (as _decide), the members still running kept in order
+                kept = lo
+                complete = d >= m_goal
+                need = 0
+                if early_stop and settled and not complete:
+                    last = d if d < m_goal - 1 else m_goal - 1
+                    need = dist[goal_cells[last], here] + tail[last]
+                for i in range(lo, hi):
+                    m = perm[i]
+                    decided = m_len[m] <= t
+                    if early_stop:
+                        decided = decided or complete
+                        if settled and not decided:
+                            decided = m_len[m] - t < need
+                    if decided:
+                        if complete:
+                            out[m_rho[m], m_plan[m], m_draw[m]] = True
+                    else:
+                        perm[kept] = m
+                        kept += 1
+                hi = kept
+                if hi == lo or t >= width:
+                    break
+                # each member's executed move at action t (as split_targets)
+                for mv in range(4):
+                    counts[mv] = 0
+                for i in range(lo, hi):
+                    m = perm[i]
+                    c = actions[m_plan[m], t]
+                    j = m_draw[m]
+                    if slip_u[j, t] < m_pslip[m]:
+                        ch = np.int64(choice_u[j, t] * 3.0)
+                        if ch > 2:
+                            ch = 2
+                        c = other[c, ch]
+                    cmd[i] = c
+                    counts[c] += 1
+                move = -1
+                groups = 0
+                for mv in range(4):
+                    if counts[mv] > 0:
+                        groups += 1
+                        if move < 0:
+                            move = mv
+                if groups > 1:
+                    # split by move: the first move's group stays on this worker's MjData, the
+                    # others go onto the stack with a copy of its state
+                    pos = lo
+                    for mv in range(4):
+                        at[mv] = pos
+                        pos += counts[mv]
+                    for i in range(lo, hi):
+                        mv = cmd[i]
+                        tmp[at[mv]] = perm[i]
+                        at[mv] += 1
+                    for i in range(lo, hi):
+                        perm[i] = tmp[i]
+                    new_row = _add_at(ctl, _ROWS, 1)
+                    _call_mdsi(fns[2], mp, dp, states[new_row].ctypes.data, spec)
+                    _add_at(ctl, _OPEN, groups - 1)
+                    while _cas(ctl, _LOCK, 0, 1) != 0:
+                        _spin_pause()
+                    top = _load_at(ctl, _TOP)
+                    pos = lo + counts[move]
+                    for mv in range(move + 1, 4):
+                        if counts[mv] == 0:
+                            continue
+                        st_lo[top], st_hi[top], st_t[top], st_row[top] = pos, pos + counts[mv], t, new_row
+                        st_target[top], st_done[top], st_here[top], st_move[top] = target, d, here, mv
+                        top += 1
+                        pos += counts[mv]
+                    _store_at(ctl, _TOP, top)
+                    _store_at(ctl, _LOCK, 0)
+                    hi = lo + counts[move]
+            # action t: towards the cell of the move, judged at every step
+            target = moves[target, move]
+            move = -1
+            ctrl[0] = centres[target, 0]
+            ctrl[1] = centres[target, 1]
+            c = here
+            for k in range(steps):
+                _call_md(fns[0], mp, dp)
+                x = qpos[0] / cell_size
+                x += half
+                y = qpos[1] / cell_size
+                y = half - y
+                c = _cell(y, g) * g + _cell(x, g)
+                if d < m_goal and c == goal_cells[d]:
+                    d += 1
+            here = c
+            dx = qpos[0] - ctrl[0]
+            dy = qpos[1] - ctrl[1]
+            settled = dx * dx + dy * dy <= tol2
+            n_run += 1
+            t += 1
+        _add_at(ctl, _OPEN, -1)
+    actions_run[w] = n_run
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _physics_action(fns, mp, dps, qaddrs, caddrs, states, after, src, ids, goal_xy, k, spec, steps, g, cell_size, tol2, done,
-                    m_goal, goal_cells, here, settled, chunk):
-    """One action's physics of simulations ``ids[:k]``, shared out over ``len(dps)`` workers.
+def _tree_workers(fns, mp, dps, qaddrs, caddrs, states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target, st_done, st_here,
+                  st_move, perm, cmd, tmp, m_len, m_rho, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other, moves,
+                  centres, goal_cells, tail, dist, steps, g, cell_size, tol2, early_stop, out, actions_run):
+    """The engine's one parallel region: ``len(dps)`` workers (:func:`_tree_worker`).
 
-    Workers take chunks of ``_CHUNK`` simulations in turn (an atomic counter), so a worker
-    whose core is slowed by other load takes fewer; each simulation's physics is the same
-    whichever worker runs it. This is the engine's only parallel region: everything around
-    it runs serially in :func:`run_open_shared`, which is not compiled ``parallel`` because
-    numba would turn its array set-up into parallel regions of their own, each waking the
-    workers.
-    """
-    nw = dps.shape[0]
-    n_chunks = (k + _CHUNK - 1) // _CHUNK
-    chunk[0] = 0
-    for w in numba.prange(nw):
-        while True:
-            c = _fetch_add(chunk, 1)
-            if c >= n_chunks:
-                break
-            _physics_part(fns, mp, dps[w], qaddrs[w], caddrs[w], states, after, src, ids, goal_xy, c * _CHUNK,
-                          min(k, (c + 1) * _CHUNK), spec, steps, g, cell_size, tol2, done, m_goal, goal_cells, here, settled)
+    With fewer threads than workers a thread runs workers one after another; that still
+    finishes, since a worker only stops when no work is left anywhere."""
+    for w in numba.prange(dps.shape[0]):
+        _tree_worker(w, fns, mp, dps[w], qaddrs[w], caddrs[w], states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target,
+                     st_done, st_here, st_move, perm, cmd, tmp, m_len, m_rho, m_plan, m_draw, m_pslip, actions, slip_u,
+                     choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol2, early_stop, out,
+                     actions_run)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -479,34 +523,31 @@ def run_open_shared(
     fns, mp, dps, qaddrs, caddrs, base_state, spec, start_cell, offsets, n_offsets, start_u, p_slip, lengths, actions, slip_u,
     choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol, early_stop, out,
 ):
-    """The whole of ``MujocoBatchEngine._run_shared`` (no paths) in one call.
+    """What ``MujocoBatchEngine._run_shared`` computes without paths (``out`` (R, K, D) gets the successes), in one call.
 
     Members are plan-major, then regime, then draw (``engine._Members``): member m runs
     plan ``m // (R * D)`` under regime ``(m // D) % R`` on draw ``m % D``, from the
     perturbed start of that draw under that regime (``noise.start_cells``: regime rho's
     ``n_offsets[rho]`` offsets are ``offsets[rho, :n]``, picked by ``start_u``, and the
-    cell is clamped to the grid). Members that start in a cell start in one simulation
-    (simulations in ascending start cell, as ``np.unique``); before each action the
-    simulations are split by executed move (:func:`split_targets`), then each worker
-    ``w`` steps its share of them on its own MjData (``dps[w]``) with MuJoCo's
-    ``mj_step``, from and back into the simulations' ``mjSTATE_INTEGRATION`` rows,
-    judging the true goal at every step; then members are decided (:func:`_decide`).
-    ``out`` (R, K, D) gets the successes.
+    cell is clamped to the grid). Members that start in a cell start in one simulation.
+    Before each action a simulation's running members are split by executed move; the
+    physics is MuJoCo's ``mj_step``, judged against the true goal at every step; after
+    it the members are decided (as ``_run_shared``'s ``decide``).
+
+    A simulation's members, its physics and its splits depend on that simulation alone,
+    so the simulations form a tree and the order they run in changes nothing: each
+    worker (:func:`_tree_worker`) carries a simulation from action to action on its own
+    MjData, and when its members split, one group stays and the others go, with a copy
+    of the state (``mj_getState``, ``mjSTATE_INTEGRATION``), onto a shared stack that
+    idle workers take from (``mj_setState``). There is no barrier between actions and
+    no serial work between them. The same members, physics, decisions and steps as
+    ``_run_shared``.
 
     Returns:
         Physics steps simulated.
     """
     r, d = n_offsets.shape[0], start_u.shape[0]
-    starts = np.empty((r, d), dtype=np.int64)
     row0, col0 = start_cell // g, start_cell % g
-    for rho in range(r):
-        for j in range(d):
-            i = np.int64(start_u[j] * n_offsets[rho])
-            if i > n_offsets[rho] - 1:
-                i = n_offsets[rho] - 1
-            row = min(max(row0 + offsets[rho, i, 0], 0), g - 1)
-            col = min(max(col0 + offsets[rho, i, 1], 0), g - 1)
-            starts[rho, j] = row * g + col
     k_plans = lengths.shape[0]
     cap = k_plans * r * d
     m_goal = goal_cells.shape[0]
@@ -516,83 +557,64 @@ def run_open_shared(
     m_pslip = np.empty(cap, dtype=np.float64)
     m_len = np.empty(cap, dtype=np.int64)
     m_start = np.empty(cap, dtype=np.int64)
+    n_cells = g * g
+    per_cell = np.zeros(n_cells + 1, dtype=np.int64)
     for m in range(cap):
         k, rho, j = m // (r * d), (m // d) % r, m % d
+        i = np.int64(start_u[j] * n_offsets[rho])
+        if i > n_offsets[rho] - 1:
+            i = n_offsets[rho] - 1
+        row = min(max(row0 + offsets[rho, i, 0], 0), g - 1)
+        col = min(max(col0 + offsets[rho, i, 1], 0), g - 1)
         m_plan[m], m_rho[m], m_draw[m] = k, rho, j
         m_pslip[m] = p_slip[rho]
         m_len[m] = lengths[k]
-        m_start[m] = starts[rho, j]
-    # one simulation per start cell, in ascending cell order
-    n_cells = g * g
-    sim_of_cell = np.full(n_cells, -1, dtype=np.int64)
+        m_start[m] = row * g + col
+        per_cell[m_start[m] + 1] += 1
+    for c in range(n_cells):  # members grouped by start cell, in member order
+        per_cell[c + 1] += per_cell[c]
+    perm = np.empty(cap, dtype=np.int64)
+    at = per_cell[:n_cells].copy()
     for m in range(cap):
-        sim_of_cell[m_start[m]] = 0
-    n = 0
-    for c in range(n_cells):
-        if sim_of_cell[c] == 0:
-            sim_of_cell[c] = n
-            n += 1
+        perm[at[m_start[m]]] = m
+        at[m_start[m]] += 1
+    # one row of state per start cell and per split (a split makes at least one more
+    # simulation, and there are at most as many simulations as members); a node per simulation
     nstate = base_state.shape[0]
-    # Two buffers of states, read and written by turns: an action reads every state from
-    # ``states`` and writes to ``after``, so a simulation split off reads its origin's
-    # state before the action while the origin's new state goes elsewhere (no copies, no
-    # races between workers). A simulation that did not run at an action never runs again
-    # (its members are decided), so its stale row is never read.
     states = np.empty((cap, nstate), dtype=np.float64)
-    after = np.empty((cap, nstate), dtype=np.float64)
-    target = np.empty(cap, dtype=np.int64)
-    here = np.zeros(cap, dtype=np.int64)
-    done = np.zeros(cap, dtype=np.int64)
+    st_lo = np.empty(cap, dtype=np.int64)
+    st_hi = np.empty(cap, dtype=np.int64)
+    st_t = np.zeros(cap, dtype=np.int64)
+    st_row = np.empty(cap, dtype=np.int64)
+    st_target = np.empty(cap, dtype=np.int64)
+    st_done = np.empty(cap, dtype=np.int64)
+    st_here = np.empty(cap, dtype=np.int64)
+    st_move = np.full(cap, -1, dtype=np.int64)
     half = g / 2.0
-    for c in range(n_cells):
-        s = sim_of_cell[c]
-        if s < 0:
+    top = 0
+    for c in range(n_cells):  # one simulation per start cell (in ascending cell order), a root
+        if per_cell[c] == per_cell[c + 1]:
             continue
-        target[s] = c
         for q in range(nstate):
-            states[s, q] = base_state[q]
+            states[top, q] = base_state[q]
         # the agent moved by whole cells, as Physics.shifted_state does (its qpos is state[1:3]:
         # Physics.qpos_slice); centres holds cells_xy of every cell, so the shift is bit-identical
-        states[s, 1] += centres[c, 0] - centres[start_cell, 0]
-        states[s, 2] += centres[c, 1] - centres[start_cell, 1]
-        x = states[s, 1] / cell_size
+        states[top, 1] += centres[c, 0] - centres[start_cell, 0]
+        states[top, 2] += centres[c, 1] - centres[start_cell, 1]
+        x = states[top, 1] / cell_size
         x += half
-        y = states[s, 2] / cell_size
+        y = states[top, 2] / cell_size
         y = half - y
-        here[s] = _cell(y, g) * g + _cell(x, g)
-        if m_goal > 0 and here[s] == goal_cells[0]:
-            done[s] = 1
-    sim_of = np.empty(cap, dtype=np.int64)
-    for m in range(cap):
-        sim_of[m] = sim_of_cell[m_start[m]]
-    width = actions.shape[1]
-    settled = np.zeros(cap, dtype=np.bool_)
-    seen = np.zeros(4 * cap, dtype=np.bool_)
-    key_target = np.empty(4 * cap, dtype=np.int64)
-    keys = np.empty(cap, dtype=np.int64)
-    sim_seen = np.zeros(cap, dtype=np.bool_)
-    running = np.arange(cap)
-    tol2 = tol * tol
-    chunk = np.zeros(1, dtype=np.int64)  # the next chunk of simulations a worker takes
-    n_run = _decide(0, cap, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m_goal, goal_cells, tail, dist, here,
-                    settled, early_stop, out)
-    total_steps = 0
-    for t in range(width):
-        if n_run == 0:
-            break
-        ids, goal_xy, origin, n = split_targets(
-            t, n, n_run, running, sim_of, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other, moves, centres,
-            target, here, done, seen, key_target, keys, sim_seen,
-        )
-        k = ids.shape[0]
-        n_new = origin.shape[0]
-        src = np.empty(k, dtype=np.int64)  # where each simulation's state comes from: its own row, or its origin's
-        for i in range(k):
-            src[i] = ids[i] if i < k - n_new else origin[i - (k - n_new)]
-        _physics_action(fns, mp, dps, qaddrs, caddrs, states, after, src, ids, goal_xy, k, spec, steps, g, cell_size, tol2,
-                        done, m_goal, goal_cells, here, settled, chunk)
-        states, after = after, states  # each active simulation's state is now in its row of states
-        total_steps += k * steps
-        n_run = _decide(t + 1, n_run, running, sim_of, m_len, m_rho, m_plan, m_draw, done, m_goal, goal_cells, tail, dist,
-                        here, settled, early_stop, out)
-    return total_steps
+        here = _cell(y, g) * g + _cell(x, g)
+        st_lo[top], st_hi[top], st_row[top], st_target[top], st_here[top] = per_cell[c], per_cell[c + 1], top, c, here
+        st_done[top] = 1 if m_goal > 0 and here == goal_cells[0] else 0
+        top += 1
+    nw = dps.shape[0]
+    ctl = np.zeros(4, dtype=np.int64)
+    ctl[_TOP], ctl[_OPEN], ctl[_ROWS] = top, top, top
+    actions_run = np.zeros(nw, dtype=np.int64)
+    _tree_workers(fns, mp, dps, qaddrs, caddrs, states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target, st_done, st_here,
+                  st_move, perm, np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), m_len, m_rho, m_plan, m_draw,
+                  m_pslip, actions, slip_u, choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size,
+                  tol * tol, early_stop, out, actions_run)
+    return actions_run.sum() * steps
