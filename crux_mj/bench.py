@@ -38,19 +38,17 @@ class BenchConfig:
         candidates: K.
         rollouts: N.
         naive_rollouts: Rollouts per candidate for the (slow) naive loop.
-        limit_steps: Physics steps per thread for the C-loop limit (about as long as an engine pass).
         memory_candidates: K of the memory check (needs enough objects for K candidates).
         memory_rollouts: N of the memory check.
         seed: Fixes tasks and noise.
         noise: Regime name.
-        repeats: Interleaved repetitions; each figure is their median.
+        repeats: Rounds of passes; each figure is their median.
     """
 
     tasks: int = 4
     candidates: int = 8
     rollouts: int = 200
     naive_rollouts: int = 10
-    limit_steps: int = 40_000
     memory_candidates: int = 10
     memory_rollouts: int = 1000
     seed: int = 0
@@ -61,7 +59,7 @@ class BenchConfig:
     def smoke(cls) -> "BenchConfig":
         """A tiny workload for tests: correct keys and types, meaningless numbers."""
         return cls(
-            tasks=1, candidates=2, rollouts=10, naive_rollouts=2, limit_steps=2000, memory_candidates=3, memory_rollouts=20, repeats=1
+            tasks=1, candidates=2, rollouts=10, naive_rollouts=2, memory_candidates=3, memory_rollouts=20, repeats=1
         )
 
 
@@ -77,58 +75,78 @@ def _workload(cfg: BenchConfig, arena: ArenaConfig, n_objects: int, k: int):
     return out
 
 
-def _limit(physics: Physics, nthread: int, steps: int) -> float:
-    """The C-loop limit of :func:`_limits`: the sum of the threads' own rates."""
-    return _limits(physics, nthread, steps)[0]
+class _CLoop:
+    """MuJoCo's own speed: ``mj_step(nstep=...)`` in ``nthread`` concurrent threads, no Python between steps.
 
+    Each thread steps its own copy of the live state the engine's rollouts start from (the
+    same model; about 2 % faster here than from the model's reference pose). The benchmark
+    runs a piece of it right after each evaluation it times, with as many steps as that
+    evaluation simulated, so the two are measured within milliseconds of each other on a
+    machine whose speed drifts by tens of percent within a second.
 
-def _limits(physics: Physics, nthread: int, steps: int) -> tuple[float, float]:
-    """Steps per second of ``mj_step(nstep=...)`` in ``nthread`` concurrent threads (no Python between steps).
-
-    Each thread steps its own copy of the live state the engine's rollouts start from
-    (the same model; about 2 % faster here than from the model's reference pose), and the
-    limit is the sum of the threads' own rates: a thread slowed by other load on its core
-    does not hold the others back, as the engine's workers, which share out their work,
-    are not held back either. It starts after the same pause as every engine pass
-    (:func:`_pause`).
-
-    Returns:
-        The sum of the threads' rates, and all steps over the wall time until the last
-        thread finished (lower when the threads' cores run at different speeds).
+    The limit is the sum of the threads' own rates: a thread slowed by other load on its
+    core does not hold the others back, as the engine's workers, which share out their
+    work, are not held back either. :attr:`wall_rate` is the other reading, all steps over
+    the time until the last thread of each piece finished (lower when the threads' cores
+    run at different speeds).
     """
-    _pause()
-    model, state = physics.model, physics.get_state()
-    datas = [mujoco.MjData(model) for _ in range(nthread)]
-    for d in datas:
-        mujoco.mj_setState(model, d, state, STATE_SPEC)
-    seconds = [0.0] * nthread
 
-    def run(i: int) -> None:
-        t0 = time.perf_counter()
-        mujoco.mj_step(model, datas[i], nstep=steps)
-        seconds[i] = time.perf_counter() - t0
+    def __init__(self, physics: Physics, nthread: int):
+        self.model, self.state = physics.model, physics.get_state()
+        self.datas = [mujoco.MjData(self.model) for _ in range(nthread)]
+        self.seconds = [0.0] * nthread
+        self.steps = 0  # per thread
+        self.wall_seconds = 0.0
 
-    threads = [threading.Thread(target=run, args=(i,)) for i in range(nthread)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    return sum(steps / s for s in seconds), nthread * steps / max(seconds)
+    def run(self, steps: int) -> None:
+        """``steps`` physics steps in each thread, from the live state."""
+        piece = [0.0] * len(self.datas)
+
+        def run(i: int) -> None:
+            t0 = time.perf_counter()
+            mujoco.mj_step(self.model, self.datas[i], nstep=steps)
+            piece[i] = time.perf_counter() - t0
+
+        for d in self.datas:
+            mujoco.mj_setState(self.model, d, self.state, STATE_SPEC)
+        threads = [threading.Thread(target=run, args=(i,)) for i in range(len(self.datas))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        self.seconds = [a + b for a, b in zip(self.seconds, piece)]
+        self.steps += steps
+        self.wall_seconds += max(piece)
+
+    @property
+    def rate(self) -> float:
+        """Steps per second: the sum of the threads' rates."""
+        return sum(self.steps / s for s in self.seconds)
+
+    @property
+    def wall_rate(self) -> float:
+        """Steps per second: all steps over the time until each piece's last thread finished."""
+        return len(self.datas) * self.steps / self.wall_seconds
 
 
-def _pause() -> None:
-    """0.1 s of idle before each timed run, so that no thread of the run before (the compiled
-    kernel's OpenMP workers spin for a moment after each call) takes a core from this one."""
-    time.sleep(0.1)
+def _pause(seconds: float = 0.1) -> None:
+    """Idle before each timed run, so that no thread of the run before (the compiled
+    kernel's OpenMP workers spin for up to about a millisecond after each call, see
+    :mod:`crux_mj.kernels`) takes a core from this one."""
+    time.sleep(seconds)
+
+
+_GAP_S = 0.003  # the idle between an evaluation and its C-loop piece, and before the next evaluation
 
 
 class _Pass(NamedTuple):
     """One engine pass: wall seconds, physics steps, the results, wall seconds inside
     the engine's physics calls (``Batch.rollout``, or the compiled kernel, which also
     does the bookkeeping between actions), and CPU seconds of the calling thread outside
-    them (the engine's own Python and numpy, noise included) and drawing noise alone.
-    CPU time of one thread is less inflated than wall time when other processes take
-    the cores, though not immune (the cores share caches)."""
+    them (the engine's own Python and numpy, noise included) and drawing noise alone;
+    and the C loop's rate, its two readings (:class:`_CLoop`), over the pieces run between
+    the pass's evaluations. CPU time of one thread is less inflated than wall time when
+    other processes take the cores, though not immune (the cores share caches)."""
 
     seconds: float
     steps: int
@@ -136,35 +154,53 @@ class _Pass(NamedTuple):
     physics_seconds: float
     python_cpu_s: float
     noise_cpu_s: float
+    limit: float
+    limit_wall: float
+
+    @property
+    def ratio(self) -> float:
+        """The pass's speed over the C loop's, measured between its evaluations."""
+        return self.steps / self.seconds / self.limit
 
 
 def _engine_pass(eng: MujocoBatchEngine, work, noise: NoiseConfig, rollouts: int, horizon: int, closed_loop: bool = False) -> _Pass:
     """One full evaluation pass through ``eng``: noise sampling, controls, stepping, judging.
 
-    The engine is reused from pass to pass, as a reproduction uses one for the whole
-    run, so its threads and buffers are made once; only the work of evaluations is timed.
+    After each evaluation the C loop runs as many steps, shared over as many threads as
+    the engine has (:class:`_CLoop`); only the evaluations count in the pass's time. The
+    engine is reused from pass to pass, as a reproduction uses one for the whole run, so
+    its threads and buffers are made once; only the work of evaluations is timed.
     """
     results = []
-    noise_cpu = 0.0
-    _pause()
+    noise_cpu = seconds = cpu = 0.0
+    loop = _CLoop(work[0][0], eng.nthread)
     steps0, phys0, phys_cpu0 = eng.steps_simulated, eng.physics_seconds, eng.physics_thread_seconds
-    t0, c0 = time.perf_counter(), time.thread_time()
+    _pause()
     for ph, plans, stream in work:
-        n0 = time.thread_time()
+        t0, c0 = time.perf_counter(), time.thread_time()
         batch = draw_noise_batch(stream, rollouts, horizon)
-        noise_cpu += time.thread_time() - n0
+        noise_cpu += time.thread_time() - c0
+        before = eng.steps_simulated
         results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
-    seconds, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        seconds, cpu = seconds + time.perf_counter() - t0, cpu + time.thread_time() - c0
+        _pause(_GAP_S)
+        loop.run(max(1, -(-(eng.steps_simulated - before) // eng.nthread)))
+        _pause(_GAP_S)
     phys_cpu = eng.physics_thread_seconds - phys_cpu0
-    return _Pass(seconds, eng.steps_simulated - steps0, results, eng.physics_seconds - phys0, cpu - phys_cpu, noise_cpu)
+    return _Pass(
+        seconds, eng.steps_simulated - steps0, results, eng.physics_seconds - phys0, cpu - phys_cpu, noise_cpu, loop.rate, loop.wall_rate
+    )
 
 
-def _task_pass(eng: MujocoBatchEngine, work, regimes, rollouts: int, horizon: int, together: bool, closed_loop: bool = False):
+def _task_pass(
+    eng: MujocoBatchEngine, work, regimes, rollouts: int, horizon: int, together: bool, closed_loop: bool = False, loop: _CLoop | None = None
+):
     """The engine work of one reproduction task per workload task: every regime on a selection and a fresh batch.
 
     Closed loop scores the base plan on the fresh batch, as the reproduction's extension
     does. ``together`` makes one ``evaluate_many`` call per task instead of one
-    ``evaluate`` per regime and batch.
+    ``evaluate`` per regime and batch. With a ``loop``, a piece of the C loop runs after
+    each task (as in :func:`_engine_pass`), outside the time.
 
     Returns:
         Wall seconds, physics steps and the results.
@@ -172,8 +208,9 @@ def _task_pass(eng: MujocoBatchEngine, work, regimes, rollouts: int, horizon: in
     results = []
     _pause()
     steps0 = eng.steps_simulated
-    t0 = time.perf_counter()
+    seconds = 0.0
     for ph, plans, stream in work:
+        t0, before = time.perf_counter(), eng.steps_simulated
         selection = draw_noise_batch(child(stream, 0), rollouts, horizon)
         fresh = draw_noise_batch(child(stream, 1), rollouts, horizon)
         batches = (fresh,) if closed_loop else (selection, fresh)
@@ -184,7 +221,12 @@ def _task_pass(eng: MujocoBatchEngine, work, regimes, rollouts: int, horizon: in
             results.extend(eng.evaluate_many(ph, state, mine, ph.task.true_order, runs, closed_loop=closed_loop))
         else:
             results.extend(eng.evaluate(ph, state, mine, ph.task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs)
-    return time.perf_counter() - t0, eng.steps_simulated - steps0, results
+        seconds += time.perf_counter() - t0
+        if loop is not None:
+            _pause(_GAP_S)
+            loop.run(max(1, -(-(eng.steps_simulated - before) // len(loop.datas))))
+            _pause(_GAP_S)
+    return seconds, eng.steps_simulated - steps0, results
 
 
 def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int, engines) -> dict:
@@ -199,13 +241,13 @@ def _regime_sharing(cfg: BenchConfig, work, horizon: int, nthread: int, engines)
     two, one = engines
     for _ in range(max(1, min(3, cfg.repeats))):
         s_sep, steps_sep, res_sep = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=False)
-        s_tog, steps_tog, res_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True)
-        limit = _limit(work[0][0], nthread, cfg.limit_steps)
+        loop = _CLoop(work[0][0], nthread)
+        s_tog, steps_tog, res_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True, loop=loop)
         s_one, _, res_one = _task_pass(one, work, regimes, cfg.rollouts, horizon, together=True)
         c_sep, csteps_sep, cres_sep = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=False, closed_loop=True)
         c_tog, csteps_tog, cres_tog = _task_pass(two, work, regimes, cfg.rollouts, horizon, together=True, closed_loop=True)
         runs["speedup"].append(s_sep / s_tog)
-        runs["ratio"].append(steps_tog / s_tog / limit)
+        runs["ratio"].append(steps_tog / s_tog / loop.rate)
         runs["ms_sep"].append(s_sep * 1e3 / len(work))
         runs["ms_tog"].append(s_tog * 1e3 / len(work))
         runs["cl_speedup"].append(c_sep / c_tog)
@@ -259,41 +301,39 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     for eng in engines.values():
         _engine_pass(eng, work[:1], noise, min(cfg.rollouts, 20), horizon)
     warm_up_s = time.perf_counter() - t0
-    # The machines here are shared and their speed drifts by tens of percent within
-    # seconds, so each ratio is taken between measurements made back to back (engine
-    # pass, then the C loop for about as long) and the figure is the median over
-    # ``repeats`` such pairs; the spread is reported beside it.
+    # The machines here are shared and their speed drifts by tens of percent within a
+    # second, so every pass measures its own limit between its evaluations (_CLoop), each
+    # ratio is a pass's speed over its own limit, and each figure is the median over
+    # ``repeats`` rounds of passes; the spread is reported beside it.
     keys = (
         "e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys",
         "speedup_sharing", "py", "nz", "ceiling", "ratio_wall", "ratio_batch", "scaling_batch", "speedup_compiled",
     )
     runs: dict[str, list[float]] = {k: [] for k in keys}
     for _ in range(cfg.repeats):
-        s2, steps2, res2, phys2, py2, nz2 = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon)
-        l2, l2_wall = _limits(work[0][0], nthread, cfg.limit_steps)
-        s1, steps1, res1, *_ = _engine_pass(engines["one"], work, noise, cfg.rollouts, horizon)
-        l1 = _limit(work[0][0], 1, cfg.limit_steps)
-        scl, steps_cl, *_ = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon, closed_loop=True)
-        l2b = _limit(work[0][0], nthread, cfg.limit_steps)
-        sfull, steps_full, *_ = _engine_pass(engines["full"], work, noise, cfg.rollouts, horizon)
-        l2c = _limit(work[0][0], nthread, cfg.limit_steps)
-        sun, steps_un, res_un, *_ = _engine_pass(engines["unshared"], work, noise, cfg.rollouts, horizon)
-        l2d = _limit(work[0][0], nthread, cfg.limit_steps)
-        sb, steps_b, res_b, *_ = _engine_pass(engines["batch"], work, noise, cfg.rollouts, horizon)
-        l2e = _limit(work[0][0], nthread, cfg.limit_steps)
-        sb1, *_ = _engine_pass(engines["batch_one"], work, noise, cfg.rollouts, horizon)
+        two = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon)
+        one = _engine_pass(engines["one"], work, noise, cfg.rollouts, horizon)
+        closed = _engine_pass(engines["two"], work, noise, cfg.rollouts, horizon, closed_loop=True)
+        full = _engine_pass(engines["full"], work, noise, cfg.rollouts, horizon)
+        unshared = _engine_pass(engines["unshared"], work, noise, cfg.rollouts, horizon)
+        batch = _engine_pass(engines["batch"], work, noise, cfg.rollouts, horizon)
+        batch_one = _engine_pass(engines["batch_one"], work, noise, cfg.rollouts, horizon)
+        s2, steps2, py2 = two.seconds, two.steps, two.python_cpu_s
         for key, value in (
-            ("e2", steps2 / s2), ("l2", l2), ("e1", steps1 / s1), ("l1", l1), ("cl", steps_cl / scl), ("full", steps_full / sfull),
-            ("ratio", steps2 / s2 / l2), ("ratio_wall", steps2 / s2 / l2_wall), ("ratio_cl", steps_cl / scl / l2b), ("ratio_full", steps_full / sfull / l2c),
+            ("e2", steps2 / s2), ("l2", two.limit), ("e1", one.steps / one.seconds), ("l1", one.limit),
+            ("cl", closed.steps / closed.seconds), ("full", full.steps / full.seconds),
+            ("ratio", two.ratio), ("ratio_wall", steps2 / s2 / two.limit_wall), ("ratio_cl", closed.ratio), ("ratio_full", full.ratio),
             # wall-time speed-ups between passes made at different moments, each pass's time
-            # times the speed of its own C-loop run (so the machine's drift cancels): sharing on the
+            # times the speed of its own C loop (so the machine's drift cancels): sharing on the
             # Batch path against no sharing (also Batch), and the kernel against the Batch path
-            ("ratio_unshared", steps_un / sun / l2d), ("speedup_sharing", (sun * l2d) / (sb * l2e)),
-            ("scaling", s1 / s2), ("lscaling", l2 / l1), ("phys", phys2 / s2),
-            ("py", py2 * 1e3 / len(work)), ("nz", nz2 * 1e3 / len(work)), ("ceiling", (steps2 / l2) / (steps2 / l2 + py2)),
-            ("ratio_batch", steps_b / sb / l2e), ("scaling_batch", sb1 / sb), ("speedup_compiled", (sb * l2e) / (s2 * l2)),
+            ("ratio_unshared", unshared.ratio), ("speedup_sharing", (unshared.seconds * unshared.limit) / (batch.seconds * batch.limit)),
+            ("scaling", one.seconds / s2), ("lscaling", two.limit / one.limit), ("phys", two.physics_seconds / s2),
+            ("py", py2 * 1e3 / len(work)), ("nz", two.noise_cpu_s * 1e3 / len(work)), ("ceiling", (steps2 / two.limit) / (steps2 / two.limit + py2)),
+            ("ratio_batch", batch.ratio), ("scaling_batch", batch_one.seconds / batch.seconds),
+            ("speedup_compiled", (batch.seconds * batch.limit) / (s2 * two.limit)),
         ):
             runs[key].append(value)
+    res1, res2, res_un, res_b, steps_un, steps_b = one.results, two.results, unshared.results, batch.results, unshared.steps, batch.steps
     med = {k: float(np.median(v)) for k, v in runs.items()}
     sec2 = steps2 / med["e2"]  # the median pass, for the per-rollout figures
     res_chunked = _engine_pass(engines["chunked"], work, noise, cfg.rollouts, horizon).results

@@ -30,6 +30,7 @@ import copy
 import functools
 import os
 import time
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -266,12 +267,20 @@ def _split(sim: mujoco.batch.Batch, sim_of: np.ndarray, running: np.ndarray, exe
 _LAYOUT_FIELDS: tuple[str, ...] | None = None
 
 
+#: Each model's layout, computed once: a model's sizes never change, and reading its 98
+#: sizes took 36 - 300 us, for every evaluation when a run moves from task to task.
+_LAYOUTS: weakref.WeakKeyDictionary[mujoco.MjModel, tuple[int, ...]] = weakref.WeakKeyDictionary()
+
+
 def _layout(model: mujoco.MjModel) -> tuple[int, ...]:
     """The sizes that fix the layout of ``model``'s MjData."""
     global _LAYOUT_FIELDS
-    if _LAYOUT_FIELDS is None:
-        _LAYOUT_FIELDS = tuple(a for a in dir(model) if a.startswith("n") and isinstance(getattr(model, a), int))
-    return tuple(getattr(model, a) for a in _LAYOUT_FIELDS)
+    found = _LAYOUTS.get(model)
+    if found is None:
+        if _LAYOUT_FIELDS is None:
+            _LAYOUT_FIELDS = tuple(a for a in dir(model) if a.startswith("n") and isinstance(getattr(model, a), int))
+        found = _LAYOUTS[model] = tuple(getattr(model, a) for a in _LAYOUT_FIELDS)
+    return found
 
 
 @functools.lru_cache(maxsize=1)
