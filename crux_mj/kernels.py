@@ -134,11 +134,11 @@ def _child_words_kernel(prefix, keys, pool_size, n_words):
     n_ent = prefix.shape[0] + 1
     out = np.empty((count, n_words), dtype=np.uint64)
     mult_b = np.uint64(0x58F38DED)
+    entropy = np.empty(n_ent, dtype=np.uint64)
+    entropy[: n_ent - 1] = prefix
+    pool = np.empty(pool_size, dtype=np.uint64)
     for j in range(count):
-        entropy = np.empty(n_ent, dtype=np.uint64)
-        entropy[: n_ent - 1] = prefix
         entropy[n_ent - 1] = keys[j] & _U32
-        pool = np.empty(pool_size, dtype=np.uint64)
         h = np.uint64(0x43B0D7E5)
         for i in range(pool_size):
             pool[i], h = _hashmix(entropy[i] if i < n_ent else np.uint64(0), h)
@@ -172,6 +172,25 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> 
         return np.ascontiguousarray(seeding.child_seed_words(parent, first, count), dtype=np.uint64)
     keys = np.arange(first, first + count, dtype=np.int64)
     return _child_words_kernel(np.array(prefix, dtype=np.uint64), keys, int(parent.pool_size), 4)
+
+
+@numba.njit(cache=True)
+def _seeded_uniforms_kernel(prefix, first, count, pool_size, width):
+    return noise_uniforms(_child_words_kernel(prefix, np.arange(first, first + count), pool_size, 4), width)
+
+
+def seeded_uniforms(parent: np.random.SeedSequence, first: int, count: int, width: int) -> np.ndarray:
+    """``noise_uniforms(child_seed_words(parent, first, count), width)``, in one compiled call where it can be.
+
+    One call instead of two and no keys made in Python: the Python around the kernels
+    costs more than their arithmetic when its code is cold, as it is after a rollout call.
+    """
+    from . import seeding
+
+    prefix = seeding.entropy_prefix(parent, first, count)
+    if not count or prefix is None:
+        return noise_uniforms(child_seed_words(parent, first, count), width)
+    return _seeded_uniforms_kernel(np.array(prefix, dtype=np.uint64), first, count, int(parent.pool_size), width)
 
 
 # ---- a position's cell --------------------------------------------------------------

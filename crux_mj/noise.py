@@ -72,7 +72,7 @@ def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, f
     """
     from . import kernels
 
-    u = kernels.noise_uniforms(kernels.child_seed_words(parent, first, count), 1 + 2 * horizon)
+    u = kernels.seeded_uniforms(parent, first, count, 1 + 2 * horizon)
     return NoiseBatch(u[:, 0].copy(), u[:, 1 : 1 + horizon], u[:, 1 + horizon :])
 
 
