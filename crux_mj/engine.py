@@ -11,12 +11,12 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
   rollouts that start in the same cell and execute the same moves share one
   simulation until their moves differ (split from exact state copies): across
   candidates, noise regimes and draws (common random numbers), open and closed loop.
-  Open-loop rollouts run in one compiled call (:func:`crux_mj.kernels.run_open_shared`)
-  that steps MuJoCo with its own ``mj_step`` on one ``MjData`` per thread (when numba's
-  thread pool is OpenMP or TBB; on its workqueue they take the ``Batch`` path); closed-loop
-  rollouts, and open-loop ones whose paths are kept, run in ``mujoco.batch.Batch`` on
-  C++ threads without the GIL, their targets set between actions with numpy. Both give
-  the same outcomes (tested).
+  Shared rollouts, open and closed loop, run in one compiled call
+  (:func:`crux_mj.kernels.run_shared`) that steps MuJoCo with its own ``mj_step`` on one
+  ``MjData`` per thread (when numba's thread pool is OpenMP or TBB; on its workqueue they
+  take the ``Batch`` path); rollouts whose paths are kept, and every rollout on the
+  ``Batch`` path, run in ``mujoco.batch.Batch`` on C++ threads without the GIL, their
+  targets set between actions with numpy. Both give the same outcomes (tested).
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
@@ -310,6 +310,19 @@ def _truth_tables(goal_cells: tuple[int, ...], grid_size: int) -> tuple[np.ndarr
     return np.ascontiguousarray(progress._table[0, : len(goal_cells)]), np.ascontiguousarray(progress._tail[0])
 
 
+@functools.lru_cache(maxsize=64)
+def _plan_goal_tables(goals: tuple[tuple[int, ...], ...], grid_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each plan's subgoal cells in order, padded with -1, and their counts (:class:`VisitProgress`'s tables).
+
+    Raises ValueError, as :class:`VisitProgress` does, for a plan whose subgoals repeat a cell in a row.
+    """
+    progress = VisitProgress(goals, np.zeros(0, dtype=np.int64), grid_size)
+    return np.ascontiguousarray(progress._table), np.ascontiguousarray(progress._m)
+
+
+_NO_PLAN_GOALS = (np.full((1, 1), -1, dtype=np.int64), np.zeros(1, dtype=np.int64))  # open loop: unused
+
+
 class MujocoBatchEngine(OneRunAtATime):
     """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
 
@@ -347,9 +360,9 @@ class MujocoBatchEngine(OneRunAtATime):
         early_stop: Stop simulating decided rollouts (default True).
         share_prefixes: Simulate rollouts together while their physics agrees (default
             True; see above). Off, every rollout is its own simulation.
-        compiled: Run shared open-loop rollouts whose paths are not kept in one compiled
-            call (:func:`crux_mj.kernels.run_open_shared`), which steps MuJoCo from compiled
-            code on one ``MjData`` per thread, with no Python between actions. False: they
+        compiled: Run shared rollouts (open loop whose paths are not kept, and closed loop)
+            in one compiled call (:func:`crux_mj.kernels.run_shared`), which steps MuJoCo from
+            compiled code on one ``MjData`` per thread, with no Python between actions. False: they
             run in ``mujoco.batch.Batch`` with numpy between actions. None (default): the
             compiled call when numba's thread pool is OpenMP or TBB
             (:data:`crux_mj.kernels.FAST_LAYERS`), the ``Batch`` path on numba's workqueue,
@@ -673,9 +686,14 @@ class MujocoBatchEngine(OneRunAtATime):
         met in time, or all its members stopped. Outcomes are those of simulating every
         rollout on its own (tested).
 
+        With the compiled kernel in use (:attr:`uses_kernel`), all of it runs in one
+        compiled call (:meth:`_run_compiled`).
+
         Returns:
             Success (R, K, len(draws)).
         """
+        if self.uses_kernel:
+            return self._run_compiled(physics, base_state, plans, goal_order, noises, draws, self.early_stop, True)
         arena = physics.arena
         g, steps, tol = arena.grid_size, arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d, horizon = len(plans), len(noises), draws.size, draws.horizon
@@ -741,14 +759,14 @@ class MujocoBatchEngine(OneRunAtATime):
         rollout on its own (tested).
 
         Without paths and with the compiled kernel in use (:attr:`uses_kernel`), all of it
-        runs in one compiled call (:meth:`_run_shared_compiled`).
+        runs in one compiled call (:meth:`_run_compiled`).
 
         Returns:
             Success (R, K, len(draws)), and the paths (K, keep, T, 2) of the first
             ``keep`` draws (one regime only) or None.
         """
         if not keep and self.uses_kernel:
-            return self._run_shared_compiled(physics, base_state, plans, goal_order, noises, draws, early_stop), None
+            return self._run_compiled(physics, base_state, plans, goal_order, noises, draws, early_stop, False), None
         arena = physics.arena
         steps, tol = arena.steps_per_action, arena.settle_tolerance_m
         k_plans, r, d = len(plans), len(noises), draws.size
@@ -811,11 +829,11 @@ class MujocoBatchEngine(OneRunAtATime):
             running = decide(running, t + 1)
         return out, paths
 
-    def _run_shared_compiled(self, physics, base_state, plans, goal_order, noises, draws, early_stop):
-        """:meth:`_run_shared` without paths, as one call of :func:`crux_mj.kernels.run_open_shared`.
+    def _run_compiled(self, physics, base_state, plans, goal_order, noises, draws, early_stop, closed_loop):
+        """:meth:`_run_shared` without paths, or :meth:`_run_closed_shared`, as one call of :func:`crux_mj.kernels.run_shared`.
 
         The same members, simulations, splits, physics and decisions; the kernel's
-        workers step their shares of each action's simulations on their own MjData.
+        workers carry simulations from action to action on their own MjData.
 
         Returns:
             Success (R, K, len(draws)).
@@ -825,9 +843,13 @@ class MujocoBatchEngine(OneRunAtATime):
         g = arena.grid_size
         k_plans, r, d = len(plans), len(noises), draws.size
         lengths = np.array([p.length for p in plans], dtype=np.int64)
-        actions = np.zeros((k_plans, int(lengths.max())), dtype=np.int64)
+        actions = np.zeros((k_plans, max(1, int(lengths.max()))), dtype=np.int64)
         for k, plan in enumerate(plans):
             actions[k, : plan.length] = plan.actions
+        if closed_loop:
+            plan_goals, plan_len = _plan_goal_tables(tuple(tuple(sg.cell.row * g + sg.cell.col for sg in p.subgoals) for p in plans), g)
+        else:
+            plan_goals, plan_len = _NO_PLAN_GOALS
         offsets, n_offsets = _start_offsets(tuple(nz.start_radius for nz in noises))
         goal_cells, tail = _truth_tables(tuple(physics.goal_cell_indices(goal_order)), g)
         base_state = np.ascontiguousarray(base_state, dtype=np.float64)
@@ -842,13 +864,13 @@ class MujocoBatchEngine(OneRunAtATime):
         start = physics.task.start
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
-            steps = kernels.run_open_shared(
+            steps = kernels.run_shared(
                 fns, physics.model._address, dps, qpos, ctrl, base_state, int(STATE_SPEC), start.row * g + start.col,
                 offsets, n_offsets, np.ascontiguousarray(draws.start_u, dtype=np.float64),
-                np.array([nz.p_slip for nz in noises], dtype=np.float64), lengths, actions,
-                np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u), OTHER_ACTIONS, move_table(g),
-                physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action, g,
-                float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
+                np.array([nz.p_slip for nz in noises], dtype=np.float64), bool(closed_loop), lengths, actions, plan_goals,
+                plan_len, first_move_table(g), np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u),
+                OTHER_ACTIONS, move_table(g), physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action,
+                g, float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
             )
         finally:
             if threads != caller_threads:

@@ -1,4 +1,4 @@
-"""Compiled kernels (numba): the noise streams and the open-loop shared rollout engine.
+"""Compiled kernels (numba): the noise streams and the shared rollout engine.
 
 Each kernel computes, bit for bit, what the numpy code beside it computes (tested in
 ``tests/test_kernels.py``):
@@ -8,10 +8,11 @@ Each kernel computes, bit for bit, what the numpy code beside it computes (teste
   the child SeedSequences ``parent.spawn`` gives (:mod:`crux_mj.seeding`), with NumPy's
   seed hashing, PCG64 seeding, 128-bit LCG step (on pairs of uint64), XSL-RR output
   and ``next_double``.
-* :func:`run_open_shared` - what ``MujocoBatchEngine._run_shared`` computes without
-  paths, in one call: the executed moves, the split of simulations by move, MuJoCo's
-  own ``mj_step`` on one ``MjData`` per worker thread, the true goal judged at every
-  step, and the early-stop decisions. Each worker carries a simulation from action to
+* :func:`run_shared` - what ``MujocoBatchEngine._run_shared`` (open loop, without
+  paths) or ``_run_closed_shared`` computes, in one call: the commands and executed
+  moves, the split of simulations by move, MuJoCo's own ``mj_step`` on one ``MjData``
+  per worker thread, the true goal (and closed loop each rollout's subgoals) judged at
+  every step, and the early-stop decisions. Each worker carries a simulation from action to
   action and takes the groups split off from a shared stack, so the workers never wait
   for each other between actions. It calls the C functions of the ``libmujoco`` the
   Python bindings loaded, at their addresses, so no Python runs between physics steps
@@ -303,7 +304,7 @@ def mujoco_functions() -> np.ndarray:
     return np.array([ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step", "mj_setState", "mj_getState")], dtype=np.int64)
 
 
-# ---- the open-loop shared engine: a tree of simulations, no barrier between actions ----
+# ---- the shared rollout engine: a tree of simulations, no barrier between actions -----
 @intrinsic
 def _cas(typingctx, ary, i, expected, new):
     """Atomic compare-and-swap of ``ary[i]`` (int64): sets ``new`` if it holds ``expected``; returns the old value."""
@@ -380,11 +381,20 @@ def _spin_pause(typingctx):
 _LOCK, _TOP, _OPEN, _ROWS = 0, 1, 2, 3
 
 
+# columns of the members' table: plan, regime, draw, the actions after which a member is
+# decided at the latest (its plan's length, or the horizon in closed loop), and its own
+# subgoal progress (closed loop)
+_M_PLAN, _M_RHO, _M_DRAW, _M_LIMIT, _M_DONE = 0, 1, 2, 3, 4
+# columns of the stack's nodes: members perm[lo:hi], actions done, the state's row, the target
+# cell (open loop), the true goal's progress, the cell, the executed move or -1
+_N_LO, _N_HI, _N_T, _N_ROW, _N_TARGET, _N_DONE, _N_HERE, _N_MOVE = 0, 1, 2, 3, 4, 5, 6, 7
+
+
 @numba.njit(cache=True, nogil=True)
-def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target, st_done,
-                 st_here, st_move, perm, cmd, tmp, m_len, m_rho, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other,
-                 moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol2, early_stop, out, actions_run):
-    """One worker of :func:`run_open_shared`: takes nodes from the shared stack until no work is left anywhere.
+def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, nodes, perm, cmd, tmp, mem, m_pslip, closed, actions,
+                 plan_goals, plan_len, first_move, slip_u, choice_u, other, moves, centres, goal_cells, tail, dist, width,
+                 steps, g, cell_size, tol2, early_stop, out, actions_run):
+    """One worker of :func:`run_shared`: takes nodes from the shared stack until no work is left anywhere.
 
     Nothing in the loop calls a function with an array: numba counts references to an
     array atomically at such calls, and two workers doing so on the same arrays stall
@@ -396,7 +406,7 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, 
     m_goal = goal_cells.shape[0]
     counts = np.zeros(4, dtype=np.int64)
     at = np.empty(4, dtype=np.int64)
-    width = actions.shape[1]
+    path = np.empty(steps + 1, dtype=np.int64)  # the cells an action passed through, each once in a row
     n_run = 0
     while True:
         if _load_at(ctl, _TOP) == 0:  # no node waiting: wait for one, or for the end of all work
@@ -412,18 +422,22 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, 
             _store_at(ctl, _LOCK, 0)
             continue
         top -= 1
-        lo, hi, t, row = st_lo[top], st_hi[top], st_t[top], st_row[top]
-        target, d, here, move = st_target[top], st_done[top], st_here[top], st_move[top]
+        lo, hi, t, row = nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW]
+        target, d, here, move = nodes[top, _N_TARGET], nodes[top, _N_DONE], nodes[top, _N_HERE], nodes[top, _N_MOVE]
         _store_at(ctl, _TOP, top)
         _store_at(ctl, _LOCK, 0)
         # The node: members perm[lo:hi] of a simulation in the state of ``row`` after t actions,
-        # in cell ``here`` with its target at cell ``target``; ``move`` is their executed move at
-        # action t when they were split off, or -1 when they are still to be decided and split.
+        # in cell ``here``, its open-loop target at cell ``target``; ``move`` is their executed
+        # move at action t when they were split off, or -1 when they are still to be decided
+        # and split (a root, at t = 0, whose members have seen only their start cell).
         _call_mdsi(fns[1], mp, dp, states[row].ctypes.data, spec)
-        settled = False  # only a root starts undecided (at t = 0), where nothing has settled yet
+        settled = False  # nothing has settled before the first action
+        path[0] = here
+        n_path = 1
         while True:
             if move < 0:
-                # decided after t actions (as _decide), the members still running kept in order
+                # decided after t actions (as _run_shared's and _run_closed_shared's decisions),
+                # the members still running kept in order
                 kept = lo
                 complete = d >= m_goal
                 need = 0
@@ -432,27 +446,42 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, 
                     need = dist[goal_cells[last], here] + tail[last]
                 for i in range(lo, hi):
                     m = perm[i]
-                    decided = m_len[m] <= t
+                    limit = mem[m, _M_LIMIT]
+                    decided = limit <= t
+                    if closed:  # the member's own subgoals, through the cells of the last action
+                        k = mem[m, _M_PLAN]
+                        pd = mem[m, _M_DONE]
+                        for q in range(n_path):
+                            if pd < plan_len[k] and path[q] == plan_goals[k, pd]:
+                                pd += 1
+                        mem[m, _M_DONE] = pd
+                        decided = decided or pd >= plan_len[k]
                     if early_stop:
                         decided = decided or complete
                         if settled and not decided:
-                            decided = m_len[m] - t < need
+                            decided = limit - t < need
                     if decided:
                         if complete:
-                            out[m_rho[m], m_plan[m], m_draw[m]] = True
+                            out[mem[m, _M_RHO], mem[m, _M_PLAN], mem[m, _M_DRAW]] = True
                     else:
                         perm[kept] = m
                         kept += 1
                 hi = kept
                 if hi == lo or t >= width:
                     break
-                # each member's executed move at action t (as split_targets)
+                # each member's executed move at action t: its command (its plan's action, or the
+                # first move towards its next subgoal), slipped as noise.slipped does
                 for mv in range(4):
                     counts[mv] = 0
                 for i in range(lo, hi):
                     m = perm[i]
-                    c = actions[m_plan[m], t]
-                    j = m_draw[m]
+                    if closed:
+                        c = first_move[here, plan_goals[mem[m, _M_PLAN], mem[m, _M_DONE]]]
+                        if c < 0:  # as the controller: never reached by a running rollout
+                            c = 0
+                    else:
+                        c = actions[mem[m, _M_PLAN], t]
+                    j = mem[m, _M_DRAW]
                     if slip_u[j, t] < m_pslip[m]:
                         ch = np.int64(choice_u[j, t] * 3.0)
                         if ch > 2:
@@ -490,28 +519,34 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, 
                     for mv in range(move + 1, 4):
                         if counts[mv] == 0:
                             continue
-                        st_lo[top], st_hi[top], st_t[top], st_row[top] = pos, pos + counts[mv], t, new_row
-                        st_target[top], st_done[top], st_here[top], st_move[top] = target, d, here, mv
+                        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = pos, pos + counts[mv], t, new_row
+                        nodes[top, _N_TARGET], nodes[top, _N_DONE], nodes[top, _N_HERE], nodes[top, _N_MOVE] = target, d, here, mv
                         top += 1
                         pos += counts[mv]
                     _store_at(ctl, _TOP, top)
                     _store_at(ctl, _LOCK, 0)
                     hi = lo + counts[move]
-            # action t: towards the cell of the move, judged at every step
-            target = moves[target, move]
+            # action t: one cell by the move (from the last target open loop, from the agent's
+            # cell closed loop), judged at every step
+            target = moves[here if closed else target, move]
             move = -1
             ctrl[0] = centres[target, 0]
             ctrl[1] = centres[target, 1]
             c = here
+            n_path = 0
             for k in range(steps):
                 _call_md(fns[0], mp, dp)
                 x = qpos[0] / cell_size
                 x += half
                 y = qpos[1] / cell_size
                 y = half - y
-                c = _cell(y, g) * g + _cell(x, g)
-                if d < m_goal and c == goal_cells[d]:
+                step_cell = _cell(y, g) * g + _cell(x, g)
+                if d < m_goal and step_cell == goal_cells[d]:
                     d += 1
+                if step_cell != c:
+                    path[n_path] = step_cell
+                    n_path += 1
+                c = step_cell
             here = c
             dx = qpos[0] - ctrl[0]
             dy = qpos[1] - ctrl[1]
@@ -523,35 +558,44 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, st_lo, st_hi, 
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _tree_workers(fns, mp, dps, qaddrs, caddrs, states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target, st_done, st_here,
-                  st_move, perm, cmd, tmp, m_len, m_rho, m_plan, m_draw, m_pslip, actions, slip_u, choice_u, other, moves,
-                  centres, goal_cells, tail, dist, steps, g, cell_size, tol2, early_stop, out, actions_run):
+def _tree_workers(fns, mp, dps, qaddrs, caddrs, states, spec, ctl, nodes, perm, cmd, tmp, mem, m_pslip, closed, actions,
+                  plan_goals, plan_len, first_move, slip_u, choice_u, other, moves, centres, goal_cells, tail, dist, width,
+                  steps, g, cell_size, tol2, early_stop, out, actions_run):
     """The engine's one parallel region: ``len(dps)`` workers (:func:`_tree_worker`).
 
     With fewer threads than workers a thread runs workers one after another; that still
     finishes, since a worker only stops when no work is left anywhere."""
     for w in numba.prange(dps.shape[0]):
-        _tree_worker(w, fns, mp, dps[w], qaddrs[w], caddrs[w], states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target,
-                     st_done, st_here, st_move, perm, cmd, tmp, m_len, m_rho, m_plan, m_draw, m_pslip, actions, slip_u,
-                     choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol2, early_stop, out,
-                     actions_run)
+        _tree_worker(w, fns, mp, dps[w], qaddrs[w], caddrs[w], states, spec, ctl, nodes, perm, cmd, tmp, mem, m_pslip, closed,
+                     actions, plan_goals, plan_len, first_move, slip_u, choice_u, other, moves, centres, goal_cells, tail,
+                     dist, width, steps, g, cell_size, tol2, early_stop, out, actions_run)
 
 
 @numba.njit(cache=True, nogil=True)
-def run_open_shared(
-    fns, mp, dps, qaddrs, caddrs, base_state, spec, start_cell, offsets, n_offsets, start_u, p_slip, lengths, actions, slip_u,
-    choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size, tol, early_stop, out,
+def run_shared(
+    fns, mp, dps, qaddrs, caddrs, base_state, spec, start_cell, offsets, n_offsets, start_u, p_slip, closed, lengths, actions,
+    plan_goals, plan_len, first_move, slip_u, choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size,
+    tol, early_stop, out,
 ):
-    """What ``MujocoBatchEngine._run_shared`` computes without paths (``out`` (R, K, D) gets the successes), in one call.
+    """What ``MujocoBatchEngine._run_shared`` (without paths) or ``_run_closed_shared`` computes, in one call.
 
-    Members are plan-major, then regime, then draw (``engine._Members``): member m runs
-    plan ``m // (R * D)`` under regime ``(m // D) % R`` on draw ``m % D``, from the
-    perturbed start of that draw under that regime (``noise.start_cells``: regime rho's
-    ``n_offsets[rho]`` offsets are ``offsets[rho, :n]``, picked by ``start_u``, and the
-    cell is clamped to the grid). Members that start in a cell start in one simulation.
-    Before each action a simulation's running members are split by executed move; the
-    physics is MuJoCo's ``mj_step``, judged against the true goal at every step; after
-    it the members are decided (as ``_run_shared``'s ``decide``).
+    ``out`` (R, K, D) gets the successes. Members are plan-major, then regime, then draw
+    (``engine._Members``): member m runs plan ``m // (R * D)`` under regime ``(m // D) % R``
+    on draw ``m % D``, from the perturbed start of that draw under that regime
+    (``noise.start_cells``: regime rho's ``n_offsets[rho]`` offsets are ``offsets[rho, :n]``,
+    picked by ``start_u``, and the cell is clamped to the grid). Members that start in a
+    cell start in one simulation. Before each action a simulation's running members are
+    split by executed move; the physics is MuJoCo's ``mj_step``, judged against the true
+    goal at every step; after it the members are decided.
+
+    Open loop, a member commands its plan's actions (``actions``, ``lengths``) and is
+    decided once its plan has ended, the goal is met, or the agent settled with fewer
+    actions left than moves needed. ``closed``, it commands the first move from the
+    agent's cell towards its plan's next subgoal (``first_move[cell, subgoal cell]``;
+    subgoals ``plan_goals[k, :plan_len[k]]``, progress judged at every step) and is
+    decided once its subgoals are done, the horizon (``slip_u``'s width) is reached, the
+    goal is met, or the agent settled with fewer actions left in the horizon than moves
+    needed.
 
     A simulation's members, its physics and its splits depend on that simulation alone,
     so the simulations form a tree and the order they run in changes nothing: each
@@ -559,8 +603,8 @@ def run_open_shared(
     MjData, and when its members split, one group stays and the others go, with a copy
     of the state (``mj_getState``, ``mjSTATE_INTEGRATION``), onto a shared stack that
     idle workers take from (``mj_setState``). There is no barrier between actions and
-    no serial work between them. The same members, physics, decisions and steps as
-    ``_run_shared``.
+    no serial work between them. The same members, physics, decisions and steps as the
+    engine's ``Batch`` path.
 
     Returns:
         Physics steps simulated.
@@ -570,11 +614,10 @@ def run_open_shared(
     k_plans = lengths.shape[0]
     cap = k_plans * r * d
     m_goal = goal_cells.shape[0]
-    m_plan = np.empty(cap, dtype=np.int64)
-    m_rho = np.empty(cap, dtype=np.int64)
-    m_draw = np.empty(cap, dtype=np.int64)
+    horizon = slip_u.shape[1]
+    width = horizon if closed else actions.shape[1]
+    mem = np.zeros((cap, 5), dtype=np.int64)
     m_pslip = np.empty(cap, dtype=np.float64)
-    m_len = np.empty(cap, dtype=np.int64)
     m_start = np.empty(cap, dtype=np.int64)
     n_cells = g * g
     per_cell = np.zeros(n_cells + 1, dtype=np.int64)
@@ -585,9 +628,9 @@ def run_open_shared(
             i = n_offsets[rho] - 1
         row = min(max(row0 + offsets[rho, i, 0], 0), g - 1)
         col = min(max(col0 + offsets[rho, i, 1], 0), g - 1)
-        m_plan[m], m_rho[m], m_draw[m] = k, rho, j
+        mem[m, _M_PLAN], mem[m, _M_RHO], mem[m, _M_DRAW] = k, rho, j
+        mem[m, _M_LIMIT] = horizon if closed else lengths[k]
         m_pslip[m] = p_slip[rho]
-        m_len[m] = lengths[k]
         m_start[m] = row * g + col
         per_cell[m_start[m] + 1] += 1
     for c in range(n_cells):  # members grouped by start cell, in member order
@@ -601,14 +644,7 @@ def run_open_shared(
     # simulation, and there are at most as many simulations as members); a node per simulation
     nstate = base_state.shape[0]
     states = np.empty((cap, nstate), dtype=np.float64)
-    st_lo = np.empty(cap, dtype=np.int64)
-    st_hi = np.empty(cap, dtype=np.int64)
-    st_t = np.zeros(cap, dtype=np.int64)
-    st_row = np.empty(cap, dtype=np.int64)
-    st_target = np.empty(cap, dtype=np.int64)
-    st_done = np.empty(cap, dtype=np.int64)
-    st_here = np.empty(cap, dtype=np.int64)
-    st_move = np.full(cap, -1, dtype=np.int64)
+    nodes = np.zeros((cap, 8), dtype=np.int64)
     half = g / 2.0
     top = 0
     for c in range(n_cells):  # one simulation per start cell (in ascending cell order), a root
@@ -625,15 +661,16 @@ def run_open_shared(
         y = states[top, 2] / cell_size
         y = half - y
         here = _cell(y, g) * g + _cell(x, g)
-        st_lo[top], st_hi[top], st_row[top], st_target[top], st_here[top] = per_cell[c], per_cell[c + 1], top, c, here
-        st_done[top] = 1 if m_goal > 0 and here == goal_cells[0] else 0
+        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_ROW] = per_cell[c], per_cell[c + 1], top
+        nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE] = c, here, -1
+        nodes[top, _N_DONE] = 1 if m_goal > 0 and here == goal_cells[0] else 0
         top += 1
     nw = dps.shape[0]
     ctl = np.zeros(4, dtype=np.int64)
     ctl[_TOP], ctl[_OPEN], ctl[_ROWS] = top, top, top
     actions_run = np.zeros(nw, dtype=np.int64)
-    _tree_workers(fns, mp, dps, qaddrs, caddrs, states, spec, ctl, st_lo, st_hi, st_t, st_row, st_target, st_done, st_here,
-                  st_move, perm, np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), m_len, m_rho, m_plan, m_draw,
-                  m_pslip, actions, slip_u, choice_u, other, moves, centres, goal_cells, tail, dist, steps, g, cell_size,
-                  tol * tol, early_stop, out, actions_run)
+    _tree_workers(fns, mp, dps, qaddrs, caddrs, states, spec, ctl, nodes, perm, np.empty(cap, dtype=np.int64),
+                  np.empty(cap, dtype=np.int64), mem, m_pslip, closed, actions, plan_goals, plan_len, first_move, slip_u,
+                  choice_u, other, moves, centres, goal_cells, tail, dist, width, steps, g, cell_size, tol * tol, early_stop,
+                  out, actions_run)
     return actions_run.sum() * steps

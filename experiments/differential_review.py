@@ -5,7 +5,7 @@ random plans (candidates, truncated, random, empty, duplicated; K up to 65), up 
 regimes (duplicates, ties, p_slip 0 and 1), batches of 0 to 60 draws with uniforms placed on
 the slip and choice thresholds, open or closed loop, 1 or 2 threads and chunk sizes from 1 to
 4096. It then checks that ``evaluate_many``, one ``evaluate`` per run (on a fresh and on a
-reused engine), the engine with the compiled kernel off (``compiled=False``: open loop in
+reused engine), the engine with the compiled kernel off (``compiled=False``: open and closed loop in
 ``mujoco.batch.Batch`` with numpy between actions) and the unshared engine
 (``share_prefixes=False``, early stop flipped) give identical outcomes, or all raise.
 

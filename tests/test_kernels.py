@@ -59,8 +59,14 @@ def test_noise_batches_are_those_of_numpys_generators(entropy, spawn_key, pool_s
 _REGIMES = ((0.0, 0), (0.15, 1), (0.3, 2), (0.3, 2), (0.0, 2), (0.45, 3))
 
 
-@pytest.mark.parametrize("seed,early_stop,k,chunk", [(0, True, 6, 4096), (1, True, 8, 64), (2, False, 6, 4096), (3, True, 1, 5)])
-def test_compiled_engine_gives_the_batch_engines_outcomes_and_steps(arena, seed, early_stop, k, chunk):
+@pytest.mark.parametrize(
+    "seed,early_stop,k,chunk,closed",
+    [
+        (0, True, 6, 4096, False), (1, True, 8, 64, False), (2, False, 6, 4096, False), (3, True, 1, 5, False),
+        (4, True, 6, 4096, True), (5, False, 8, 64, True), (6, True, 3, 5, True),
+    ],
+)
+def test_compiled_engine_gives_the_batch_engines_outcomes_and_steps(arena, seed, early_stop, k, chunk, closed):
     task, ph, plans = _setup(arena, seed, k)
     sel = draw_noise_batch(np.random.SeedSequence(seed), 40, 30)
     fresh = draw_noise_batch(np.random.SeedSequence(seed + 100), 25, 30)
@@ -69,8 +75,8 @@ def test_compiled_engine_gives_the_batch_engines_outcomes_and_steps(arena, seed,
     got = {}
     for compiled, nthread in ((False, 2), (True, 1), (True, 2), (True, 3)):
         with MujocoBatchEngine(nthread=nthread, max_sims=chunk, early_stop=early_stop, compiled=compiled) as eng:
-            many = eng.evaluate_many(ph, state, plans, task.true_order, runs)
-            one = eng.evaluate(ph, state, plans, task.true_order, *runs[2])
+            many = eng.evaluate_many(ph, state, plans, task.true_order, runs, closed_loop=closed)
+            one = eng.evaluate(ph, state, plans, task.true_order, *runs[2], closed_loop=closed)
             got[compiled, nthread] = (many, one, eng.steps_simulated)
             if compiled:
                 assert eng._cache is None  # no mujoco.batch.Batch was made: the kernel ran it all
@@ -83,16 +89,18 @@ def test_compiled_engine_gives_the_batch_engines_outcomes_and_steps(arena, seed,
             assert np.array_equal(a, b), key
 
 
-def test_compiled_engine_agrees_with_the_reference(arena):
+@pytest.mark.parametrize("closed", [False, True])
+def test_compiled_engine_agrees_with_the_reference(arena, closed):
     task, ph, plans = _setup(arena, 5, k=4)
     ph.data.qpos[:2] += [0.01, -0.02]  # a live state off the cell centre, moving
     ph.data.qvel[:2] = [0.05, 0.0]
     state = ph.get_state()
     noise = NoiseConfig(0.2, 1)
     batch = draw_noise_batch(np.random.SeedSequence(9), 12, 30)
-    ref = ReferenceWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch)
+    ref = ReferenceWorldModel().evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed)
+    assert 0 < ref.sum() < ref.size  # outcomes of both kinds
     with MujocoBatchEngine(nthread=2, compiled=True) as eng:
-        assert np.array_equal(eng.evaluate(ph, state, plans, task.true_order, noise, batch), ref)
+        assert np.array_equal(eng.evaluate(ph, state, plans, task.true_order, noise, batch, closed_loop=closed), ref)
 
 
 def test_worker_data_is_reused_for_models_of_one_layout(arena):
