@@ -308,6 +308,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     keys = (
         "e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys",
         "speedup_sharing", "py", "nz", "ceiling", "ratio_wall", "ratio_batch", "scaling_batch", "speedup_compiled",
+        "ratio_cl_batch", "speedup_compiled_cl",
     )
     runs: dict[str, list[float]] = {k: [] for k in keys}
     for _ in range(cfg.repeats):
@@ -318,6 +319,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         unshared = _engine_pass(engines["unshared"], work, noise, cfg.rollouts, horizon)
         batch = _engine_pass(engines["batch"], work, noise, cfg.rollouts, horizon)
         batch_one = _engine_pass(engines["batch_one"], work, noise, cfg.rollouts, horizon)
+        closed_batch = _engine_pass(engines["batch"], work, noise, cfg.rollouts, horizon, closed_loop=True)
         s2, steps2, py2 = two.seconds, two.steps, two.python_cpu_s
         for key, value in (
             ("e2", steps2 / s2), ("l2", two.limit), ("e1", one.steps / one.seconds), ("l1", one.limit),
@@ -331,6 +333,8 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
             ("py", py2 * 1e3 / len(work)), ("nz", two.noise_cpu_s * 1e3 / len(work)), ("ceiling", (steps2 / two.limit) / (steps2 / two.limit + py2)),
             ("ratio_batch", batch.ratio), ("scaling_batch", batch_one.seconds / batch.seconds),
             ("speedup_compiled", (batch.seconds * batch.limit) / (s2 * two.limit)),
+            ("ratio_cl_batch", closed_batch.ratio),
+            ("speedup_compiled_cl", (closed_batch.seconds * closed_batch.limit) / (closed.seconds * closed.limit)),
         ):
             runs[key].append(value)
     res1, res2, res_un, res_b, steps_un, steps_b = one.results, two.results, unshared.results, batch.results, unshared.steps, batch.steps
@@ -338,7 +342,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     sec2 = steps2 / med["e2"]  # the median pass, for the per-rollout figures
     res_chunked = _engine_pass(engines["chunked"], work, noise, cfg.rollouts, horizon).results
     identical = all(np.array_equal(a, b) and np.array_equal(a, c) for a, b, c in zip(res1, res2, res_chunked))
-    identical_compiled = steps_b == steps2 and all(np.array_equal(a, b) for a, b in zip(res2, res_b))
+    identical_compiled = (steps_b, closed_batch.steps) == (steps2, closed.steps) and all(
+        np.array_equal(a, b) for a, b in zip(res2 + closed.results, res_b + closed_batch.results)
+    )
     identical_sharing = all(np.array_equal(a, u) for a, u in zip(res2, res_un))
 
     # the naive loop on a subset, scaled per rollout
@@ -410,6 +416,8 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "ratio_to_limit_without_early_stop": med["ratio_full"],
         "steps_per_s_engine_closed_loop": med["cl"],
         "ratio_to_limit_closed_loop": med["ratio_cl"],
+        "ratio_to_limit_closed_loop_batch_path": med["ratio_cl_batch"],
+        "speedup_from_compiled_kernel_closed_loop": med["speedup_compiled_cl"],
         "early_stop_saving": 1.0 - steps_un / full_steps,
         "prefix_sharing_saving": 1.0 - steps2 / steps_un,
         "physics_saving": 1.0 - steps2 / full_steps,

@@ -31,9 +31,12 @@ import os
 
 # GNU OpenMP's workers spin for about 300 000 iterations after each parallel region
 # before they sleep: 7-8 ms of a core after every kernel call here, taken from whatever runs
-# next (the mujoco.batch threads of closed-loop rollouts, say). 10 000 still bridges the
-# gaps between one action's parallel region and the next inside a kernel (tens of us)
-# and burns about 0.5 ms after a call. Read by libgomp when numba first loads it, so it
+# next (the mujoco.batch threads of rollouts whose paths are kept, say). With 10 000 they
+# spin for well under a millisecond after a call. The engine's kernel has one parallel region
+# per call, so this only decides whether a worker is still awake when the next call comes:
+# 100 000 kept it awake between the bench's evaluations and took the start-up lag of the
+# second worker away (about 1 % of a call), yet gave the same ratio to the C loop and slowed
+# the Batch path after it (session 6). Read by libgomp when numba first loads it, so it
 # must be set before any parallel kernel runs; a value the user set is kept.
 os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 

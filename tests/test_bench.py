@@ -28,6 +28,8 @@ KEYS = {
     "ratio_to_limit_batch_path": float,
     "thread_scaling_batch_path": float,
     "speedup_from_compiled_kernel": float,
+    "ratio_to_limit_closed_loop_batch_path": float,
+    "speedup_from_compiled_kernel_closed_loop": float,
     "warm_up_s": float,
 }
 
