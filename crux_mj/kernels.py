@@ -308,55 +308,54 @@ def mujoco_functions() -> np.ndarray:
 
 
 # ---- the shared rollout engine: a tree of simulations, no barrier between actions -----
+_INT64_ARRAY = types.Array(types.int64, 1, "C")
+
+
+def _slot(context, builder, signature, args):
+    """The address of ``ary[i]``, for an intrinsic whose first two arguments are an int64 array and an index."""
+    return builder.gep(context.make_array(signature.args[0])(context, builder, args[0]).data, [args[1]])
+
+
 @intrinsic
 def _cas(typingctx, ary, i, expected, new):
     """Atomic compare-and-swap of ``ary[i]`` (int64): sets ``new`` if it holds ``expected``; returns the old value."""
-    sig = types.int64(types.Array(types.int64, 1, "C"), types.intp, types.int64, types.int64)
 
     def codegen(context, builder, signature, args):
-        a = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = builder.gep(a.data, [args[1]])
-        pair = builder.cmpxchg(ptr, args[2], args[3], "seq_cst", "seq_cst")
+        pair = builder.cmpxchg(_slot(context, builder, signature, args), args[2], args[3], "seq_cst", "seq_cst")
         return builder.extract_value(pair, 0)
 
-    return sig, codegen
+    return types.int64(_INT64_ARRAY, types.intp, types.int64, types.int64), codegen
 
 
 @intrinsic
 def _add_at(typingctx, ary, i, value):
     """Atomically add ``value`` to ``ary[i]`` (int64); returns the value before."""
-    sig = types.int64(types.Array(types.int64, 1, "C"), types.intp, types.int64)
 
     def codegen(context, builder, signature, args):
-        a = context.make_array(signature.args[0])(context, builder, args[0])
-        return builder.atomic_rmw("add", builder.gep(a.data, [args[1]]), args[2], "seq_cst")
+        return builder.atomic_rmw("add", _slot(context, builder, signature, args), args[2], "seq_cst")
 
-    return sig, codegen
+    return types.int64(_INT64_ARRAY, types.intp, types.int64), codegen
 
 
 @intrinsic
 def _load_at(typingctx, ary, i):
     """Atomic (sequentially consistent) load of ``ary[i]`` (int64)."""
-    sig = types.int64(types.Array(types.int64, 1, "C"), types.intp)
 
     def codegen(context, builder, signature, args):
-        a = context.make_array(signature.args[0])(context, builder, args[0])
-        return builder.load_atomic(builder.gep(a.data, [args[1]]), "seq_cst", 8)
+        return builder.load_atomic(_slot(context, builder, signature, args), "seq_cst", 8)
 
-    return sig, codegen
+    return types.int64(_INT64_ARRAY, types.intp), codegen
 
 
 @intrinsic
 def _store_at(typingctx, ary, i, value):
     """Atomic (sequentially consistent) store of ``value`` into ``ary[i]`` (int64)."""
-    sig = types.void(types.Array(types.int64, 1, "C"), types.intp, types.int64)
 
     def codegen(context, builder, signature, args):
-        a = context.make_array(signature.args[0])(context, builder, args[0])
-        builder.store_atomic(args[2], builder.gep(a.data, [args[1]]), "seq_cst", 8)
+        builder.store_atomic(args[2], _slot(context, builder, signature, args), "seq_cst", 8)
         return context.get_dummy_value()
 
-    return sig, codegen
+    return types.void(_INT64_ARRAY, types.intp, types.int64), codegen
 
 
 # LLVM's spin-wait hint for this CPU, or none (numba's LLVM has no inline assembler)
