@@ -326,11 +326,13 @@ _NO_PLAN_GOALS = (np.full((1, 1), -1, dtype=np.int64), np.zeros(1, dtype=np.int6
 class MujocoBatchEngine(OneRunAtATime):
     """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
 
-    All K x B rollouts of a decision run in one ``mujoco.batch.Batch``. Each starts
-    from a copy of ``base_state`` with the start perturbation applied to qpos; before
+    All K x B rollouts of a decision run in one compiled call that steps MuJoCo itself
+    (``compiled``, below), or in one ``mujoco.batch.Batch``. Each starts from a copy of
+    ``base_state`` with the start perturbation applied to qpos. In the ``Batch``, before
     each action the position targets of the still-running simulations are written with
     numpy, then the batch runs one action's physics steps on its threads and records
-    qpos at every step, from which visits are judged.
+    qpos at every step, from which visits are judged; the compiled call does the same
+    for each simulation on a worker's own ``MjData``, with no Python between steps.
 
     Rollouts whose physics is identical so far share one simulation (``share_prefixes``,
     on by default): under common random numbers, those that start in the same cell and
