@@ -308,7 +308,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     keys = (
         "e2", "l2", "e1", "l1", "cl", "full", "ratio", "ratio_cl", "ratio_full", "ratio_unshared", "scaling", "lscaling", "phys",
         "speedup_sharing", "py", "nz", "ceiling", "ratio_wall", "ratio_batch", "scaling_batch", "speedup_compiled",
-        "ratio_cl_batch", "speedup_compiled_cl",
+        "ratio_cl_batch", "speedup_compiled_cl", "scaling_vs_limit",
     )
     runs: dict[str, list[float]] = {k: [] for k in keys}
     for _ in range(cfg.repeats):
@@ -334,6 +334,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
             ("ratio_batch", batch.ratio), ("scaling_batch", batch_one.seconds / batch.seconds),
             ("speedup_compiled", (batch.seconds * batch.limit) / (s2 * two.limit)),
             ("ratio_cl_batch", closed_batch.ratio),
+            # the 2-thread pass's ratio over the 1-thread pass's, each against its own C loop: the
+            # engine's scaling as a share of the C loop's, free of the drift between the two passes
+            ("scaling_vs_limit", two.ratio / one.ratio),
             ("speedup_compiled_cl", (closed_batch.seconds * closed_batch.limit) / (closed.seconds * closed.limit)),
         ):
             runs[key].append(value)
@@ -393,6 +396,10 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
             "numba": numba.__version__,
             "threading_layer": kernels.threading_layer(),
             "compiled_kernel": engines["two"].uses_kernel,
+            # the spin of OpenMP's workers after each call (crux_mj.kernels): a long one takes a
+            # core from the C loop's piece after an evaluation, and would flatter the ratios
+            "gomp_spincount": os.environ.get("GOMP_SPINCOUNT"),
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         },
         "steps_per_s_engine": med["e2"],
         "steps_per_s_limit": med["l2"],
@@ -427,6 +434,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "thread_scaling": med["scaling"],
         "thread_scaling_spread": [min(runs["scaling"]), max(runs["scaling"])],
         "limit_thread_scaling": med["lscaling"],
+        "thread_scaling_share_of_limit": med["scaling_vs_limit"],
         "rollouts_per_s": n_rollouts / sec2,
         "ms_per_decision": ms_decision,
         "peak_rss_mb": peak_rss,

@@ -13,10 +13,10 @@ satisfy the ordered visit of ``goal_order``? All plans are scored on the same dr
   candidates, noise regimes and draws (common random numbers), open and closed loop.
   Shared rollouts, open and closed loop, run in one compiled call
   (:func:`crux_mj.kernels.run_shared`) that steps MuJoCo with its own ``mj_step`` on one
-  ``MjData`` per thread (when numba's thread pool is OpenMP or TBB; on its workqueue they
-  take the ``Batch`` path); rollouts whose paths are kept, and every rollout on the
-  ``Batch`` path, run in ``mujoco.batch.Batch`` on C++ threads without the GIL, their
-  targets set between actions with numpy. Both give the same outcomes (tested).
+  ``MjData`` per thread (where the bindings' ``libmujoco.so`` is found, i.e. on Linux);
+  rollouts whose paths are kept, and every rollout with ``compiled=False`` or without
+  sharing, run in ``mujoco.batch.Batch`` on C++ threads without the GIL, their targets
+  set between actions with numpy. Both give the same outcomes (tested).
 * ``mujoco-reference`` - :class:`ReferenceWorldModel`: the straightforward version, one
   Python ``mj_step`` at a time on a ``copy.copy`` of the live ``MjData``, judged by the
   generic LTLf evaluator. Slow; it is the oracle the fast engine is tested against.
@@ -366,9 +366,9 @@ class MujocoBatchEngine(OneRunAtATime):
             in one compiled call (:func:`crux_mj.kernels.run_shared`), which steps MuJoCo from
             compiled code on one ``MjData`` per thread, with no Python between actions. False: they
             run in ``mujoco.batch.Batch`` with numpy between actions. None (default): the
-            compiled call when numba's thread pool is OpenMP or TBB
-            (:data:`crux_mj.kernels.FAST_LAYERS`), the ``Batch`` path on numba's workqueue,
-            where the compiled call is slower; :attr:`uses_kernel` tells which. Both give
+            compiled call wherever the ``libmujoco`` the bindings loaded is found (Linux), on
+            any of numba's thread pools (on its workqueue, one call at a time:
+            :func:`crux_mj.kernels.launch_lock`); :attr:`uses_kernel` tells which. Both give
             the same outcomes and simulate the same steps (tested). The first compiled call
             in a process loads the compiled code (about 0.3 s; 10-20 s the first time on a
             machine, when it is compiled).
@@ -430,10 +430,10 @@ class MujocoBatchEngine(OneRunAtATime):
 
     @property
     def uses_kernel(self) -> bool:
-        """Whether shared open-loop rollouts run in the compiled kernel (see ``compiled``)."""
+        """Whether shared rollouts (open loop without kept paths, and closed loop) run in the compiled kernel (see ``compiled``)."""
         if self._uses_kernel is None:
             kernels = _compiled_modules()[1]
-            self._uses_kernel = kernels.threading_layer() in kernels.FAST_LAYERS and kernels.mujoco_functions_found()
+            self._uses_kernel = kernels.mujoco_functions_found()
         return self._uses_kernel
 
     def _worker_datas(self, model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -864,16 +864,18 @@ class MujocoBatchEngine(OneRunAtATime):
         if threads != caller_threads:
             numba.set_num_threads(threads)
         start = physics.task.start
+        args = (
+            fns, physics.model._address, dps, qpos, ctrl, base_state, int(STATE_SPEC), start.row * g + start.col,
+            offsets, n_offsets, np.ascontiguousarray(draws.start_u, dtype=np.float64),
+            np.array([nz.p_slip for nz in noises], dtype=np.float64), bool(closed_loop), lengths, actions, plan_goals,
+            plan_len, first_move_table(g), np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u),
+            OTHER_ACTIONS, move_table(g), physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action,
+            g, float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
+        )
         t0, c0 = time.perf_counter(), time.thread_time()
         try:
-            steps = kernels.run_shared(
-                fns, physics.model._address, dps, qpos, ctrl, base_state, int(STATE_SPEC), start.row * g + start.col,
-                offsets, n_offsets, np.ascontiguousarray(draws.start_u, dtype=np.float64),
-                np.array([nz.p_slip for nz in noises], dtype=np.float64), bool(closed_loop), lengths, actions, plan_goals,
-                plan_len, first_move_table(g), np.ascontiguousarray(draws.slip_u), np.ascontiguousarray(draws.choice_u),
-                OTHER_ACTIONS, move_table(g), physics.centres_xy, goal_cells, tail, manhattan_table(g), arena.steps_per_action,
-                g, float(arena.cell_size_m), float(arena.settle_tolerance_m), bool(early_stop), out,
-            )
+            with kernels.launch_lock():
+                steps = kernels.run_shared(*args)
         finally:
             if threads != caller_threads:
                 numba.set_num_threads(caller_threads)

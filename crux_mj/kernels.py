@@ -25,9 +25,11 @@ seconds, later processes load it.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import os
+import threading
 
 # GNU OpenMP's workers spin for about 300 000 iterations after each parallel region
 # before they sleep: 7-8 ms of a core after every kernel call here, taken from whatever runs
@@ -221,23 +223,29 @@ def _probe_threads(a):
     return a
 
 
+_WORKQUEUE_LOCK = threading.Lock()
+
+
 @functools.lru_cache(maxsize=1)
 def threading_layer() -> str:
     """The threading layer numba runs parallel kernels on in this process: ``omp``, ``tbb`` or ``workqueue``.
 
     numba takes TBB when its library is installed and compatible, then OpenMP (the
     system's ``libgomp``), then its own ``workqueue``; ``NUMBA_THREADING_LAYER`` can force
-    one. On the workqueue the kernel's many short parallel regions (one per action) cost
-    more than the physics they share out (see :data:`FAST_LAYERS`).
+    one. The engine's kernel has one parallel region per call, so it runs well on any of
+    them (session 6, bench workload on the workqueue: ratio to the C loop 0.79 open loop and
+    0.94 closed loop, against 0.68 and 0.80 for the ``mujoco.batch`` path; session 5's kernel,
+    with a region per action, was slower than the ``Batch`` path there).
     """
-    _probe_threads(np.zeros(2))
+    with _WORKQUEUE_LOCK:  # the probe is a parallel launch too, and this may run in two threads at once
+        _probe_threads(np.zeros(2))
     return numba.threading_layer()
 
 
-#: Threading layers whose parallel regions start in microseconds. On numba's workqueue the
-#: open-loop kernel was slower than the ``mujoco.batch`` path (session 5, bench workload:
-#: ratio to the C loop 0.51 against 0.71, thread scaling 1.22), so the engine does not use it there.
-FAST_LAYERS = ("omp", "tbb")
+def launch_lock():
+    """What a caller holds while a parallel kernel runs: numba's workqueue takes one launch at a
+    time (a second one from another thread aborts the process), the other layers any number."""
+    return _WORKQUEUE_LOCK if threading_layer() == "workqueue" else contextlib.nullcontext()
 
 
 # ---- MuJoCo's C functions, called from compiled code -------------------------------
@@ -404,6 +412,7 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, nodes, perm, c
     """
     qpos = numba.carray(_f64ptr(qaddr), 2)
     ctrl = numba.carray(_f64ptr(caddr), 2)
+    rows_at, row_bytes = states.ctypes.data, states.shape[1] * 8  # row addresses, without array views
     half = g / 2.0
     m_goal = goal_cells.shape[0]
     counts = np.zeros(4, dtype=np.int64)
@@ -432,7 +441,7 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, nodes, perm, c
         # in cell ``here``, its open-loop target at cell ``target``; ``move`` is their executed
         # move at action t when they were split off, or -1 when they are still to be decided
         # and split (a root, at t = 0, whose members have seen only their start cell).
-        _call_mdsi(fns[1], mp, dp, states[row].ctypes.data, spec)
+        _call_mdsi(fns[1], mp, dp, rows_at + row * row_bytes, spec)
         settled = False  # nothing has settled before the first action
         path[0] = here
         n_path = 1
@@ -512,7 +521,7 @@ def _tree_worker(w, fns, mp, dp, qaddr, caddr, states, spec, ctl, nodes, perm, c
                     for i in range(lo, hi):
                         perm[i] = tmp[i]
                     new_row = _add_at(ctl, _ROWS, 1)
-                    _call_mdsi(fns[2], mp, dp, states[new_row].ctypes.data, spec)
+                    _call_mdsi(fns[2], mp, dp, rows_at + new_row * row_bytes, spec)
                     _add_at(ctl, _OPEN, groups - 1)
                     while _cas(ctl, _LOCK, 0, 1) != 0:
                         _spin_pause()

@@ -12,6 +12,7 @@ KEYS = {
     "speedup_vs_naive": float,
     "thread_scaling": float,
     "limit_thread_scaling": float,
+    "thread_scaling_share_of_limit": float,
     "physics_time_fraction": float,
     "python_ms_per_evaluation": float,
     "noise_ms_per_evaluation": float,
@@ -51,12 +52,11 @@ def test_bench_smoke_json():
     # determinism is a property, not a timing: it must hold even on the smoke workload
     assert figures["identical_across_threads"] is True
     assert figures["identical_compiled_and_batch_path"] is True
-    # and that compared two paths: the kernel ran wherever numba's thread pool is a fast one
+    # and that compared two paths: the kernel ran wherever the bindings' libmujoco is found
     from crux_mj import kernels
 
-    layer = figures["workload"]["threading_layer"]
-    assert layer in ("omp", "tbb", "workqueue")
-    assert figures["workload"]["compiled_kernel"] is (layer in kernels.FAST_LAYERS and kernels.mujoco_functions_found())
+    assert figures["workload"]["threading_layer"] in ("omp", "tbb", "workqueue")
+    assert figures["workload"]["compiled_kernel"] is kernels.mujoco_functions_found()
     assert figures["identical_with_and_without_prefix_sharing"] is True
     assert figures["identical_with_regime_sharing"] is True
     for key in ("regime_sharing_saving", "closed_loop_regime_sharing_saving"):

@@ -128,13 +128,8 @@ def test_the_kernel_calls_the_library_the_bindings_loaded():
     assert os.path.dirname(next(iter(mapped))) == os.path.dirname(os.path.realpath(mujoco.__file__))
 
 
-def test_the_engine_uses_the_kernel_only_on_a_fast_thread_pool(arena):
-    assert MujocoBatchEngine(nthread=2).uses_kernel == (kernels.threading_layer() in kernels.FAST_LAYERS)
-    assert MujocoBatchEngine(nthread=2, compiled=False).uses_kernel is False
-    assert MujocoBatchEngine(nthread=2, compiled=True).uses_kernel is True
-    # on numba's workqueue the default is the Batch path, with the same outcomes as the kernel forced onto it
-    code = """
-import json, numpy as np
+_SUBPROCESS_RUN = """
+import json, sys, threading, numpy as np
 from crux_mj import kernels
 from crux_mj.config import ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.engine import MujocoBatchEngine
@@ -148,23 +143,45 @@ task = sample_task(arena, TaskConfig(), np.random.default_rng(3))
 ph = Physics(arena, task)
 plans = [plan_for(c.goal, task.start, task.object_cells, 6) for c in generate_candidates(task.true_order, 4, np.random.default_rng(3))]
 batch = draw_noise_batch(np.random.SeedSequence(3), 30, 30)
+noise = NoiseConfig(0.2, 1)
 got = {}
-for name, compiled in (("auto", None), ("kernel", True)):
-    with MujocoBatchEngine(nthread=2, compiled=compiled) as eng:
-        got[name] = eng.evaluate(ph, ph.get_state(), plans, task.true_order, NoiseConfig(0.2, 1), batch).tolist()
+for name, compiled, nthread in (("auto", None, 2), ("three", None, 3), ("batch", False, 2)):
+    with MujocoBatchEngine(nthread=nthread, compiled=compiled) as eng:
+        got[name] = [eng.evaluate(ph, ph.get_state(), plans, task.true_order, noise, batch, closed_loop=cl).tolist() for cl in (False, True)]
+        got[name + "_steps"] = eng.steps_simulated
         got[name + "_batch_made"] = eng._cache is not None
         got[name + "_uses_kernel"] = eng.uses_kernel
+# engines on three threads at once, from their first call: on the workqueue the launches
+# take turns (kernels.launch_lock), or the process aborts
+many = [[], [], []]
+def run(i):
+    with MujocoBatchEngine(nthread=2) as eng:
+        for _ in range(8):
+            many[i].append(eng.evaluate(ph, ph.get_state(), plans, task.true_order, noise, batch).tolist())
+threads = [threading.Thread(target=run, args=(i,)) for i in range(3)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+got["concurrent"] = many
 got["layer"] = kernels.threading_layer()
 print(json.dumps(got))
 """
-    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue"}
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+
+
+@pytest.mark.parametrize("env", [{"NUMBA_THREADING_LAYER": "workqueue"}, {"NUMBA_NUM_THREADS": "1"}])
+def test_the_kernel_runs_on_every_thread_pool_and_with_fewer_threads_than_workers(env):
+    """numba's own workqueue (no OpenMP installed), and one thread running the kernel's 2 or 3 workers in turn."""
+    assert MujocoBatchEngine(nthread=2, compiled=False).uses_kernel is False
+    assert MujocoBatchEngine(nthread=2, compiled=True).uses_kernel is True
+    r = subprocess.run([sys.executable, "-c", _SUBPROCESS_RUN], capture_output=True, text=True, env={**os.environ, **env}, timeout=600)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
-    assert got["layer"] == "workqueue"
-    assert got["auto_uses_kernel"] is False and got["auto_batch_made"] is True
-    assert got["kernel_uses_kernel"] is True and got["kernel_batch_made"] is False
-    assert got["auto"] == got["kernel"]
+    if "NUMBA_THREADING_LAYER" in env:
+        assert got["layer"] == "workqueue"
+    for name in ("auto", "three"):
+        assert got[name + "_uses_kernel"] is True and got[name + "_batch_made"] is False
+        assert got[name] == got["batch"] and got[name + "_steps"] == got["batch_steps"]
+    assert got["batch_batch_made"] is True
+    assert got["concurrent"] == [[got["batch"][0]] * 8] * 3
 
 
 @pytest.mark.parametrize("compiled", [True, False])
