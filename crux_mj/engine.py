@@ -395,7 +395,6 @@ class MujocoBatchEngine(OneRunAtATime):
         self._uses_kernel: bool | None = compiled  # None: decided on first use
         #: the compiled path's MjData per worker thread, for models of one layout
         self._datas: tuple[tuple[int, ...], list[mujoco.MjData], np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._datas_model: mujoco.MjModel | None = None  # the model they last served
         self._cache: tuple[mujoco.MjModel, int, mujoco.batch.Batch] | None = None
         self._views: tuple[mujoco.batch.Batch, np.ndarray, np.ndarray] | None = None  # a batch's qpos and ctrl
         self.steps_simulated = 0  #: physics steps run so far, for benchmarks
@@ -447,9 +446,7 @@ class MujocoBatchEngine(OneRunAtATime):
             The addresses of ``mj_step``, ``mj_setState`` and ``mj_getState``, and of each
             worker's MjData, its qpos and its ctrl.
         """
-        if self._datas is not None and model is self._datas_model:
-            return self._datas[2:]
-        layout = _layout(model)
+        layout = _layout(model)  # computed once per model
         if self._datas is None or self._datas[0] != layout:
             kernels = _compiled_modules()[1]
             datas = [mujoco.MjData(model) for _ in range(self.nthread)]
@@ -461,7 +458,6 @@ class MujocoBatchEngine(OneRunAtATime):
                 np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
                 np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
             )
-        self._datas_model = model
         return self._datas[2:]
 
     def _bound(self, sim: mujoco.batch.Batch) -> tuple[np.ndarray, np.ndarray]:
@@ -934,7 +930,7 @@ class MujocoBatchEngine(OneRunAtATime):
 
     def close(self) -> None:
         """Release the batch and its threads."""
-        self._cache = self._views = self._datas = self._datas_model = None
+        self._cache = self._views = self._datas = None
         self._closed = True
 
     def __enter__(self) -> "MujocoBatchEngine":
