@@ -169,15 +169,26 @@ def _child_words_kernel(prefix, keys, pool_size, n_words):
     return out
 
 
-def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> np.ndarray:
-    """:func:`crux_mj.seeding.child_seed_words` (4 words), compiled; the unusual parents go to it."""
+def _bulk_prefix(parent: np.random.SeedSequence, first: int, count: int) -> np.ndarray | None:
+    """``seeding.entropy_prefix`` as the kernels take it, or None where NumPy computes the seeds instead."""
     from . import seeding
 
     prefix = seeding.entropy_prefix(parent, first, count)
-    if not count or prefix is None:
-        return np.ascontiguousarray(seeding.child_seed_words(parent, first, count), dtype=np.uint64)
-    keys = np.arange(first, first + count, dtype=np.int64)
-    return _child_words_kernel(np.array(prefix, dtype=np.uint64), keys, int(parent.pool_size), 4)
+    return None if not count or prefix is None else np.array(prefix, dtype=np.uint64)
+
+
+def _numpy_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> np.ndarray:
+    from . import seeding
+
+    return np.ascontiguousarray(seeding.child_seed_words(parent, first, count), dtype=np.uint64)
+
+
+def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> np.ndarray:
+    """:func:`crux_mj.seeding.child_seed_words` (4 words), compiled; the unusual parents go to it."""
+    prefix = _bulk_prefix(parent, first, count)
+    if prefix is None:
+        return _numpy_seed_words(parent, first, count)
+    return _child_words_kernel(prefix, np.arange(first, first + count, dtype=np.int64), int(parent.pool_size), 4)
 
 
 @numba.njit(cache=True)
@@ -191,12 +202,10 @@ def seeded_uniforms(parent: np.random.SeedSequence, first: int, count: int, widt
     One call instead of two and no keys made in Python: the Python around the kernels
     costs more than their arithmetic when its code is cold, as it is after a rollout call.
     """
-    from . import seeding
-
-    prefix = seeding.entropy_prefix(parent, first, count)
-    if not count or prefix is None:
-        return noise_uniforms(child_seed_words(parent, first, count), width)
-    return _seeded_uniforms_kernel(np.array(prefix, dtype=np.uint64), first, count, int(parent.pool_size), width)
+    prefix = _bulk_prefix(parent, first, count)
+    if prefix is None:
+        return noise_uniforms(_numpy_seed_words(parent, first, count), width)
+    return _seeded_uniforms_kernel(prefix, first, count, int(parent.pool_size), width)
 
 
 # ---- a position's cell --------------------------------------------------------------
@@ -366,24 +375,22 @@ def _store_at(typingctx, ary, i, value):
     return types.void(_INT64_ARRAY, types.intp, types.int64), codegen
 
 
-# LLVM's spin-wait hint for this CPU, or none (numba's LLVM has no inline assembler)
-_PAUSE = {"x86_64": "llvm.x86.sse2.pause", "aarch64": "llvm.aarch64.hint"}.get(os.uname().machine)
+# x86's spin-wait hint, through LLVM's intrinsic (numba's LLVM has no inline assembler); on
+# other CPUs, where it has not been tried, a waiting worker spins without one
+_PAUSE = os.uname().machine == "x86_64"
 
 
 @intrinsic
 def _spin_pause(typingctx):
-    """The CPU's spin-wait hint (``pause`` on x86, ``yield`` on ARM), so a waiting worker spares its core's sibling."""
-    sig = types.void()
+    """The CPU's spin-wait hint (``pause`` on x86), so a waiting worker spares its core's sibling."""
 
     def codegen(context, builder, signature, args):
-        if _PAUSE == "llvm.x86.sse2.pause":
-            builder.call(cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), _PAUSE), [])
-        elif _PAUSE:  # hint 1: yield
-            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [ir.IntType(32)]), _PAUSE)
-            builder.call(fn, [ir.Constant(ir.IntType(32), 1)])
+        if _PAUSE:
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
+            builder.call(fn, [])
         return context.get_dummy_value()
 
-    return sig, codegen
+    return types.void(), codegen
 
 
 # indices into the engine's shared control words (one int64 array): the stack's lock, its
