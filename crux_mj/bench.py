@@ -118,6 +118,12 @@ class _CLoop:
         self.steps += steps
         self.wall_seconds += max(piece)
 
+    def after(self, evaluation_steps: int) -> None:
+        """The piece after an evaluation: its steps shared over the threads, between two idle gaps."""
+        _pause(_GAP_S)
+        self.run(max(1, -(-evaluation_steps // len(self.datas))))
+        _pause(_GAP_S)
+
     @property
     def rate(self) -> float:
         """Steps per second: the sum of the threads' rates."""
@@ -183,9 +189,7 @@ def _engine_pass(eng: MujocoBatchEngine, work, noise: NoiseConfig, rollouts: int
         before = eng.steps_simulated
         results.append(eng.evaluate(ph, ph.get_state(), plans, ph.task.true_order, noise, batch, closed_loop=closed_loop))
         seconds, cpu = seconds + time.perf_counter() - t0, cpu + time.thread_time() - c0
-        _pause(_GAP_S)
-        loop.run(max(1, -(-(eng.steps_simulated - before) // eng.nthread)))
-        _pause(_GAP_S)
+        loop.after(eng.steps_simulated - before)
     phys_cpu = eng.physics_thread_seconds - phys_cpu0
     return _Pass(
         seconds, eng.steps_simulated - steps0, results, eng.physics_seconds - phys0, cpu - phys_cpu, noise_cpu, loop.rate, loop.wall_rate
@@ -223,9 +227,7 @@ def _task_pass(
             results.extend(eng.evaluate(ph, state, mine, ph.task.true_order, nz, b, closed_loop=closed_loop) for nz, b in runs)
         seconds += time.perf_counter() - t0
         if loop is not None:
-            _pause(_GAP_S)
-            loop.run(max(1, -(-(eng.steps_simulated - before) // len(loop.datas))))
-            _pause(_GAP_S)
+            loop.after(eng.steps_simulated - before)
     return seconds, eng.steps_simulated - steps0, results
 
 
