@@ -1,30 +1,24 @@
 """The ``crux-mj`` command line.
 
 Every user error (a :class:`~crux_mj.errors.CruxError` or a bad argument) becomes one
-line on stderr and exit code 2, never a traceback.
+line on stderr and exit code 2, never a traceback. The commands import MuJoCo and the
+engine only when they run, after :func:`crux_mj.environment.prepare` has set what
+those read when they first load.
 """
 
 from __future__ import annotations
 
-import os
+import argparse
+import json
 import sys
+from collections.abc import Sequence
+from dataclasses import replace
 
-# MuJoCo chooses its OpenGL backend when it is first imported, which the imports below
-# do. Offscreen rendering on a headless Linux machine needs EGL, but setting it where
-# libEGL is missing breaks ``import mujoco`` itself, so only --render asks for it.
-if "--render" in sys.argv[1:] and sys.platform.startswith("linux"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-from collections.abc import Sequence  # noqa: E402
-from dataclasses import replace  # noqa: E402
-
-from . import __version__  # noqa: E402
-from .agents import AGENTS  # noqa: E402
-from .config import NOISE_PRESETS, ROLLOUT_SAMPLE, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset  # noqa: E402
-from .engine import WORLD_MODELS, make_world_model  # noqa: E402
-from .errors import ConfigError, CruxError  # noqa: E402
+from . import __version__, environment
+from .config import (
+    AGENTS, NOISE_PRESETS, ROLLOUT_SAMPLE, WORLD_MODELS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset,
+)
+from .errors import ConfigError, CruxError
 
 EXIT_USAGE = 2
 
@@ -68,11 +62,12 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def _cmd_episode(args: argparse.Namespace) -> int:
-    from .episode import run_episode
+    from .agents.episode import run_episode
+    from .rollouts.models import make_world_model
 
     cfg = run_config_from_args(args)
     if args.record:
-        from .recording import check_output_path  # imports rerun: only when recording
+        from .io.recording import check_output_path  # imports rerun: only when recording
 
         check_output_path(args.record, overwrite=args.force)
     elif args.render:
@@ -85,7 +80,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     finally:
         world_model.close()
     if args.record:
-        from .recording import record_episode
+        from .io.recording import record_episode
 
         record_episode(result, args.record, rollout_sample=ROLLOUT_SAMPLE, render=args.render)
     summary = result.summary()
@@ -125,12 +120,14 @@ def _plain(value) -> str:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import BenchConfig, RecordingBenchConfig, run_bench, run_recording_bench
-
     if args.recording:
+        from .study.recording_bench import RecordingBenchConfig, run_recording_bench
+
         rcfg = RecordingBenchConfig.smoke() if args.smoke else RecordingBenchConfig()
         figures = run_recording_bench(replace(rcfg, seed=args.seed))
     else:
+        from .study.bench import BenchConfig, run_bench
+
         cfg = replace(BenchConfig.smoke(), seed=args.seed) if args.smoke else BenchConfig(seed=args.seed)
         figures = run_bench(cfg)
     if args.json:
@@ -144,7 +141,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import load_config_file, run_reproduction
+    from .study.protocol import load_config_file
+    from .study.reproduce import run_reproduction
 
     cfg = load_config_file(args.config, quick=args.quick, overrides={
         "tasks": args.tasks,
@@ -166,7 +164,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from .viewer import view
+    from .io.viewer import view
 
     return view(args.path)
 
@@ -223,6 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``crux-mj`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    environment.prepare(render=bool(getattr(args, "render", False)))
     try:
         return int(args.func(args))
     except CruxError as exc:

@@ -13,7 +13,7 @@ from .errors import ConfigError
 
 #: Largest number of labelled objects (labels are the letters A..Z).
 MAX_LABELS = 26
-#: Largest grid side: the closed-loop first-move table has G**4 entries (0.8 s to build at 16).
+#: Largest grid side (a task automaton's tables have a row of G**2 cells per state).
 MAX_GRID_SIZE = 16
 #: Largest rollout count per candidate: every rollout's noise is held in memory at once.
 MAX_ROLLOUTS = 100_000
@@ -22,6 +22,9 @@ MAX_CANDIDATES = 256
 MAX_HORIZON = 10_000
 #: Counterfactual rollouts per candidate whose physics paths an episode recording shows.
 ROLLOUT_SAMPLE = 16
+#: The agents, and the world models by name (the default first); see crux_mj.rollouts.models.
+AGENTS = ("baseline", "crux")
+WORLD_MODELS = ("mujoco", "mujoco-reference", "grid")
 
 
 def check_int(name: str, value: object, low: int, high: int | None = None) -> None:

@@ -32,5 +32,9 @@ class ResultsMismatchError(CruxError):
     """Existing results on disk were produced by a different configuration."""
 
 
+class EngineError(CruxError, RuntimeError):
+    """The compiled rollout engine cannot run here (no usable MuJoCo C library); the message says what to use instead."""
+
+
 class RenderError(CruxError, RuntimeError):
     """Offscreen rendering is not possible here (no OpenGL context); the message says how to fix it."""

@@ -1,0 +1,159 @@
+"""One episode end to end: sample a task, decide, execute the choice in the live MuJoCo simulation."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from ..config import RunConfig
+from ..errors import ConfigError
+from ..language.interpret import parse_instruction
+from ..rollouts.reference import simulate
+from ..rollouts.request import RolloutRequest, WorldModel
+from ..world.grid import index_cell
+from ..world.noise import draw_noise, draw_noise_batch
+from ..world.physics import Physics
+from ..world.seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
+from ..world.tasks import Task, sample_task
+from .decision import AGENTS, CandidateScore, Decision, decide_baseline, decide_crux, true_automaton
+
+
+@dataclass(frozen=True)
+class Execution:
+    """What happened when a policy ran in the live simulation.
+
+    Attributes:
+        targets: Cell targets, shape (L + 1, 2) as (row, col): the (perturbed) start, then one per action.
+        positions: Agent (x, y) at the start and after every physics step.
+        success: Whether the trace satisfied the true task phi*.
+        settle_error_m: Largest distance from the target at the end of any action.
+    """
+
+    targets: np.ndarray
+    positions: np.ndarray
+    success: bool
+    settle_error_m: float
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """An episode's inputs, decision and outcome."""
+
+    seed: int
+    config: RunConfig
+    world_model: str
+    task: Task
+    decision: Decision
+    execution: Execution
+
+    def summary(self) -> dict:
+        """The episode as plain JSON-ready data (the keys ``crux-mj episode --json`` prints)."""
+        d = self.decision
+        return {
+            "seed": self.seed,
+            "agent": d.agent,
+            "world_model": self.world_model,
+            "instruction": self.task.instruction,
+            "true_goal": list(self.task.true_order),
+            "true_goal_formula": true_automaton(self.task).name,
+            "objects": {label: list(cell) for label, cell in self.task.objects},
+            "start": list(self.task.start),
+            "noise": asdict(self.config.noise),
+            "candidates": [
+                {
+                    "goal": list(s.candidate.order),
+                    "formula": s.automaton.name,
+                    "origin": s.candidate.origin,
+                    "plan_length": s.plan.length,
+                    "robust_success_estimate": s.estimate,
+                    "rollouts": s.rollouts,
+                }
+                for s in d.scores
+            ],
+            "chosen": d.chosen_index,
+            "chosen_goal": list(d.chosen.candidate.order),
+            "hoeffding_gap": d.hoeffding_gap,
+            "delta": d.delta,
+            "executed_start": [int(v) for v in self.execution.targets[0]],
+            "executed_actions": len(self.execution.targets) - 1,
+            "settle_error_m": self.execution.settle_error_m,
+            "success": self.execution.success,
+        }
+
+
+def decide(
+    agent: str, physics: Physics, cfg: RunConfig, world_model: WorldModel, streams: np.random.SeedSequence, keep_paths: int = 0
+) -> Decision:
+    """Run one agent's decision on the live simulation (``keep_paths``: see :func:`~crux_mj.agents.decision.decide_crux`).
+
+    Raises:
+        ConfigError: If the agent name is unknown.
+    """
+    horizon = cfg.task.horizon(cfg.arena)
+    if agent == "baseline":
+        return decide_baseline(physics.task, horizon)
+    if agent == "crux":
+        rollouts = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.agent.rollouts, horizon)
+        return decide_crux(
+            physics, world_model, cfg.noise, cfg.agent, generator(streams, STREAM_CANDIDATES), rollouts, horizon, keep_paths
+        )
+    raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(AGENTS)}")
+
+
+def execute(physics: Physics, cfg: RunConfig, chosen: CandidateScore, rng: np.random.Generator) -> Execution:
+    """Execute a candidate in the live simulation under one draw of the episode's noise.
+
+    The plan runs open loop, as in the paper, unless ``cfg.agent.closed_loop`` is set.
+    """
+    horizon = cfg.task.horizon(cfg.arena)
+    request = RolloutRequest(
+        physics, physics.get_state(), (chosen.policy(cfg.agent.closed_loop),), (true_automaton(physics.task),),
+        (cfg.noise,), draw_noise(rng, horizon), horizon,
+    )
+    trajectory = simulate(request, 0, 0, 0, physics.data)
+    targets = np.array([index_cell(c, cfg.arena.grid_size) for c in trajectory.targets], dtype=np.int64)
+    steps = cfg.arena.steps_per_action
+    ends = trajectory.positions[steps::steps]
+    settle = float(np.max(np.linalg.norm(ends - physics.centres_xy[trajectory.targets[1:]], axis=1))) if len(ends) else 0.0
+    return Execution(targets, trajectory.positions, bool(trajectory.accepted[0]), settle)
+
+
+def with_instruction(task: Task, instruction: str) -> Task:
+    """The task with a user's instruction; its true goal becomes the instruction's parse.
+
+    Raises:
+        InstructionError: If the instruction is empty or names an object not in the arena.
+    """
+    return replace(task, instruction=instruction, true_order=parse_instruction(instruction, task.labels))
+
+
+def run_episode(
+    cfg: RunConfig,
+    agent: str,
+    seed: int,
+    world_model: WorldModel,
+    instruction: str | None = None,
+    keep_paths: int = 0,
+    streams: np.random.SeedSequence | None = None,
+) -> EpisodeResult:
+    """Sample the task for ``seed``, let ``agent`` decide, and execute its choice in MuJoCo.
+
+    Args:
+        cfg: The run configuration.
+        agent: ``baseline`` or ``crux``.
+        seed: Fixes the task, the candidates and all noise.
+        world_model: Where CRUX's counterfactual rollouts run.
+        instruction: Replaces the sampled instruction (and so the true goal) when given.
+        keep_paths: Keep the physics paths of this many rollouts per candidate, for a recording.
+        streams: The root of the episode's streams; ``root(seed)`` unless given (task i of
+            an experiment has its own).
+    """
+    streams = root(seed) if streams is None else streams
+    task = sample_task(cfg.arena, cfg.task, generator(streams, STREAM_TASK))
+    if instruction is not None:
+        task = with_instruction(task, instruction)
+    physics = Physics(cfg.arena, task)
+    decision = decide(agent, physics, cfg, world_model, streams, keep_paths)
+    execution = execute(physics, cfg, decision.chosen, generator(streams, STREAM_EXECUTION))
+    return EpisodeResult(seed, cfg, world_model.name, task, decision, execution)

@@ -1,0 +1,112 @@
+"""Goal interpretation: the baseline's single parse and CRUX's candidate set (paper, Section 4.2)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError, InstructionError
+from ..logic.formulas import Formula, ordered_visit
+
+_LABEL_TOKEN = re.compile(r"\b([A-Z])\b")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate interpretation of an instruction.
+
+    Attributes:
+        order: The visit order this candidate commits to.
+        origin: How it was generated: ``base``, ``reverse``, ``truncated`` or ``shuffled``.
+    """
+
+    order: tuple[str, ...]
+    origin: str
+
+    @property
+    def goal(self) -> Formula:
+        """The candidate's formal task."""
+        return ordered_visit(self.order)
+
+
+def parse_instruction(instruction: str, known_labels: Iterable[str]) -> tuple[str, ...]:
+    """The paper's baseline parser: extract object labels and order them by first occurrence.
+
+    Args:
+        instruction: Natural-language instruction, e.g. "Please visit A, then B, then C."
+        known_labels: Labels of the objects in the arena.
+
+    Returns:
+        The labels in order of first occurrence.
+
+    Raises:
+        InstructionError: If the instruction is empty, names no object, or names a
+            label that is not in the arena.
+    """
+    known = tuple(known_labels)
+    if not instruction or not instruction.strip():
+        raise InstructionError("the instruction is empty; name the objects to visit, e.g. 'Please visit A, then B.'")
+    order: list[str] = []
+    for label in _LABEL_TOKEN.findall(instruction):
+        if label not in known:
+            raise InstructionError(
+                f"the instruction names object {label!r}, but the arena has only {', '.join(known)}"
+            )
+        if label not in order:
+            order.append(label)
+    if not order:
+        raise InstructionError(
+            f"the instruction {instruction!r} names no known object; the arena has {', '.join(known)}"
+        )
+    return tuple(order)
+
+
+def generate_candidates(
+    base: tuple[str, ...], max_candidates: int, rng: np.random.Generator
+) -> list[Candidate]:
+    """CRUX's candidate set: base order, reverse, truncations, then shuffles; de-duplicated, capped at K.
+
+    Truncations keep the longest prefixes first. Shuffles are drawn from ``rng``; when
+    few permutations exist they are all enumerated (in a random order) instead of
+    drawn with replacement, so a small K is filled without wasted draws.
+
+    Args:
+        base: The base parse.
+        max_candidates: K.
+        rng: Source of the shuffles.
+
+    Returns:
+        At most K distinct candidates, the base first.
+
+    Raises:
+        ConfigError: If ``max_candidates`` is below 1.
+    """
+    if max_candidates < 1:
+        raise ConfigError(f"the candidate cap K must be at least 1, got {max_candidates}")
+    out: list[Candidate] = []
+    seen: set[tuple[str, ...]] = set()
+
+    def add(order: tuple[str, ...], origin: str) -> None:
+        if len(out) < max_candidates and order and order not in seen:
+            seen.add(order)
+            out.append(Candidate(order, origin))
+
+    add(base, "base")
+    add(tuple(reversed(base)), "reverse")
+    for length in range(len(base) - 1, 0, -1):
+        add(base[:length], "truncated")
+    n = len(base)
+    if n <= 6:  # 720 permutations at most: enumerate, then visit in random order
+        perms = list(itertools.permutations(base))
+        for i in rng.permutation(len(perms)):
+            add(tuple(perms[int(i)]), "shuffled")
+    else:
+        attempts = 10 * max_candidates
+        for _ in range(min(attempts, math.factorial(n))):
+            add(tuple(base[int(i)] for i in rng.permutation(n)), "shuffled")
+    return out

@@ -1,0 +1,184 @@
+"""World models that run a request in the compiled kernel: real MuJoCo physics, and the paper's abstract grid.
+
+* ``mujoco`` - :class:`MujocoEngine`: every rollout is a MuJoCo simulation of the lean
+  rollout model (:func:`~crux_mj.world.arena.rollout_model`), judged at every physics
+  step, in one compiled call that shares equal physics and stops rollouts whose verdicts
+  are final (:mod:`crux_mj.rollouts.kernel`). Outcomes are those of simulating every
+  rollout on its own (tested against :mod:`crux_mj.rollouts.reference`), whatever the
+  thread count or chunk size.
+* ``grid`` - :class:`GridWorldModel`: the same kernel with no physics, the agent jumping
+  to its target cell at each action. Only used when asked for by name.
+"""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numba
+import numpy as np
+
+from ..errors import ConfigError
+from ..world.noise import offset_tables
+from ..world.physics import STATE_SPEC
+from . import native
+from .kernel import KernelInputs, run
+from .request import RolloutRequest, RolloutResult, stack_tables
+
+#: Default members (rollouts) per kernel call. Larger requests run in chunks of whole
+#: draws, bounding memory (about 300 bytes a member); rollouts share physics only within
+#: a chunk. The default holds a reproduction task's 7 regimes x 8 candidates x 200 draws.
+MAX_MEMBERS = 16384
+
+
+class _KernelModel:
+    """What both kernel world models share: chunking, the request's tables, the thread count."""
+
+    name = "kernel"
+    abstract = False
+
+    def __init__(self, nthread: int | None = None, max_members: int = MAX_MEMBERS) -> None:
+        if nthread is not None and nthread < 1:
+            raise ConfigError(f"nthread must be at least 1, got {nthread}")
+        if max_members < 1:
+            raise ConfigError(f"max_members must be at least 1, got {max_members}")
+        self.nthread = nthread or max(1, os.cpu_count() or 1)
+        self.max_members = max_members
+        self._closed = False
+
+    def _workers(self, request: RolloutRequest) -> dict:
+        """The kernel's ``fns``, ``model``, ``datas``, ``qpos`` and ``ctrl`` for ``request``."""
+        raise NotImplementedError
+
+    def evaluate(self, request: RolloutRequest) -> RolloutResult:
+        """Run every rollout of ``request`` (see :class:`~crux_mj.rollouts.request.RolloutRequest`)."""
+        if self._closed:
+            raise RuntimeError(f"the {self.name} world model was closed")
+        k, j, r, d = request.shape
+        samples = int(request.limits.max()) + 1 if self.abstract else request.path_length
+        keep = min(request.keep, d)
+        success = np.zeros((k, j, r, d), dtype=np.bool_)
+        paths = np.full((k, r, keep, samples, 2), np.nan)
+        fixed = {**self._workers(request), **_tables(request), "abstract": self.abstract}
+        per_chunk = max(1, self.max_members // (k * r))  # every member of a draw in the same chunk
+        actions = 0
+        for lo in range(0, d, per_chunk):
+            hi = min(lo + per_chunk, d)
+            kept = max(0, min(keep, hi) - lo)
+            draws = request.draws.subset(slice(lo, hi))
+            inputs = KernelInputs(
+                **fixed, keep=kept, start_u=np.ascontiguousarray(draws.start_u), slip_u=np.ascontiguousarray(draws.slip_u),
+                choice_u=np.ascontiguousarray(draws.choice_u), success=np.zeros((k, j, r, hi - lo), dtype=np.bool_),
+                paths=np.full((k, r, kept, samples, 2), np.nan),
+            )
+            actions += self._run(inputs)
+            success[:, :, :, lo:hi] = inputs.success
+            paths[:, :, lo : lo + kept] = inputs.paths
+        steps = 0 if self.abstract else actions * request.physics.arena.steps_per_action
+        return RolloutResult(success, int(steps), paths if keep else None)
+
+    def _run(self, inputs: KernelInputs) -> int:
+        """One kernel call on ``self.nthread`` threads, the caller's numba thread count restored after."""
+        caller_threads = numba.get_num_threads()  # thread-local in numba
+        threads = min(self.nthread, numba.config.NUMBA_NUM_THREADS)
+        if threads != caller_threads:
+            numba.set_num_threads(threads)
+        try:
+            with native.launch_lock():
+                return int(run(inputs))
+        finally:
+            if threads != caller_threads:
+                numba.set_num_threads(caller_threads)
+
+    def close(self) -> None:
+        """Release the workers' data; the model cannot evaluate afterwards."""
+        self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class MujocoEngine(_KernelModel):
+    """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
+
+    Args:
+        nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
+        max_members: Rollouts per kernel call (see :data:`MAX_MEMBERS`).
+
+    The first call in a process checks MuJoCo's C library (:func:`~crux_mj.rollouts.native.mujoco_functions`)
+    and loads the compiled kernel (about 0.3 s; 20-30 s the first time on a machine, when it is compiled).
+    """
+
+    name = "mujoco"
+
+    def __init__(self, nthread: int | None = None, max_members: int = MAX_MEMBERS) -> None:
+        super().__init__(nthread, max_members)
+        self._datas: tuple[mujoco.MjModel, list[mujoco.MjData], dict] | None = None
+
+    def _workers(self, request: RolloutRequest) -> dict:
+        model = request.physics.rollout_model
+        if self._datas is None or self._datas[0] is not model:
+            fns = native.mujoco_functions()
+            datas = [mujoco.MjData(model) for _ in range(self.nthread)]  # about 0.7 ms each: made once per model
+            fields = {
+                "fns": fns, "model": model._address, "datas": np.array([d._address for d in datas], dtype=np.int64),
+                "qpos": np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
+                "ctrl": np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
+            }
+            self._datas = (model, datas, fields)
+        return self._datas[2]
+
+    def close(self) -> None:  # noqa: D102
+        self._datas = None
+        super().close()
+
+
+class GridWorldModel(_KernelModel):
+    """The paper's abstract gridworld: the same rules and tables, no physics; visits at action ends."""
+
+    name = "grid"
+    abstract = True
+
+    def __init__(self, nthread: int | None = None, max_members: int = MAX_MEMBERS) -> None:
+        super().__init__(nthread, max_members)
+        self._scratch = np.zeros((self.nthread, 4))  # where the kernel's qpos and ctrl views point; never stepped
+
+    def _workers(self, request: RolloutRequest) -> dict:
+        rows = np.array([row.ctypes.data for row in self._scratch], dtype=np.int64)
+        return {"fns": np.zeros(3, dtype=np.int64), "model": 0, "datas": np.zeros(self.nthread, dtype=np.int64), "qpos": rows, "ctrl": rows + 16}
+
+
+def _tables(request: RolloutRequest) -> dict:
+    """The request's arena, regimes, policies and judges as the kernel's fields (:class:`~crux_mj.rollouts.kernel.KernelInputs`)."""
+    arena, physics = request.physics.arena, request.physics
+    offsets, n_offsets = offset_tables(tuple(nz.start_radius for nz in request.regimes))
+    k = len(request.policies)
+    if request.closed_loop:
+        own = [p.automaton for p in request.policies]
+        actions = np.zeros((k, 1), dtype=np.int64)
+    else:
+        own = []
+        actions = np.zeros((k, max(1, int(request.limits.max()))), dtype=np.int64)
+        for i, p in enumerate(request.policies):
+            actions[i, : len(p.actions)] = p.actions
+    judges = request.judges
+    return {
+        "spec": int(STATE_SPEC), "base_state": np.ascontiguousarray(request.base_state, dtype=np.float64),
+        "nominal": physics.start_index, "offsets": offsets, "n_offsets": n_offsets,
+        "p_slip": np.array([nz.p_slip for nz in request.regimes], dtype=np.float64),
+        "closed": request.closed_loop, "limits": request.limits, "actions": actions,
+        "own_initial": np.array([a.initial for a in own] or [0] * k, dtype=np.int64),
+        "own_delta": stack_tables([a.delta for a in own], 0) if own else np.zeros((k, 1, 1), dtype=np.int64),
+        "own_accepting": stack_tables([a.accepting for a in own], False) if own else np.zeros((k, 1), dtype=np.bool_),
+        "own_first": stack_tables([a.first_move for a in own], -1) if own else np.zeros((k, 1, 1), dtype=np.int64),
+        "judge_initial": np.array([a.initial for a in judges], dtype=np.int64),
+        "judge_delta": stack_tables([a.delta for a in judges], 0),
+        "judge_accepting": stack_tables([a.accepting for a in judges], False),
+        "judge_sink": stack_tables([a.sink for a in judges], False),
+        "judge_dist": stack_tables([a.dist for a in judges], 0),
+        "centres": physics.centres_xy, "grid_size": arena.grid_size, "cell_size": float(arena.cell_size_m),
+        "steps": arena.steps_per_action, "tolerance": float(arena.settle_tolerance_m), "early_stop": bool(request.early_stop),
+    }

@@ -1,0 +1,224 @@
+"""What the compiled rollout kernel needs below Python: MuJoCo's C functions, atomics, the thread pool.
+
+* :func:`mujoco_functions` finds ``mj_step``, ``mj_setState`` and ``mj_getState`` in the
+  ``libmujoco`` the Python bindings loaded, and checks them before anything relies on
+  them: the library must report the bindings' version, and one step through the
+  addresses must give the bindings' own state bit for bit. Otherwise it raises
+  :class:`~crux_mj.errors.EngineError`, so a mismatch is an error, never a crash.
+* Intrinsics call those functions at their addresses from compiled code, and give the
+  kernel's shared stack its atomic operations (numba's LLVM has no inline assembler).
+* :func:`threading_layer` and :func:`launch_lock`: numba's thread pool, on any of its layers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import functools
+import glob
+import os
+import threading
+
+import mujoco
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from ..errors import EngineError
+
+_I8P = ir.IntType(8).as_pointer()
+_INT64_ARRAY = types.Array(types.int64, 1, "C")
+
+
+# ---- MuJoCo's C functions, called from compiled code -------------------------------
+@intrinsic
+def f64ptr(typingctx, addr):
+    """The address ``addr`` (an integer) as a float64 pointer, for ``numba.carray``."""
+    sig = types.CPointer(types.float64)(types.intp)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+
+    return sig, codegen
+
+
+@intrinsic
+def call_md(typingctx, fn, m, d):
+    """``fn(m, d)`` for a C function ``void fn(const mjModel*, mjData*)`` at address ``fn``."""
+    sig = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def call_mdsi(typingctx, fn, m, d, s, spec):
+    """``fn(m, d, state, spec)`` for ``mj_getState`` / ``mj_setState`` at address ``fn``."""
+    sig = types.void(types.intp, types.intp, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _I8P, ir.IntType(32)])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        spec32 = builder.trunc(args[4], ir.IntType(32))
+        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P), builder.inttoptr(args[3], _I8P), spec32])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def _step_through(fns, m, d, state_in, state_out, spec):
+    """mj_setState, mj_step and mj_getState at the addresses ``fns``, as the kernel calls them."""
+    call_mdsi(fns[1], m, d, state_in.ctypes.data, spec)
+    call_md(fns[0], m, d)
+    call_mdsi(fns[2], m, d, state_out.ctypes.data, spec)
+
+
+_CHECK_XML = """<mujoco><worldbody><body><joint name="x" type="slide" axis="1 0 0" damping="3"/>
+<geom type="sphere" size="0.1" mass="1"/></body></worldbody>
+<actuator><position joint="x" kp="50"/></actuator></mujoco>"""
+
+
+def _library() -> str:
+    """The path of the MuJoCo C library next to the bindings."""
+    folder = os.path.dirname(mujoco.__file__)
+    found = sorted(glob.glob(os.path.join(folder, "libmujoco*.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib")))
+    found += sorted(glob.glob(os.path.join(folder, "mujoco*.dll")))
+    if not found:
+        raise EngineError(
+            f"the rollout engine calls MuJoCo's C library, and there is none next to the bindings in {folder}; "
+            "use --world-model mujoco-reference (the same physics one step at a time, slow)"
+        )
+    return found[-1]
+
+
+@functools.lru_cache(maxsize=1)
+def mujoco_functions() -> np.ndarray:
+    """Addresses of ``mj_step``, ``mj_setState`` and ``mj_getState``, checked against the bindings (module docstring).
+
+    Raises:
+        EngineError: If the library is missing, is another version, or steps differently.
+    """
+    path = _library()
+    lib = ctypes.CDLL(path)  # already loaded by the bindings: the same library, not a second copy
+    lib.mj_versionString.restype = ctypes.c_char_p
+    version = lib.mj_versionString().decode()
+    if version != mujoco.mj_versionString():
+        raise EngineError(f"MuJoCo's C library {path} is version {version}, the bindings {mujoco.mj_versionString()}; reinstall mujoco")
+    fns = np.array([ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step", "mj_setState", "mj_getState")], dtype=np.int64)
+    model = mujoco.MjModel.from_xml_string(_CHECK_XML)
+    data, expected = mujoco.MjData(model), mujoco.MjData(model)
+    state = np.array([0.25, 0.1, -0.3, 0.7], dtype=np.float64)  # time, qpos, qvel, ctrl
+    spec = int(mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL | mujoco.mjtState.mjSTATE_CTRL)
+    got, want = np.empty_like(state), np.empty_like(state)
+    _step_through(fns, model._address, data._address, state, got, spec)
+    mujoco.mj_setState(model, expected, state, spec)
+    mujoco.mj_step(model, expected)
+    mujoco.mj_getState(model, expected, want, spec)
+    if not np.array_equal(got.view(np.uint64), want.view(np.uint64)) or np.array_equal(got, state):
+        raise EngineError(f"a step through MuJoCo's C library {path} differs from the bindings' own; reinstall mujoco")
+    return fns
+
+
+# ---- atomics for the kernel's shared stack ----------------------------------------
+def _slot(context, builder, signature, args):
+    """The address of ``ary[i]``, for an intrinsic whose first two arguments are an int64 array and an index."""
+    return builder.gep(context.make_array(signature.args[0])(context, builder, args[0]).data, [args[1]])
+
+
+@intrinsic
+def cas(typingctx, ary, i, expected, new):
+    """Atomic compare-and-swap of ``ary[i]`` (int64): sets ``new`` if it holds ``expected``; returns the old value."""
+
+    def codegen(context, builder, signature, args):
+        pair = builder.cmpxchg(_slot(context, builder, signature, args), args[2], args[3], "seq_cst", "seq_cst")
+        return builder.extract_value(pair, 0)
+
+    return types.int64(_INT64_ARRAY, types.intp, types.int64, types.int64), codegen
+
+
+@intrinsic
+def add_at(typingctx, ary, i, value):
+    """Atomically add ``value`` to ``ary[i]`` (int64); returns the value before."""
+
+    def codegen(context, builder, signature, args):
+        return builder.atomic_rmw("add", _slot(context, builder, signature, args), args[2], "seq_cst")
+
+    return types.int64(_INT64_ARRAY, types.intp, types.int64), codegen
+
+
+@intrinsic
+def load_at(typingctx, ary, i):
+    """Atomic (sequentially consistent) load of ``ary[i]`` (int64)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.load_atomic(_slot(context, builder, signature, args), "seq_cst", 8)
+
+    return types.int64(_INT64_ARRAY, types.intp), codegen
+
+
+@intrinsic
+def store_at(typingctx, ary, i, value):
+    """Atomic (sequentially consistent) store of ``value`` into ``ary[i]`` (int64)."""
+
+    def codegen(context, builder, signature, args):
+        builder.store_atomic(args[2], _slot(context, builder, signature, args), "seq_cst", 8)
+        return context.get_dummy_value()
+
+    return types.void(_INT64_ARRAY, types.intp, types.int64), codegen
+
+
+# x86's spin-wait hint, through LLVM's intrinsic; on other CPUs a waiting worker spins without one
+_PAUSE = os.uname().machine == "x86_64" if hasattr(os, "uname") else False
+
+
+@intrinsic
+def spin_pause(typingctx):
+    """The CPU's spin-wait hint (``pause`` on x86), so a waiting worker spares its core's sibling."""
+
+    def codegen(context, builder, signature, args):
+        if _PAUSE:
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
+            builder.call(fn, [])
+        return context.get_dummy_value()
+
+    return types.void(), codegen
+
+
+# ---- the thread pool -----------------------------------------------------------------
+@numba.njit(cache=True, parallel=True)
+def _probe_threads(a):
+    """A trivial parallel loop: running it makes numba load its threading layer."""
+    for i in numba.prange(a.shape[0]):
+        a[i] += 1.0
+    return a
+
+
+_WORKQUEUE_LOCK = threading.Lock()
+
+
+@functools.lru_cache(maxsize=1)
+def threading_layer() -> str:
+    """The threading layer numba runs parallel kernels on in this process: ``omp``, ``tbb`` or ``workqueue``.
+
+    numba takes TBB when its library is installed and compatible, then OpenMP (the
+    system's ``libgomp``), then its own ``workqueue``; ``NUMBA_THREADING_LAYER`` can force
+    one. The kernel has one parallel region per call, so it runs well on any of them.
+    """
+    with _WORKQUEUE_LOCK:  # the probe is a parallel launch too, and this may run in two threads at once
+        _probe_threads(np.zeros(2))
+    return numba.threading_layer()
+
+
+def launch_lock():
+    """What a caller holds while a parallel kernel runs: numba's workqueue takes one launch at a
+    time (a second one from another thread aborts the process), the other layers any number."""
+    return _WORKQUEUE_LOCK if threading_layer() == "workqueue" else contextlib.nullcontext()

@@ -1,0 +1,111 @@
+"""The rules of a rollout, written once: start cell, slip, command, target, judge, and when to stop.
+
+Every world model applies these, and only these: the compiled kernel
+(:mod:`crux_mj.rollouts.kernel`) inlines them, the one-step MuJoCo reference and the live
+episode (:mod:`crux_mj.rollouts.reference`) call them from Python. They take and return
+scalars, so the kernel's hot loop calls them without the reference counting numba does
+for array arguments; what is task-specific comes from the task automata's tables
+(:mod:`crux_mj.logic.automata`), looked up by the caller. Two more rules live with the grid
+they belong to: a clamped move (:func:`~crux_mj.world.grid.step_index`) and the cell under
+a position (:func:`~crux_mj.world.grid.cell_of`).
+
+A rollout, per draw of the noise (:class:`~crux_mj.world.noise.NoiseBatch`) and regime:
+
+1. it starts in the nominal start cell moved by the draw's offset (:func:`start_cell`),
+   its MuJoCo state the live one with the agent moved by whole cells (:func:`start_state`);
+2. before action t the policy commands a move (:func:`command`): open loop, the plan's
+   action t; closed loop, the first move towards acceptance of its own task automaton from
+   the agent's cell;
+3. with probability p_slip the executed move is another one (:func:`executed_move`);
+4. the position target becomes one cell from the last target (open loop) or from the
+   agent's cell (closed loop) by that move (:func:`next_target`), held for the action;
+5. the judges read the cell under the agent after every physics step, once per change
+   (the tasks are stutter-invariant, see :mod:`crux_mj.logic.automata`);
+6. the policy is over when its plan is (open loop) or its own automaton accepts or the
+   horizon is reached (closed loop) (:func:`policy_over`); a judge's verdict is whether it
+   accepts then. With early stopping, a rollout stops before that once no judge can
+   change its verdict (:func:`verdicts_final`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ..world.grid import step_index
+
+#: An upper bound on ``TaskAutomaton.dist``, meaning "no judge left to wait for".
+NO_NEED = np.iinfo(np.int64).max
+
+
+@numba.njit(cache=True, inline="always")
+def start_cell(nominal: int, start_u: float, offsets: np.ndarray, n_offsets: int, grid_size: int) -> int:
+    """The perturbed start: ``nominal`` moved by the offset ``start_u`` picks among the first ``n_offsets``, clamped."""
+    i = np.int64(start_u * n_offsets)
+    if i > n_offsets - 1:
+        i = n_offsets - 1
+    row = min(max(nominal // grid_size + offsets[i, 0], 0), grid_size - 1)
+    col = min(max(nominal % grid_size + offsets[i, 1], 0), grid_size - 1)
+    return row * grid_size + col
+
+
+@numba.njit(cache=True)
+def start_state(base_state: np.ndarray, centres: np.ndarray, nominal: int, cell: int) -> np.ndarray:
+    """``base_state`` with the agent moved from cell ``nominal`` to ``cell``: qpos (state entries 1 and 2) shifted by
+    the difference of the two centres, velocities and any offset from the centre kept."""
+    state = base_state.copy()
+    state[1] += centres[cell, 0] - centres[nominal, 0]
+    state[2] += centres[cell, 1] - centres[nominal, 1]
+    return state
+
+
+@numba.njit(cache=True, inline="always")
+def command(closed: bool, plan_action: int, first_move: int) -> int:
+    """The commanded move: the plan's action open loop; closed loop the automaton's first move, UP where it has
+    none (an automaton that accepts ends the policy first, so only a task that cannot be met gets it)."""
+    if not closed:
+        return plan_action
+    return first_move if first_move >= 0 else 0
+
+
+@numba.njit(cache=True, inline="always")
+def executed_move(commanded: int, slip_u: float, choice_u: float, p_slip: float) -> int:
+    """The move executed: where ``slip_u < p_slip``, one of the three other moves (in increasing order) picked by ``choice_u``."""
+    if slip_u < p_slip:
+        choice = np.int64(choice_u * 3.0)
+        if choice > 2:
+            choice = 2
+        return choice + 1 if choice >= commanded else choice
+    return commanded
+
+
+@numba.njit(cache=True, inline="always")
+def next_target(closed: bool, target: int, here: int, move: int, grid_size: int) -> int:
+    """The cell targeted for the next action: one move from the last target (open loop) or from the agent's cell."""
+    return step_index(here if closed else target, move, grid_size)
+
+
+@numba.njit(cache=True, inline="always")
+def settled(dx: float, dy: float, tolerance_m: float) -> bool:
+    """Whether the agent, (dx, dy) from its target at the end of an action, has settled there."""
+    return dx * dx + dy * dy <= tolerance_m * tolerance_m
+
+
+@numba.njit(cache=True, inline="always")
+def policy_over(t: int, limit: int, closed: bool, own_accepting: bool) -> bool:
+    """Whether the policy has ended after ``t`` actions: its ``limit`` (plan length, or the horizon closed loop)
+    is reached, or, closed loop, its own task automaton accepts."""
+    return t >= limit or (closed and own_accepting)
+
+
+@numba.njit(cache=True, inline="always")
+def verdicts_final(all_sink: bool, is_settled: bool, actions_left: int, min_need: int) -> bool:
+    """Whether no judge can change its verdict any more, so the rollout may stop early.
+
+    Every judge either sits in an accepting sink, or needs more moves to accept (``min_need``,
+    the least ``dist`` among the others) than the actions left. The second reading is only
+    taken when the agent has settled in its cell: each remaining action then moves the target
+    one cell, and the critically damped agent follows without overshoot, so it cannot reach
+    a cell more moves away than there are actions.
+    """
+    return all_sink or (is_settled and actions_left < min_need)

@@ -1,0 +1,316 @@
+"""The reproduction's protocol: its configuration, what one task gives, and how a task is run.
+
+For every task i (its streams are child i of the run's root seed) and every noise
+regime, both agents decide, their policies are executed once in the clean live
+simulation (clean success), and *all* K candidates are scored on M fresh evaluation
+rollouts under the regime's noise, which are not the ones CRUX chose with. From those
+the per-task robust success of the baseline (the base candidate, which is the
+baseline's plan) and of CRUX (its chosen candidate) follow on the same noise draws
+(common random numbers), and so does the regret of Theorem 3.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
+from ..agents.episode import EpisodeResult, execute
+from ..config import MAX_ROLLOUTS, WORLD_MODELS, ROLLOUT_SAMPLE, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, check_int, noise_preset
+from ..errors import ConfigError
+from ..rollouts.request import WorldModel
+from ..world.noise import draw_noise_batch
+from ..world.physics import Physics
+from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
+from ..world.tasks import sample_task
+
+SWEEP_P_SLIPS = (0.0, 0.1, 0.2, 0.3, 0.4)
+#: Largest task count of one run (a safeguard against typos; the default is 500).
+MAX_TASKS = 1_000_000
+#: The regimes whose episodes are recorded.
+RECORDED_REGIMES = ("moderate", "more")
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """Everything a reproduction run depends on.
+
+    Attributes:
+        tasks: Independently sampled tasks (shared by all regimes: common random numbers).
+        selection_rollouts: N, CRUX's counterfactual rollouts per candidate.
+        eval_rollouts: M, fresh rollouts per task that estimate robust success.
+        candidates: K, CRUX's candidate cap.
+        delta: Theorem 3's delta.
+        seed: The root seed.
+        n_objects: Objects per task.
+        grid_size: Cells per side.
+        moderate: The "moderate" regime of Table 1.
+        more: The "more noise" regime of Table 1.
+        sweep_start_radius: Start radius held fixed in the Table 2 sweep.
+        sweep_p_slips: The p_slip values of Table 2.
+        world_model: Where all rollouts run (``mujoco`` unless asked otherwise).
+        episodes_recorded: Tasks whose episodes are written as ``.rrd`` (per agent and Table 1 regime).
+        closed_loop_extension: Also score the baseline's plan executed closed loop
+            (re-planned from the physical cell before every action) on the same fresh draws.
+    """
+
+    tasks: int = 500
+    selection_rollouts: int = 200
+    eval_rollouts: int = 200
+    candidates: int = 8
+    delta: float = 0.05
+    seed: int = 0
+    n_objects: int = 3
+    grid_size: int = 6
+    moderate: NoiseConfig = field(default_factory=lambda: noise_preset("moderate"))
+    more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
+    sweep_start_radius: int = 2
+    sweep_p_slips: tuple[float, ...] = SWEEP_P_SLIPS
+    world_model: str = "mujoco"
+    episodes_recorded: int = 2
+    closed_loop_extension: bool = True
+
+    def __post_init__(self) -> None:
+        check_int("tasks", self.tasks, 1, MAX_TASKS)
+        check_int("eval_rollouts (M)", self.eval_rollouts, 1, MAX_ROLLOUTS)
+        check_int("episodes_recorded", self.episodes_recorded, 0)
+        check_int("seed", self.seed, 0)
+        if not isinstance(self.closed_loop_extension, bool):
+            raise ConfigError(f"closed_loop_extension must be true or false, got {self.closed_loop_extension!r}")
+        if self.world_model not in WORLD_MODELS:
+            raise ConfigError(f"unknown world model {self.world_model!r}; choose one of: {', '.join(WORLD_MODELS)}")
+        for name in ("moderate", "more"):
+            if not isinstance(getattr(self, name), NoiseConfig):
+                raise ConfigError(f"{name} must be a noise regime with p_slip and start_radius")
+        NoiseConfig(0.0, self.sweep_start_radius)  # validates the radius
+        if not isinstance(self.sweep_p_slips, tuple) or not self.sweep_p_slips:
+            raise ConfigError("sweep_p_slips must be a non-empty list of probabilities")
+        for p in self.sweep_p_slips:
+            NoiseConfig(p, self.sweep_start_radius)
+            if abs(p * 100 - round(p * 100)) > 1e-9:
+                raise ConfigError(f"sweep_p_slips must be whole percentages (0.05, 0.1, ...), got {p}")
+        if len({round(p * 100) for p in self.sweep_p_slips}) != len(self.sweep_p_slips):
+            raise ConfigError(f"sweep_p_slips must be distinct, got {list(self.sweep_p_slips)}")
+        self.agent_config()  # validates K, N, delta
+        self.task_config().check_fits(self.arena_config())
+
+    @classmethod
+    def quick(cls, **overrides) -> "ReproduceConfig":
+        """A small budget for smoke tests (well under a minute)."""
+        base = dict(tasks=16, selection_rollouts=40, eval_rollouts=40, episodes_recorded=1)
+        base.update(overrides)
+        return cls(**base)
+
+    def arena_config(self) -> ArenaConfig:
+        """The arena."""
+        return ArenaConfig(grid_size=self.grid_size)
+
+    def task_config(self) -> TaskConfig:
+        """How tasks are sampled."""
+        return TaskConfig(n_objects=self.n_objects)
+
+    def agent_config(self) -> AgentConfig:
+        """CRUX's budget."""
+        return AgentConfig(max_candidates=self.candidates, rollouts=self.selection_rollouts, delta=self.delta)
+
+    def run_config(self, noise: NoiseConfig) -> RunConfig:
+        """The episode configuration of this run under ``noise``."""
+        return RunConfig(arena=self.arena_config(), task=self.task_config(), noise=noise, agent=self.agent_config())
+
+    def regimes(self) -> dict[str, NoiseConfig]:
+        """Every regime by name: Table 1's two, then the sweep points ``sweep_<p>``."""
+        out = {"moderate": self.moderate, "more": self.more}
+        for p in self.sweep_p_slips:
+            out[f"sweep_{p:.2f}"] = NoiseConfig(p, self.sweep_start_radius)
+        return out
+
+    def to_json(self) -> dict:
+        """All parameters as plain data."""
+        d = asdict(self)
+        d["sweep_p_slips"] = list(self.sweep_p_slips)
+        return d
+
+    def fingerprint(self) -> str:
+        """A hash of the parameters; a resumed run must match it."""
+        blob = json.dumps(self.to_json(), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class RegimeOutcome:
+    """One task under one regime.
+
+    Attributes:
+        baseline_clean: The baseline's plan succeeded in the clean live simulation.
+        crux_clean: CRUX's choice under this regime succeeded in the clean live simulation.
+        chosen: The candidate CRUX chose.
+        chosen_origin: How that candidate was generated.
+        selection_successes: Each candidate's successes in CRUX's N selection rollouts.
+        fresh_successes: Each candidate's successes in M fresh evaluation rollouts.
+        closed_loop_successes: The baseline's plan executed closed loop, on the fresh draws (or None).
+    """
+
+    baseline_clean: bool
+    crux_clean: bool
+    chosen: int
+    chosen_origin: str
+    selection_successes: tuple[int, ...]
+    fresh_successes: tuple[int, ...]
+    closed_loop_successes: int | None
+
+    def to_json(self) -> dict:
+        """Plain data, in the order ``tasks.jsonl`` holds it."""
+        return {
+            "closed_loop_successes": self.closed_loop_successes,
+            "baseline_clean": self.baseline_clean,
+            "crux_clean": self.crux_clean,
+            "chosen": self.chosen,
+            "chosen_origin": self.chosen_origin,
+            "selection_successes": list(self.selection_successes),
+            "fresh_successes": list(self.fresh_successes),
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> RegimeOutcome:
+        """The outcome :meth:`to_json` wrote."""
+        return cls(
+            baseline_clean=bool(data["baseline_clean"]), crux_clean=bool(data["crux_clean"]), chosen=int(data["chosen"]),
+            chosen_origin=data["chosen_origin"], selection_successes=tuple(data["selection_successes"]),
+            fresh_successes=tuple(data["fresh_successes"]), closed_loop_successes=data.get("closed_loop_successes"),
+        )
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """One task under every regime: a line of ``tasks.jsonl``."""
+
+    task: int
+    instruction: str
+    true_goal: tuple[str, ...]
+    n_candidates: int
+    regimes: dict[str, RegimeOutcome]
+
+    def to_json(self) -> dict:
+        """Plain data, in the order ``tasks.jsonl`` holds it."""
+        return {
+            "task": self.task,
+            "instruction": self.instruction,
+            "true_goal": list(self.true_goal),
+            "n_candidates": self.n_candidates,
+            "regimes": {name: r.to_json() for name, r in self.regimes.items()},
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> TaskOutcome:
+        """The outcome :meth:`to_json` wrote."""
+        return cls(
+            int(data["task"]), data["instruction"], tuple(data["true_goal"]), int(data["n_candidates"]),
+            {name: RegimeOutcome.from_json(r) for name, r in data["regimes"].items()},
+        )
+
+
+def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> tuple[TaskOutcome, list[tuple[str, EpisodeResult]], int]:
+    """Run task ``index`` under every regime.
+
+    Returns:
+        Its outcome; its episodes by regime name (per recorded regime and agent, executed
+        under the regime's noise) when ``index < cfg.episodes_recorded``, else none, their
+        decisions the ones made here and their rollout paths those the engine ran; and the
+        physics steps the rollouts simulated.
+    """
+    arena, task_cfg, agent_cfg = cfg.arena_config(), cfg.task_config(), cfg.agent_config()
+    horizon = task_cfg.horizon(arena)
+    streams = child(root(cfg.seed), index)
+    task = sample_task(arena, task_cfg, generator(streams, STREAM_TASK))
+    physics = Physics(arena, task)
+    base_state = physics.get_state()
+    baseline = decide_baseline(task, horizon)
+    scores = crux_candidates(task, agent_cfg, generator(streams, STREAM_CANDIDATES), horizon)
+    if scores[0].plan != baseline.chosen.plan:
+        raise AssertionError("the base candidate must be the baseline's plan")
+    named = cfg.regimes()
+    noises = tuple(named.values())
+    recorded = index < cfg.episodes_recorded
+    selection = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.selection_rollouts, horizon)
+    fresh = draw_noise_batch(child(streams, STREAM_EVALUATION), cfg.eval_rollouts, horizon)
+    # All regimes at once: the engine simulates a draw's regimes together while their physics agrees.
+    chosen_on = world_model.evaluate(crux_request(physics, scores, False, noises, selection, horizon, ROLLOUT_SAMPLE * recorded))
+    fresh_run = world_model.evaluate(crux_request(physics, scores, False, noises, fresh, horizon))
+    scored, closed, steps = fresh_run.successes(), None, chosen_on.steps + fresh_run.steps
+    if cfg.closed_loop_extension:
+        closed_run = world_model.evaluate(crux_request(physics, scores[:1], True, noises, fresh, horizon))
+        closed, steps = closed_run.successes(), steps + closed_run.steps
+    clean_cfg = cfg.run_config(NoiseConfig())
+    clean: dict[tuple[int, ...], bool] = {}
+
+    def executed(chosen: CandidateScore, run_cfg: RunConfig):
+        physics.set_state(base_state)
+        return execute(physics, run_cfg, chosen, generator(streams, STREAM_EXECUTION))
+
+    def clean_success(chosen: CandidateScore) -> bool:
+        if chosen.plan.actions not in clean:
+            clean[chosen.plan.actions] = executed(chosen, clean_cfg).success
+        return clean[chosen.plan.actions]
+
+    regimes, episodes = {}, []
+    for i, (name, noise) in enumerate(named.items()):
+        crux = crux_decision(scores, chosen_on, i, agent_cfg)
+        regimes[name] = RegimeOutcome(
+            baseline_clean=clean_success(baseline.chosen),
+            crux_clean=clean_success(crux.chosen),
+            chosen=crux.chosen_index,
+            chosen_origin=crux.chosen.candidate.origin,
+            selection_successes=tuple(s.successes for s in crux.scores),
+            fresh_successes=tuple(int(v) for v in scored[:, 0, i]),
+            closed_loop_successes=None if closed is None else int(closed[0, 0, i]),
+        )
+        if recorded and name in RECORDED_REGIMES:
+            run_cfg = cfg.run_config(noise)
+            for decision in (baseline, crux):
+                episode = EpisodeResult(cfg.seed, run_cfg, world_model.name, task, decision, executed(decision.chosen, run_cfg))
+                episodes.append((name, episode))
+    physics.set_state(base_state)
+    return TaskOutcome(index, task.instruction, task.true_order, len(scores), regimes), episodes, steps
+
+
+def load_config_file(path: str | Path | None, quick: bool = False, overrides: dict | None = None) -> ReproduceConfig:
+    """Build a :class:`ReproduceConfig` from an optional JSON file, the quick preset and overrides.
+
+    Precedence: defaults (or the quick budget) < file < overrides that are not None.
+
+    Raises:
+        ConfigError: If the file is missing, is not valid JSON, or holds unknown or invalid fields.
+    """
+    values: dict = {}
+    if path is not None:
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
+        try:
+            values = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"config file {path} is not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        if not isinstance(values, dict):
+            raise ConfigError(f"config file {path} must hold a JSON object of ReproduceConfig fields")
+    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    known = set(ReproduceConfig.__dataclass_fields__)
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"unknown config field(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    for key in ("moderate", "more"):
+        if key in values:
+            v = values[key]
+            if not isinstance(v, dict) or set(v) != {"p_slip", "start_radius"}:
+                raise ConfigError(f"{key} must be an object with exactly p_slip and start_radius")
+            values[key] = NoiseConfig(**v)
+    if "sweep_p_slips" in values:
+        if not isinstance(values["sweep_p_slips"], list):
+            raise ConfigError("sweep_p_slips must be a list of probabilities, e.g. [0.0, 0.1, 0.2]")
+        values["sweep_p_slips"] = tuple(values["sweep_p_slips"])
+    try:
+        return ReproduceConfig.quick(**values) if quick else ReproduceConfig(**values)
+    except TypeError as exc:
+        raise ConfigError(f"invalid config: {exc}") from None

@@ -1,0 +1,86 @@
+"""Execution noise draws: each rollout's uniforms, drawn from its own explicit stream.
+
+Each rollout draws only uniforms in [0, 1): one for the start offset, and per action
+one for "does it slip" and one for "which other move". A noise regime
+(:class:`~crux_mj.config.NoiseConfig`) turns them into events, by the rules of
+:mod:`crux_mj.rollouts.rules`. So the same draw gives coupled rollouts across noise
+regimes and candidates (common random numbers), which sharpens every comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .streams import seeded_uniforms
+
+
+@lru_cache(maxsize=64)
+def l1_offsets(radius: int) -> np.ndarray:
+    """All integer offsets (d_row, d_col) with L1 norm at most ``radius``, sorted, shape (n, 2)."""
+    pts = [(dr, dc) for dr in range(-radius, radius + 1) for dc in range(-radius, radius + 1) if abs(dr) + abs(dc) <= radius]
+    table = np.array(pts, dtype=np.int64)
+    table.setflags(write=False)
+    return table
+
+
+@lru_cache(maxsize=64)
+def offset_tables(radii: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The :func:`l1_offsets` of each radius padded into one array (R, n, 2), and their counts (R,)."""
+    tables = [l1_offsets(r) for r in radii]
+    out = np.zeros((len(tables), max(len(t) for t in tables), 2), dtype=np.int64)
+    for i, t in enumerate(tables):
+        out[i, : len(t)] = t
+    return out, np.array([len(t) for t in tables], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class NoiseBatch:
+    """Raw uniforms for a batch of rollouts (draws).
+
+    Attributes:
+        start_u: Shape (B,), picks the start offset.
+        slip_u: Shape (B, H), an action slips when its entry is below ``p_slip``.
+        choice_u: Shape (B, H), picks which of the three other moves a slip takes.
+    """
+
+    start_u: np.ndarray
+    slip_u: np.ndarray
+    choice_u: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of draws B."""
+        return int(self.start_u.shape[0])
+
+    @property
+    def horizon(self) -> int:
+        """Number of actions H each draw covers."""
+        return int(self.slip_u.shape[1])
+
+    def subset(self, index: slice | np.ndarray | Sequence[int]) -> NoiseBatch:
+        """The draws selected by ``index``."""
+        return NoiseBatch(self.start_u[index], self.slip_u[index], self.choice_u[index])
+
+    @classmethod
+    def from_uniforms(cls, u: np.ndarray, horizon: int) -> NoiseBatch:
+        """Split rows of ``1 + 2 * horizon`` uniforms: the start, the slips, the choices."""
+        return cls(np.ascontiguousarray(u[:, 0]), u[:, 1 : 1 + horizon], u[:, 1 + horizon :])
+
+
+def draw_noise(rng: np.random.Generator, horizon: int) -> NoiseBatch:
+    """Draw the uniforms of one rollout (a batch of size 1), in one call to ``rng``."""
+    return NoiseBatch.from_uniforms(rng.random((1, 1 + 2 * horizon)), horizon)
+
+
+def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:
+    """Draw rollouts ``first .. first + count - 1``, each from its own child stream of ``parent``.
+
+    Rollout j gets exactly what :func:`draw_noise` draws from
+    ``seeding.generator(parent, first + j)``, bit for bit, computed in bulk
+    (:func:`crux_mj.world.streams.seeded_uniforms`).
+    """
+    return NoiseBatch.from_uniforms(seeded_uniforms(parent, first, count, 1 + 2 * horizon), horizon)

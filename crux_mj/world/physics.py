@@ -1,0 +1,80 @@
+"""The live MuJoCo simulation of one task: its full scene, its state, and the lean model rollouts step."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from ..config import ArenaConfig
+from .arena import build_model, rollout_model
+from .grid import Cell, cell_index, cell_rowcol_to_xy, centres_xy
+from .tasks import Task
+
+#: The state that defines a rollout's start: everything ``mj_step`` integrates from
+#: (time, qpos, qvel, act, warm start, controls, applied forces, ...). Counterfactual
+#: rollouts copy exactly this from the live data.
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+#: Where the agent's (x, y) sits inside a state vector: every state spec that holds
+#: time and qpos lays them out first, time then qpos.
+STATE_QPOS = slice(1, 3)
+
+
+class Physics:
+    """A compiled arena with its live ``MjData``, and the physics-only model of the same spec.
+
+    Args:
+        arena: Arena configuration.
+        task: The task whose objects and start the arena shows.
+    """
+
+    def __init__(self, arena: ArenaConfig, task: Task) -> None:
+        self.arena = arena
+        self.task = task
+        self.model = build_model(arena, task)
+        self.data = mujoco.MjData(self.model)
+        #: The lean model counterfactual rollouts step (:func:`~crux_mj.world.arena.rollout_model`).
+        self.rollout_model = rollout_model(arena)
+        if mujoco.mj_stateSize(self.rollout_model, STATE_SPEC) != self.state_size():
+            raise RuntimeError("the rollout model's state does not match the scene's; the two specs have drifted apart")
+        self.place_agent(task.start)
+
+    @property
+    def centres_xy(self) -> np.ndarray:
+        """World (x, y) of every cell centre, by row-major cell index, shape (cells, 2)."""
+        return centres_xy(self.arena.grid_size, self.arena.cell_size_m)
+
+    @property
+    def start_index(self) -> int:
+        """Row-major index of the task's nominal start cell."""
+        return cell_index(self.task.start, self.arena.grid_size)
+
+    def place_agent(self, cell: Cell) -> None:
+        """Put the agent at rest at a cell centre, with the servo target there."""
+        xy = cell_rowcol_to_xy(cell, self.arena.grid_size, self.arena.cell_size_m)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:2] = xy
+        self.data.ctrl[:2] = xy
+        mujoco.mj_forward(self.model, self.data)
+
+    def state_size(self) -> int:
+        """Length of a state vector under :data:`STATE_SPEC`."""
+        return mujoco.mj_stateSize(self.model, STATE_SPEC)
+
+    def get_state(self) -> np.ndarray:
+        """A copy of the live state under :data:`STATE_SPEC`."""
+        state = np.empty(self.state_size())
+        mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Overwrite the live state.
+
+        Raises:
+            ValueError: If the state does not have :meth:`state_size` entries.
+        """
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (self.state_size(),):
+            raise ValueError(f"state must have shape ({self.state_size()},), got {state.shape}")
+        mujoco.mj_setState(self.model, self.data, state, STATE_SPEC)
+        mujoco.mj_forward(self.model, self.data)
