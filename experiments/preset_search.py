@@ -25,14 +25,15 @@ import sys
 
 import numpy as np
 
-from crux_mj.agents import decide_baseline
-from crux_mj.config import ArenaConfig, NoiseConfig, TaskConfig
-from crux_mj.engine import WORLD_MODELS, evaluate_many, make_world_model
-from crux_mj.noise import draw_noise_batch
-from crux_mj.physics import Physics
-from crux_mj.seeding import STREAM_EVALUATION, STREAM_TASK, child, generator, root
-from crux_mj.stats import mean_ci95
-from crux_mj.tasks import sample_task
+from crux_mj.agents.decision import crux_request, decide_baseline
+from crux_mj.config import WORLD_MODELS, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.errors import CruxError
+from crux_mj.rollouts.models import make_world_model
+from crux_mj.study.stats import mean_ci95
+from crux_mj.world.noise import draw_noise_batch
+from crux_mj.world.physics import Physics
+from crux_mj.world.seeding import STREAM_EVALUATION, STREAM_TASK, child, generator, root
+from crux_mj.world.tasks import sample_task
 
 #: The paper's baseline robust success where it reports one: (p_slip, radius) is ours to
 #: choose, so these are matched by value, not by setting.
@@ -43,18 +44,17 @@ def search(tasks: int, rollouts: int, p_slips: list[float], radii: list[int], wo
     """Baseline robust success under each (p_slip, radius), over the same tasks and draws."""
     arena, task_cfg = ArenaConfig(), TaskConfig()
     horizon = task_cfg.horizon(arena)
-    noises = [NoiseConfig(p, r) for r in radii for p in p_slips]
+    noises = tuple(NoiseConfig(p, r) for r in radii for p in p_slips)
     wins = np.zeros((len(noises), tasks))
     model = make_world_model(world_model)
     try:
         for i in range(tasks):
             streams = child(root(seed), i)
             task = sample_task(arena, task_cfg, generator(streams, STREAM_TASK))
-            physics = Physics(arena, task)
-            plan = decide_baseline(physics, horizon).chosen.plan
+            baseline = decide_baseline(task, horizon).chosen
             fresh = draw_noise_batch(child(streams, STREAM_EVALUATION), rollouts, horizon)
-            scored = evaluate_many(model, physics, physics.get_state(), [plan], task.true_order, [(nz, fresh) for nz in noises])
-            wins[:, i] = [ok.mean() for ok in scored]
+            result = model.evaluate(crux_request(Physics(arena, task), [baseline], False, noises, fresh, horizon))
+            wins[:, i] = result.success[0, 0].mean(axis=1)
             if sys.stderr.isatty():
                 sys.stderr.write(f"\r{i + 1}/{tasks} tasks")
     finally:
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--tasks and --rollouts must be at least 1")
     try:
         rows = search(args.tasks, args.rollouts, args.p_slip, args.radius, args.world_model, args.seed)
-    except ValueError as exc:  # e.g. a probability outside [0, 1] or a negative radius
+    except CruxError as exc:  # e.g. a probability outside [0, 1] or a negative radius
         print(f"preset_search: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

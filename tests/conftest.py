@@ -1,14 +1,17 @@
-"""Shared fixtures: small configurations that keep the suite fast."""
+"""Shared fixtures and helpers: small configurations that keep the suite fast."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from crux_mj.config import ArenaConfig, TaskConfig
-from crux_mj.engine import MujocoBatchEngine
-from crux_mj.physics import Physics
-from crux_mj.tasks import sample_task
+from crux_mj.agents.decision import CandidateScore, crux_candidates, true_automaton
+from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.rollouts.engine import MujocoEngine
+from crux_mj.rollouts.request import RolloutRequest
+from crux_mj.world.noise import draw_noise_batch
+from crux_mj.world.physics import Physics
+from crux_mj.world.tasks import sample_task
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +21,7 @@ def arena() -> ArenaConfig:
 
 @pytest.fixture(scope="session")
 def engine():
-    eng = MujocoBatchEngine(nthread=2)
+    eng = MujocoEngine(nthread=2)
     yield eng
     eng.close()
 
@@ -27,3 +30,27 @@ def engine():
 def physics(arena) -> Physics:
     task = sample_task(arena, TaskConfig(), np.random.default_rng(1234))
     return Physics(arena, task)
+
+
+def candidates(arena: ArenaConfig, seed: int, k: int = 3, n_objects: int = 3) -> tuple[Physics, list[CandidateScore]]:
+    """A sampled task's live physics and CRUX's first ``k`` candidates for it (plans cut to the horizon)."""
+    task_cfg = TaskConfig(n_objects=n_objects)
+    task = sample_task(arena, task_cfg, np.random.default_rng(seed))
+    scores = crux_candidates(task, AgentConfig(max_candidates=k), np.random.default_rng(seed), task_cfg.horizon(arena))
+    return Physics(arena, task), scores
+
+
+def request(physics: Physics, scores: list[CandidateScore], regimes, draws, closed_loop=False, judges=None, **kw) -> RolloutRequest:
+    """A request of ``scores``' policies from the live state, judged by the true task unless ``judges`` are given."""
+    horizon = kw.pop("horizon", draws.horizon)
+    judges = (true_automaton(physics.task),) if judges is None else tuple(judges)
+    policies = tuple(s.policy(closed_loop) for s in scores)
+    return RolloutRequest(physics, physics.get_state(), policies, judges, tuple(regimes), draws, horizon, **kw)
+
+
+def draws(seed: int, count: int, horizon: int = 30):
+    """``count`` noise draws of ``horizon`` actions from a seed of their own."""
+    return draw_noise_batch(np.random.SeedSequence(seed), count, horizon)
+
+
+MILD = NoiseConfig(0.15, 1)

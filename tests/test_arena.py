@@ -1,10 +1,11 @@
 import mujoco
 import numpy as np
 
-from crux_mj.arena import build_model
 from crux_mj.config import ArenaConfig, TaskConfig
-from crux_mj.grid import cell_rowcol_to_xy
-from crux_mj.tasks import sample_task
+from crux_mj.world.arena import build_model, rollout_model
+from crux_mj.world.grid import cell_rowcol_to_xy
+from crux_mj.world.physics import STATE_SPEC
+from crux_mj.world.tasks import sample_task
 
 OBJ_TYPES = {
     "body": (mujoco.mjtObj.mjOBJ_BODY, "nbody"),
@@ -60,3 +61,21 @@ def test_servo_is_critically_damped():
     model = build_model(arena, task)
     kp = model.actuator_gainprm[0, 0]
     np.testing.assert_allclose(model.dof_damping, 2.0 * np.sqrt(kp * arena.agent_mass_kg))
+
+
+def test_the_rollout_model_is_the_physics_alone_and_steps_bit_identically():
+    arena = ArenaConfig()
+    task = sample_task(arena, TaskConfig(n_objects=5), np.random.default_rng(7))
+    full, lean = build_model(arena, task), rollout_model(arena)
+    assert (lean.ngeom, lean.nmesh, lean.nlight, lean.ncam, lean.nsensor, lean.nsite) == (1, 0, 0, 0, 0, 0)
+    assert full.ngeom > 20 and full.nmesh == 5
+    assert mujoco.mj_stateSize(full, STATE_SPEC) == mujoco.mj_stateSize(lean, STATE_SPEC)
+    df, dl = mujoco.MjData(full), mujoco.MjData(lean)
+    rng = np.random.default_rng(1)
+    for i in range(2000):
+        if i % arena.steps_per_action == 0:
+            df.ctrl[:] = dl.ctrl[:] = rng.uniform(-1.3, 1.3, 2)  # targets anywhere, the walls included
+        mujoco.mj_step(full, df)
+        mujoco.mj_step(lean, dl)
+        assert df.qpos.tobytes() == dl.qpos.tobytes() and df.qvel.tobytes() == dl.qvel.tobytes(), i
+    assert np.abs(df.qvel).max() > 0 and rollout_model(ArenaConfig()) is lean  # one per arena

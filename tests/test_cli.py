@@ -73,3 +73,16 @@ def test_baseline_episode_json():
     s = json.loads(r.stdout)
     assert len(s["candidates"]) == 1 and s["candidates"][0]["rollouts"] == 0
     assert s["hoeffding_gap"] is None and s["success"] is True
+
+
+def test_no_library_module_changes_the_environment_on_import():
+    code = (
+        "import os, sys; before = dict(os.environ)\n"
+        "import crux_mj.study.reproduce, crux_mj.study.bench, crux_mj.io.render, crux_mj.rollouts.kernel\n"
+        "changed = {k for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)}\n"
+        "print(sorted(changed))"
+    )
+    env = {k: v for k, v in __import__("os").environ.items() if k not in ("GOMP_SPINCOUNT", "MUJOCO_GL")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"

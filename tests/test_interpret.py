@@ -1,11 +1,9 @@
-import math
-
 import numpy as np
 import pytest
 
 from crux_mj.errors import ConfigError, InstructionError
-from crux_mj.interpret import generate_candidates, parse_instruction
-from crux_mj.tasks import INSTRUCTION_TEMPLATES, render_instruction
+from crux_mj.language.interpret import generate_candidates, parse_instruction
+from crux_mj.world.tasks import INSTRUCTION_TEMPLATES, render_instruction
 
 
 def test_parser_orders_by_first_occurrence_for_every_template():
@@ -41,7 +39,7 @@ def test_candidates_for_many_objects_are_distinct_permutations():
     cands = generate_candidates(base, 20, np.random.default_rng(1))
     assert len(cands) == 20 and len({c.order for c in cands}) == 20
     assert all(sorted(c.order) == sorted(base) for c in cands if c.origin == "shuffled")
-    assert math.factorial(8) > 20
+    assert [c.origin for c in cands[:9]] == ["base", "reverse"] + ["truncated"] * 7
 
 
 def test_single_label_instruction_has_one_candidate():

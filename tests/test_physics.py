@@ -1,67 +1,62 @@
 """The servo settles within each action, at the default timestep and at a fine reference one."""
 
 import numpy as np
+from conftest import draws
 
+from crux_mj.agents.decision import candidate_scores, true_automaton
 from crux_mj.config import ArenaConfig, NoiseConfig, TaskConfig
-from crux_mj.engine import simulate_single
-from crux_mj.noise import draw_noise_batch
-from crux_mj.physics import Physics
-from crux_mj.planner import plan_for
-from crux_mj.policies import make_controller
-from crux_mj.tasks import sample_task
-
-ONE = np.zeros(1, dtype=np.int64)
+from crux_mj.language.interpret import Candidate
+from crux_mj.rollouts.reference import simulate
+from crux_mj.rollouts.request import RolloutRequest
+from crux_mj.world.grid import cell_index, cells_of
+from crux_mj.world.physics import Physics
+from crux_mj.world.tasks import sample_task
 
 
-def _run(arena, task, plan, noise, batch, closed_loop=False):
+def _run(arena, task, noise, batch, closed_loop=False):
     ph = Physics(arena, task)
-    ctl = make_controller([plan], ONE, ONE, task.start, noise, batch, arena.grid_size, closed_loop, batch.horizon)
-    pos, targets = simulate_single(ph, ph.get_state(), ctl)
+    (score,) = candidate_scores(task, [Candidate(task.true_order, "base")], 30)
+    req = RolloutRequest(ph, ph.get_state(), (score.policy(closed_loop),), (true_automaton(task),), (noise,), batch, 30)
+    traj = simulate(req, 0, 0, 0, ph.data)
     steps = arena.steps_per_action
-    err = np.linalg.norm(pos[steps::steps] - ph.cells_xy(targets[1:]), axis=1)
-    return ph, pos, targets, err
+    err = np.linalg.norm(traj.positions[steps::steps] - ph.centres_xy[traj.targets[1:]], axis=1)
+    return score.plan, traj, err
 
 
 def test_clean_plans_settle_within_tolerance_at_every_action_end(arena):
     rng = np.random.default_rng(0)
-    batch = draw_noise_batch(np.random.SeedSequence(0), 1, 30)
     for _ in range(10):
         task = sample_task(arena, TaskConfig(), rng)
-        plan = plan_for(task.true_goal, task.start, task.object_cells, arena.grid_size)
-        ph, pos, targets, err = _run(arena, task, plan, NoiseConfig(), batch)
-        assert np.array_equal(targets, np.array(plan.cells))
-        assert err.max() <= arena.settle_tolerance_m
+        plan, traj, err = _run(arena, task, NoiseConfig(), draws(0, 1))
+        assert traj.targets.tolist() == [cell_index(c, arena.grid_size) for c in plan.cells]
+        assert err.max() <= arena.settle_tolerance_m and traj.accepted[0]
         # the cell under the agent at each action end is the planned cell
-        ends = ph.cell_indices(pos[arena.steps_per_action :: arena.steps_per_action])
-        assert np.array_equal(ends, targets[1:, 0] * arena.grid_size + targets[1:, 1])
+        ends = cells_of(traj.positions[arena.steps_per_action :: arena.steps_per_action], arena.grid_size, arena.cell_size_m)
+        assert np.array_equal(ends, traj.targets[1:])
 
 
 def test_default_timestep_matches_a_fine_reference():
-    coarse = ArenaConfig()
-    fine = ArenaConfig(timestep_s=0.001)
+    coarse, fine = ArenaConfig(), ArenaConfig(timestep_s=0.001)
     assert fine.steps_per_action == 240 and coarse.steps_per_action == 12
     rng = np.random.default_rng(4)
     for closed_loop in (False, True):
         for _ in range(3):
             task = sample_task(coarse, TaskConfig(), rng)
-            plan = plan_for(task.true_goal, task.start, task.object_cells, coarse.grid_size)
-            batch = draw_noise_batch(np.random.SeedSequence(int(rng.integers(1 << 30))), 1, 30)
+            batch = draws(int(rng.integers(1 << 30)), 1)
             noise = NoiseConfig(0.3, 1)
-            ph_c, pos_c, tg_c, err_c = _run(coarse, task, plan, noise, batch, closed_loop)
-            ph_f, pos_f, tg_f, err_f = _run(fine, task, plan, noise, batch, closed_loop)
-            assert np.array_equal(tg_c, tg_f)
-            assert err_c.max() <= coarse.settle_tolerance_m
-            assert err_f.max() <= fine.settle_tolerance_m
-            ends_c = pos_c[coarse.steps_per_action :: coarse.steps_per_action]
-            ends_f = pos_f[fine.steps_per_action :: fine.steps_per_action]
+            _, tc, err_c = _run(coarse, task, noise, batch, closed_loop)
+            _, tf, err_f = _run(fine, task, noise, batch, closed_loop)
+            assert np.array_equal(tc.targets, tf.targets)
+            assert err_c.max() <= coarse.settle_tolerance_m and err_f.max() <= fine.settle_tolerance_m
+            ends_c = tc.positions[coarse.steps_per_action :: coarse.steps_per_action]
+            ends_f = tf.positions[fine.steps_per_action :: fine.steps_per_action]
             assert np.abs(ends_c - ends_f).max() <= coarse.settle_tolerance_m
 
-            def cells_seq(ph, pos):
-                c = ph.cell_indices(pos)
+            def cells_seq(pos, arena):
+                c = cells_of(pos, arena.grid_size, arena.cell_size_m)
                 return c[np.r_[True, c[1:] != c[:-1]]].tolist()
 
-            # the sequence of cells passed through is the same
-            assert cells_seq(ph_c, pos_c) == cells_seq(ph_f, pos_f)
+            assert cells_seq(tc.positions, coarse) == cells_seq(tf.positions, fine)  # the same cells passed through
 
 
 def test_state_round_trip_checks_shape(physics):

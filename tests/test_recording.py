@@ -14,13 +14,11 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from crux_mj import recording, viewer
-from crux_mj.config import AgentConfig, NoiseConfig, RunConfig
-from crux_mj.engine import MujocoBatchEngine
-from crux_mj.episode import run_episode
+from crux_mj.agents.episode import run_episode
+from crux_mj.config import ROLLOUT_SAMPLE, AgentConfig, NoiseConfig, RunConfig
 from crux_mj.errors import ConfigError, OutputPathError, RenderError
-from crux_mj.grid import cell_rowcol_to_xy
-from crux_mj.recording import (
+from crux_mj.io import recording, viewer
+from crux_mj.io.recording import (
     APPLICATION_ID,
     STATUS_COMPLETE,
     SWEEP_APPLICATION_ID,
@@ -32,6 +30,8 @@ from crux_mj.recording import (
     record_episode,
     record_sweep,
 )
+from crux_mj.rollouts.engine import MujocoEngine
+from crux_mj.world.grid import cell_rowcol_to_xy
 
 ROLLOUTS = 20
 #: Mild noise, so the rollouts of the base candidate both succeed and fail.
@@ -40,9 +40,9 @@ CFG = RunConfig(noise=NoiseConfig(p_slip=0.15, start_radius=1), agent=AgentConfi
 
 @pytest.fixture(scope="module")
 def episodes():
-    """CRUX episodes by seed, and one baseline episode."""
-    with MujocoBatchEngine(nthread=1) as engine:
-        crux = {seed: run_episode(CFG, "crux", seed, engine) for seed in (3, 4, 7)}
+    """CRUX episodes by seed, keeping every rollout's path, and one baseline episode."""
+    with MujocoEngine(nthread=1) as engine:
+        crux = {seed: run_episode(CFG, "crux", seed, engine, keep_paths=ROLLOUTS) for seed in (3, 4, 7)}
         baseline = run_episode(CFG, "baseline", 3, engine)
     return crux, baseline
 
@@ -94,6 +94,7 @@ class Rrd:
 
 def _cells_xy(cells, arena):
     return np.array([cell_rowcol_to_xy(c, arena.grid_size, arena.cell_size_m) for c in cells])
+
 
 
 def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
@@ -209,8 +210,8 @@ def test_baseline_recording_has_no_rollouts_or_estimates(episodes, tmp_path):
 
 
 def test_default_episode_file_is_small(tmp_path):
-    with MujocoBatchEngine(nthread=1) as engine:
-        result = run_episode(RunConfig(noise=NoiseConfig(0.3, 1)), "crux", 7, engine)
+    with MujocoEngine(nthread=1) as engine:
+        result = run_episode(RunConfig(noise=NoiseConfig(0.3, 1)), "crux", 7, engine, keep_paths=ROLLOUT_SAMPLE)
     path = record_episode(result, tmp_path / "ep7.rrd")
     assert path.stat().st_size < 5_000_000
 
@@ -356,12 +357,12 @@ _RENDER_SCRIPT = textwrap.dedent(
     except Exception as exc:
         print(json.dumps({"skip": f"no EGL here: {exc}"}))
         sys.exit(0)
+    from crux_mj.agents.episode import run_episode
     from crux_mj.config import AgentConfig, RunConfig
-    from crux_mj.engine import MujocoBatchEngine
-    from crux_mj.episode import run_episode
-    from crux_mj.recording import record_episode
-    with MujocoBatchEngine(nthread=1) as engine:
-        result = run_episode(RunConfig(agent=AgentConfig(rollouts=5)), "crux", 3, engine)
+    from crux_mj.io.recording import record_episode
+    from crux_mj.rollouts.engine import MujocoEngine
+    with MujocoEngine(nthread=1) as engine:
+        result = run_episode(RunConfig(agent=AgentConfig(rollouts=5)), "crux", 3, engine, keep_paths=5)
     record_episode(result, sys.argv[1], render=True)
     print(json.dumps({"actions": len(result.execution.targets) - 1}))
     """

@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from crux_mj.errors import ConfigError, OutputPathError, ResultsMismatchError
-from crux_mj.reproduce import TASKS_FILE, ReproduceConfig, load_config_file, read_tasks, run_reproduction
+from crux_mj.study.protocol import ReproduceConfig, RegimeOutcome, TaskOutcome, load_config_file, run_task
+from crux_mj.study.reproduce import LOCK_FILE, TASKS_FILE, read_tasks, run_reproduction
 
 DETERMINISTIC = [
     "tasks.jsonl",
@@ -32,7 +33,8 @@ def test_quick_end_to_end_in_a_subprocess(tmp_path):
         [sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True, timeout=600
     )
     assert r.returncode == 0, r.stderr
-    assert "task/s" in r.stderr or "task" in r.stderr  # the progress bar went to stderr
+    n = ReproduceConfig.quick().tasks
+    assert f"{n}/{n}" in r.stderr and f"wrote {out} ({n} tasks)" in r.stderr  # the progress bar's last state, then the summary
     t1 = json.loads((out / "table1.json").read_text())
     assert {(row["regime"], row["agent"]) for row in t1} == {(g, a) for g in ("moderate", "more") for a in ("baseline", "crux")}
     for row in t1:
@@ -55,7 +57,8 @@ def test_quick_end_to_end_in_a_subprocess(tmp_path):
     assert cfg["config"]["seed"] == 0 and cfg["timing"]["wall_time_s"] > 0
     assert (out / "figure1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "Table 1" in (out / "table1.md").read_text()
-    assert list((out / "episodes").glob("*.rrd"))
+    recorded = sorted(p.name for p in (out / "episodes").glob("*.rrd"))
+    assert recorded == [f"task000_{g}_{a}.rrd" for g in ("moderate", "more") for a in ("baseline", "crux")]
     # an existing non-empty results folder is an error without --resume or --force
     again = subprocess.run([sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True)
     assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
@@ -130,8 +133,6 @@ def test_cli_bad_input(tmp_path, args):
 def test_two_runs_never_share_a_folder(tmp_path):
     import fcntl
 
-    from crux_mj.reproduce import LOCK_FILE
-
     out = tmp_path / "busy"
     out.mkdir()
     with open(out / LOCK_FILE, "a") as handle:  # a run in progress holds the lock
@@ -145,31 +146,45 @@ def test_two_runs_never_share_a_folder(tmp_path):
 
 
 def test_robust_success_comes_from_fresh_rollouts_not_the_selection_ones():
-    from crux_mj.engine import MujocoBatchEngine
-    from crux_mj.reproduce import run_task
+    from crux_mj.rollouts.engine import MujocoEngine
 
     # with N == M, evaluating on the selection draws would reproduce their counts exactly
     cfg = tiny(tasks=6, selection_rollouts=40, eval_rollouts=40, sweep_p_slips=(0.0,))
-    with MujocoBatchEngine(nthread=1) as eng:
-        rows = [run_task(cfg, i, eng) for i in range(cfg.tasks)]
-    pairs = [(r["regimes"][g]["selection_successes"], r["regimes"][g]["fresh_successes"]) for r in rows for g in r["regimes"]]
+    with MujocoEngine(nthread=1) as eng:
+        rows = [run_task(cfg, i, eng)[0] for i in range(cfg.tasks)]
+    pairs = [(r.regimes[g].selection_successes, r.regimes[g].fresh_successes) for r in rows for g in r.regimes]
     assert any(sel != fresh for sel, fresh in pairs)
 
 
+def test_recorded_episodes_are_the_decisions_the_task_made():
+    from crux_mj.rollouts.engine import MujocoEngine
+
+    cfg = tiny(tasks=1, episodes_recorded=1)
+    with MujocoEngine(nthread=1) as eng:
+        outcome, episodes, steps = run_task(cfg, 0, eng)
+    assert [(g, e.decision.agent) for g, e in episodes] == [(g, a) for g in ("moderate", "more") for a in ("baseline", "crux")]
+    assert steps > 0
+    for regime, episode in episodes:
+        if episode.decision.agent == "crux":
+            r = outcome.regimes[regime]
+            assert episode.decision.chosen_index == r.chosen
+            assert [s.successes for s in episode.decision.scores] == list(r.selection_successes)
+            assert episode.decision.rollout_ok.sum(axis=1).tolist() == list(r.selection_successes)  # every draw kept (N = 12)
+    assert TaskOutcome.from_json(json.loads(json.dumps(outcome.to_json()))) == outcome
+
+
 def test_summary_statistics_on_hand_made_rows():
-    from crux_mj.report import paired_rows, summarise, table1_rows
+    from crux_mj.study.report import paired_rows, summarise, table1_rows
 
     cfg = tiny(tasks=2, selection_rollouts=10, eval_rollouts=10, sweep_p_slips=(0.0,))
 
     def regime(chosen, sel, fresh, clean_crux=True):
-        return {
-            "baseline_clean": True, "crux_clean": clean_crux, "chosen": chosen, "chosen_origin": "x",
-            "selection_successes": sel, "fresh_successes": fresh, "closed_loop_successes": 10,
-        }
+        return RegimeOutcome(True, clean_crux, chosen, "x", tuple(sel), tuple(fresh), 10)
 
     rows = []
     for i, (chosen, sel, fresh) in enumerate([(1, [2, 9], [3, 5]), (0, [4, 1], [1, 6])]):
-        rows.append({"task": i, "regimes": {name: regime(chosen, sel, fresh, clean_crux=i == 0) for name in cfg.regimes()}})
+        regimes = {name: regime(chosen, sel, fresh, clean_crux=i == 0) for name in cfg.regimes()}
+        rows.append(TaskOutcome(i, "x", ("A", "B"), 2, regimes))
     s = summarise(cfg, rows)["moderate"]
     # baseline = base candidate on fresh draws: 0.3 and 0.1; CRUX = its pick: 0.5 and 0.1
     assert s.robust["baseline"].mean == pytest.approx(0.2)

@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from crux_mj.agents import select_index
+from crux_mj.agents.decision import hoeffding_gap, select_index
 from crux_mj.errors import ConfigError
-from crux_mj.stats import Z95, hoeffding_gap, mean_ci95
+from crux_mj.study.stats import Z95, mean_ci95
 
 
 def test_ci_against_a_hand_checked_case():

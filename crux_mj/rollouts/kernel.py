@@ -23,6 +23,10 @@ Every decision follows :mod:`crux_mj.rollouts.rules` and the task automata's tab
 Nothing in the workers' loop calls a function with an array argument: numba counts
 references to an array atomically at such calls, and two workers doing so on the same
 arrays stall each other on that counter's cache line.
+
+numba's on-disk cache of this module is keyed on this file alone: after editing a rule
+it inlines (``rules.py``, ``world/grid.py``), delete the ``*.nbi`` / ``*.nbc`` files under
+``__pycache__`` (the tests comparing the kernel with the reference would catch a stale one).
 """
 
 from __future__ import annotations

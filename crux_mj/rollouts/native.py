@@ -87,7 +87,7 @@ _CHECK_XML = """<mujoco><worldbody><body><joint name="x" type="slide" axis="1 0 
 <actuator><position joint="x" kp="50"/></actuator></mujoco>"""
 
 
-def _library() -> str:
+def library_path() -> str:
     """The path of the MuJoCo C library next to the bindings."""
     folder = os.path.dirname(mujoco.__file__)
     found = sorted(glob.glob(os.path.join(folder, "libmujoco*.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib")))
@@ -100,32 +100,44 @@ def _library() -> str:
     return found[-1]
 
 
-@functools.lru_cache(maxsize=1)
-def mujoco_functions() -> np.ndarray:
+def load_mujoco_functions() -> np.ndarray:
     """Addresses of ``mj_step``, ``mj_setState`` and ``mj_getState``, checked against the bindings (module docstring).
 
     Raises:
         EngineError: If the library is missing, is another version, or steps differently.
     """
-    path = _library()
+    path = library_path()
     lib = ctypes.CDLL(path)  # already loaded by the bindings: the same library, not a second copy
     lib.mj_versionString.restype = ctypes.c_char_p
     version = lib.mj_versionString().decode()
     if version != mujoco.mj_versionString():
         raise EngineError(f"MuJoCo's C library {path} is version {version}, the bindings {mujoco.mj_versionString()}; reinstall mujoco")
     fns = np.array([ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step", "mj_setState", "mj_getState")], dtype=np.int64)
+    check_functions(fns, path)
+    return fns
+
+
+def check_functions(fns: np.ndarray, path: str) -> None:
+    """Step a small model once through ``fns`` as the kernel does, and once through the bindings.
+
+    Raises:
+        EngineError: If the two states differ in any bit (or the step left the state as it was).
+    """
     model = mujoco.MjModel.from_xml_string(_CHECK_XML)
     data, expected = mujoco.MjData(model), mujoco.MjData(model)
     state = np.array([0.25, 0.1, -0.3, 0.7], dtype=np.float64)  # time, qpos, qvel, ctrl
     spec = int(mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL | mujoco.mjtState.mjSTATE_CTRL)
     got, want = np.empty_like(state), np.empty_like(state)
-    _step_through(fns, model._address, data._address, state, got, spec)
+    _step_through(fns, model._address, data._address, state.copy(), got, spec)
     mujoco.mj_setState(model, expected, state, spec)
     mujoco.mj_step(model, expected)
     mujoco.mj_getState(model, expected, want, spec)
     if not np.array_equal(got.view(np.uint64), want.view(np.uint64)) or np.array_equal(got, state):
         raise EngineError(f"a step through MuJoCo's C library {path} differs from the bindings' own; reinstall mujoco")
-    return fns
+
+
+#: :func:`load_mujoco_functions`, once per process.
+mujoco_functions = functools.lru_cache(maxsize=1)(load_mujoco_functions)
 
 
 # ---- atomics for the kernel's shared stack ----------------------------------------

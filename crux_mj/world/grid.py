@@ -57,11 +57,11 @@ def step_index(cell: int, action: int, grid_size: int) -> int:
 @numba.njit(cache=True, inline="always")
 def _axis_cell(v: float, grid_size: int) -> int:
     """A coordinate already in cells from the grid's edge, truncated and clamped onto the grid."""
-    if -9.223372036854775808e18 <= v < 9.223372036854775808e18:
-        c = np.int64(v)
-    else:  # NaN or out of range: a defined answer rather than an undefined cast
-        c = np.int64(-9223372036854775807 - 1)
-    return min(max(c, 0), grid_size - 1)  # truncation equals floor once clamped at 0
+    if v >= 9.2e18:  # beyond any int64: a defined answer rather than an undefined cast
+        return grid_size - 1
+    if not v >= -9.2e18:  # below, or NaN
+        return 0
+    return min(max(np.int64(v), 0), grid_size - 1)  # truncation equals floor once clamped at 0
 
 
 @numba.njit(cache=True, inline="always")

@@ -83,7 +83,7 @@ def entropy_prefix(parent: np.random.SeedSequence, first: int, count: int) -> li
     ask NumPy).
     """
     plain = _int_entropy(parent.entropy) and _int_entropy(parent.spawn_key)
-    if count and (first < 0 or first + count - 1 > _MASK32 or not plain):
+    if not plain or (count and (first < 0 or first + count - 1 > _MASK32)):
         return None
     run = _uint32_words(parent.entropy)
     run += [0] * max(0, parent.pool_size - len(run))  # a spawn key is always present here
