@@ -61,10 +61,18 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
     )
 
 
+def _simulating() -> None:
+    """What every command that steps MuJoCo sets first: MuJoCo's unread profiling timers off."""
+    from .rollouts.native import disable_mujoco_timers
+
+    disable_mujoco_timers()
+
+
 def _cmd_episode(args: argparse.Namespace) -> int:
     from .agents.episode import run_episode
     from .rollouts.models import make_world_model
 
+    _simulating()
     cfg = run_config_from_args(args)
     if args.record:
         from .io.recording import check_output_path  # imports rerun: only when recording
@@ -120,6 +128,7 @@ def _plain(value) -> str:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    _simulating()
     if args.recording:
         from .study.recording_bench import RecordingBenchConfig, run_recording_bench
 
@@ -144,6 +153,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .study.protocol import load_config_file
     from .study.reproduce import run_reproduction
 
+    _simulating()
     cfg = load_config_file(args.config, quick=args.quick, overrides={
         "tasks": args.tasks,
         "selection_rollouts": args.selection_rollouts,

@@ -31,6 +31,7 @@ def test_bench_smoke_json():
     assert figures["identical_to_reference"] is True
     assert figures["workload"]["threading_layer"] in ("omp", "tbb", "workqueue")
     assert figures["workload"]["gomp_spincount"] == "10000"  # the CLI sets it before numba loads OpenMP
+    assert figures["workload"]["mujoco_timers"] is False  # and switches MuJoCo's unread timers off
     assert figures["peak_rss_mb"] >= figures["peak_rss_mb_before_large_decision"]
 
 

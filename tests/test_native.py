@@ -94,3 +94,31 @@ def test_the_kernel_leaves_the_callers_numba_thread_count_alone(arena):
     with MujocoEngine(nthread=1) as eng:
         eng.evaluate(request(physics, scores, (MILD,), draws(2, 5)))
     assert numba.get_num_threads() == before
+
+
+def test_mujoco_timers_off_change_no_physics(arena, engine):
+    physics, scores = candidates(arena, 8, k=3)
+    req = request(physics, scores, (MILD,), draws(8, 20), keep=20, early_stop=False)
+    subprocess_code = """
+import sys; sys.path.insert(0, sys.argv[1])
+import numpy as np
+from conftest import MILD, candidates, draws, request
+from crux_mj.config import ArenaConfig
+from crux_mj.rollouts import native
+from crux_mj.rollouts.engine import MujocoEngine
+physics, scores = candidates(ArenaConfig(), 8, k=3)
+req = request(physics, scores, (MILD,), draws(8, 20), keep=20, early_stop=False)
+assert native.mujoco_timers_on() and native.disable_mujoco_timers() and not native.mujoco_timers_on()
+with MujocoEngine(nthread=2) as eng:
+    got = eng.evaluate(req)
+np.save(sys.argv[2], got.paths)
+"""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "paths.npy")
+        r = subprocess.run([sys.executable, "-c", subprocess_code, os.path.dirname(__file__), out], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        without = np.load(out)
+    assert native.mujoco_timers_on()  # this process keeps them
+    assert without.tobytes() == engine.evaluate(req).paths.tobytes()

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 
 import mujoco
@@ -19,6 +20,7 @@ import numba
 import numpy as np
 
 from ..errors import ConfigError
+from ..logic.automata import TaskAutomaton
 from ..world.noise import offset_tables
 from ..world.physics import STATE_SPEC
 from . import native
@@ -157,28 +159,38 @@ def _tables(request: RolloutRequest) -> dict:
     offsets, n_offsets = offset_tables(tuple(nz.start_radius for nz in request.regimes))
     k = len(request.policies)
     if request.closed_loop:
-        own = [p.automaton for p in request.policies]
         actions = np.zeros((k, 1), dtype=np.int64)
+        own = _automata_tables(tuple(p.automaton for p in request.policies))
     else:
-        own = []
         actions = np.zeros((k, max(1, int(request.limits.max()))), dtype=np.int64)
         for i, p in enumerate(request.policies):
             actions[i, : len(p.actions)] = p.actions
-    judges = request.judges
+        own = _no_automata(k)
+    judges = _automata_tables(request.judges)
     return {
         "spec": int(STATE_SPEC), "base_state": np.ascontiguousarray(request.base_state, dtype=np.float64),
         "nominal": physics.start_index, "offsets": offsets, "n_offsets": n_offsets,
         "p_slip": np.array([nz.p_slip for nz in request.regimes], dtype=np.float64),
         "closed": request.closed_loop, "limits": request.limits, "actions": actions,
-        "own_initial": np.array([a.initial for a in own] or [0] * k, dtype=np.int64),
-        "own_delta": stack_tables([a.delta for a in own], 0) if own else np.zeros((k, 1, 1), dtype=np.int64),
-        "own_accepting": stack_tables([a.accepting for a in own], False) if own else np.zeros((k, 1), dtype=np.bool_),
-        "own_first": stack_tables([a.first_move for a in own], -1) if own else np.zeros((k, 1, 1), dtype=np.int64),
-        "judge_initial": np.array([a.initial for a in judges], dtype=np.int64),
-        "judge_delta": stack_tables([a.delta for a in judges], 0),
-        "judge_accepting": stack_tables([a.accepting for a in judges], False),
-        "judge_sink": stack_tables([a.sink for a in judges], False),
-        "judge_dist": stack_tables([a.dist for a in judges], 0),
+        "own_initial": own["initial"], "own_delta": own["delta"], "own_accepting": own["accepting"], "own_first": own["first_move"],
+        "judge_initial": judges["initial"], "judge_delta": judges["delta"], "judge_accepting": judges["accepting"],
+        "judge_sink": judges["sink"], "judge_dist": judges["dist"],
         "centres": physics.centres_xy, "grid_size": arena.grid_size, "cell_size": float(arena.cell_size_m),
         "steps": arena.steps_per_action, "tolerance": float(arena.settle_tolerance_m), "early_stop": bool(request.early_stop),
     }
+
+
+@functools.lru_cache(maxsize=256)
+def _automata_tables(automata: tuple[TaskAutomaton, ...]) -> dict[str, np.ndarray]:
+    """The automata's tables stacked along a first axis, padded to the largest; made once per tuple (automata are shared)."""
+    padding = {"delta": 0, "accepting": False, "sink": False, "dist": 0, "first_move": -1}
+    out = {name: stack_tables([getattr(a, name) for a in automata], fill) for name, fill in padding.items()}
+    out["initial"] = np.array([a.initial for a in automata], dtype=np.int64)
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _no_automata(k: int) -> dict[str, np.ndarray]:
+    """Placeholders for the own automata of ``k`` open-loop policies, which the kernel never reads."""
+    zeros = np.zeros((k, 1, 1), dtype=np.int64)
+    return {"initial": np.zeros(k, dtype=np.int64), "delta": zeros, "accepting": np.zeros((k, 1), dtype=np.bool_), "first_move": zeros}

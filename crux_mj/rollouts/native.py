@@ -8,6 +8,7 @@
 * Intrinsics call those functions at their addresses from compiled code, and give the
   kernel's shared stack its atomic operations (numba's LLVM has no inline assembler).
 * :func:`threading_layer` and :func:`launch_lock`: numba's thread pool, on any of its layers.
+* :func:`disable_mujoco_timers`: MuJoCo's profiling timers off, for the whole process.
 """
 
 from __future__ import annotations
@@ -138,6 +139,33 @@ def check_functions(fns: np.ndarray, path: str) -> None:
 
 #: :func:`load_mujoco_functions`, once per process.
 mujoco_functions = functools.lru_cache(maxsize=1)(load_mujoco_functions)
+
+
+def disable_mujoco_timers() -> bool:
+    """Stop MuJoCo timing the parts of every step (``mjData.timer``), in this whole process.
+
+    MuJoCo times each stage of a step through its global ``mjcb_time`` callback, which the
+    Python bindings install when imported. For a model as small as the rollout model that
+    costs about two thirds of each step; crux-mj never reads the timers, and the physics is
+    bit-identical without them (tested). ``mjData.timer`` then stays zero, also for any other
+    code in the process, which is why only the command line calls this, and a library user
+    chooses to. Idempotent.
+
+    Returns:
+        Whether the timers were on.
+    """
+    was_on = mujoco_timers_on()
+    _timer_slot().value = None
+    return was_on
+
+
+def mujoco_timers_on() -> bool:
+    """Whether MuJoCo times the stages of each step (see :func:`disable_mujoco_timers`)."""
+    return _timer_slot().value is not None
+
+
+def _timer_slot() -> ctypes.c_void_p:
+    return ctypes.c_void_p.in_dll(ctypes.CDLL(library_path()), "mjcb_time")
 
 
 # ---- atomics for the kernel's shared stack ----------------------------------------

@@ -8,6 +8,7 @@ judge on the same rollouts. Every world model answers through :meth:`WorldModel.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -89,7 +90,7 @@ class RolloutRequest:
         """Whether the policies are closed loop."""
         return isinstance(self.policies[0], ClosedLoop)
 
-    @property
+    @functools.cached_property
     def limits(self) -> np.ndarray:
         """The actions after which each policy ends at the latest: its plan's length, or the horizon closed loop."""
         if self.closed_loop:

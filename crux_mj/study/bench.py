@@ -150,7 +150,7 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
         "workload": {
             "grid_size": arena.grid_size, "tasks": cfg.tasks, "candidates": len(work[0].scores), "rollouts": cfg.rollouts,
             "steps_per_action": arena.steps_per_action, "timestep_s": arena.timestep_s, "noise": cfg.noise, "threads": nthread,
-            "repeats": cfg.repeats, "threading_layer": native.threading_layer(),
+            "repeats": cfg.repeats, "threading_layer": native.threading_layer(), "mujoco_timers": native.mujoco_timers_on(),
             "gomp_spincount": os.environ.get("GOMP_SPINCOUNT"), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         },
         "steps_per_s_engine": med["e2"],
