@@ -75,7 +75,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     _simulating()
     cfg = run_config_from_args(args)
     if args.record:
-        from .io.recording import check_output_path  # imports rerun: only when recording
+        from .io.recorder import check_output_path  # imports rerun: only when recording
 
         check_output_path(args.record, overwrite=args.force)
     elif args.render:
@@ -88,7 +88,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     finally:
         world_model.close()
     if args.record:
-        from .io.recording import record_episode
+        from .io.episode_recording import record_episode
 
         record_episode(result, args.record, rollout_sample=ROLLOUT_SAMPLE, render=args.render)
     summary = result.summary()

@@ -8,28 +8,23 @@ import sys
 import textwrap
 import threading
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pytest
+import rerun as rr
+import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
 from crux_mj.agents.episode import run_episode
 from crux_mj.config import ROLLOUT_SAMPLE, AgentConfig, NoiseConfig, RunConfig
 from crux_mj.errors import ConfigError, OutputPathError, RenderError
-from crux_mj.io import recording, viewer
-from crux_mj.io.recording import (
-    APPLICATION_ID,
-    STATUS_COMPLETE,
-    SWEEP_APPLICATION_ID,
-    TIMELINE_P_SLIP,
-    TIMELINE_SIM,
-    TIMELINE_STEP,
-    Recorder,
-    SweepPoint,
-    record_episode,
-    record_sweep,
-)
+from crux_mj.io import viewer
+from crux_mj.io.episode_recording import SUCCEEDED_RGBA, TIMELINE_SIM, TIMELINE_STEP, application_id, record_episode
+from crux_mj.io.recorder import STATUS_COMPLETE, Recorder
+from crux_mj.io.sweep_recording import APPLICATION_ID as SWEEP_APPLICATION_ID
+from crux_mj.io.sweep_recording import TIMELINE_P_SLIP, SweepPoint, record_sweep
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.world.grid import cell_rowcol_to_xy
 
@@ -102,21 +97,19 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     path = record_episode(result, tmp_path / "ep.rrd")
     rrd = Rrd(path)
     d = result.decision
-    k_all = range(len(d.scores))
-    expected = {"/world/floor", "/world/lines", "/world/walls", "/world/agent", "/world/trajectory", "/info/decision"}
-    expected |= {f"/world/objects/{label}" for label in result.task.labels} | {"/world/labels", "/plans"}
-    expected |= {f"/rollouts/{k}" for k in k_all}
-    expected |= {"/estimates/p_hat", "/estimates/chosen", "/estimates/hoeffding"}
-    expected |= {"/events/visits", "/events/verdict"}
+    expected = {"/world/floor", "/world/lines", "/world/walls", "/world/agent", "/world/trajectory", "/world/start", "/info/decision"}
+    expected |= {f"/world/objects/{label}" for label in result.task.labels} | {"/world/labels", "/plans", "/plans/chosen"}
+    expected |= {"/estimates/p_hat", "/estimates/chosen", "/events/visits", "/events/verdict"}
     assert expected <= rrd.entities()
+    assert any(e.startswith("/rollouts/failed/") for e in rrd.entities()) and any(e.startswith("/rollouts/succeeded/") for e in rrd.entities())
     assert not any(e.startswith("/camera") for e in rrd.entities())
-    assert len(rrd.recordings) == 1 and rrd.recordings[0].application_id == APPLICATION_ID
+    assert len(rrd.recordings) == 1 and rrd.recordings[0].application_id == application_id("crux", False)
     assert rrd.status() == STATUS_COMPLETE
     # only the agent and the events live on the time lines; everything else is static
     for entity, chunks in rrd.chunks.items():
         timed = entity == "/world/agent" or entity.startswith("/events")
         assert all(c.is_static for c in chunks if not timed), entity
-    # every candidate's plan passes through its planned cells; only the chosen one is marked
+    # every candidate's plan passes through its planned cells; only the chosen one is thick
     arena = result.config.arena
     strips = rrd.column("/plans", "LineStrips3D:strips")[0]
     labels = rrd.column("/plans", "LineStrips3D:labels")[0]
@@ -124,29 +117,31 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     assert len(strips) == len(labels) == len(radii) == len(d.scores)
     for k, s in enumerate(d.scores):
         assert np.allclose(np.array(strips[k])[:, :2], _cells_xy(s.plan.cells, arena), atol=1e-6)
-        assert labels[k].startswith(f"{k}: {' -> '.join(s.candidate.order)}")
-        assert ("(chosen)" in labels[k]) == (k == d.chosen_index)
-        assert (radii[k] == max(radii)) == (k == d.chosen_index)  # only the chosen plan is thick
+        assert labels[k] == f"{k}: {' -> '.join(s.candidate.order)}"
+        assert (radii[k] == max(radii)) == (k == d.chosen_index)
+    assert rrd.column("/plans", "LineStrips3D:show_labels")[0] == [False]  # on hover, not piled up in the arena
+    (tag,) = rrd.column("/plans/chosen", "Points3D:labels")[0]
+    assert tag == "chosen: " + " -> ".join(d.chosen.candidate.order)
+    assert np.allclose(rrd.column("/plans/chosen", "Points3D:positions")[0][0][:2], _cells_xy(d.chosen.plan.cells[-1:], arena)[0])
     assert rrd.column("/world/labels", "Points3D:labels")[0] == list(result.task.labels)
+    start_labels = rrd.column("/world/start", "Points3D:labels")[0]
+    moved = tuple(result.execution.targets[0]) != tuple(result.task.start)
+    assert start_labels == (["nominal start", "perturbed start"] if moved else ["start"])
 
-    # the bars: p-hat of the others, the chosen one apart, and each candidate's Hoeffding bounds
     def bars(name):
         (row,) = rrd.column(f"/estimates/{name}", "BarChart:values")
         (x,) = rrd.column(f"/estimates/{name}", "BarChart:abscissa")
         return np.array(x[0]["buffer"]), np.array(row[0]["buffer"])
 
     p_hat = np.array([s.estimate for s in d.scores])
-    half = d.hoeffding_gap / 2.0
     x, v = bars("chosen")
     assert np.allclose(x, [d.chosen_index]) and np.allclose(v, p_hat[d.chosen_index])
     x, v = bars("p_hat")
     assert np.allclose(x, np.arange(len(p_hat))) and np.allclose(v, p_hat)
-    x, v = bars("hoeffding")
-    k = np.arange(len(p_hat))
-    assert np.allclose(x[0::2], k - 0.25) and np.allclose(x[1::2], k + 0.25)
-    assert np.allclose(v[0::2], np.maximum(p_hat - half, 0.0)) and np.allclose(v[1::2], np.minimum(p_hat + half, 1.0))
     text = rrd.column("/info/decision", "TextDocument:text")[0][0]
-    assert result.task.instruction in text and " -> ".join(result.task.true_order) in text
+    first = text.splitlines()[0]
+    assert ("SUCCESS" if result.execution.success else "FAILURE") in first and f"candidate {d.chosen_index}" in first  # the verdict first
+    assert result.task.instruction in text and all(f"| {k}" in text for k in range(len(d.scores)))
 
 
 def test_agent_has_one_row_per_physics_step_on_both_time_lines(episodes, tmp_path):
@@ -169,28 +164,34 @@ def test_agent_has_one_row_per_physics_step_on_both_time_lines(episodes, tmp_pat
     assert verdict_steps == [steps[-1]]
 
 
-def test_rollout_sample_colours_match_crux_counts(episodes, tmp_path):
-    # With the whole budget sampled, the green strips of each candidate are exactly the
-    # rollouts CRUX counted as successes in MuJoCo.
+def test_rollout_strips_are_the_rollouts_crux_counted(episodes, tmp_path):
+    # With the whole budget drawn, the succeeded strips of each candidate are exactly the
+    # rollouts CRUX counted as successes, and the strips are the paths the engine ran.
     result = episodes[0][7]
     rrd = Rrd(record_episode(result, tmp_path / "ep.rrd", rollout_sample=ROLLOUTS))
-    ok_rgba = int.from_bytes(bytes(recording._OK_RGBA), "big")
-    successes = []
-    for k, s in enumerate(result.decision.scores):
-        strips = rrd.column(f"/rollouts/{k}", "LineStrips3D:strips")[0]
-        colors = rrd.column(f"/rollouts/{k}", "LineStrips3D:colors")[0]
-        assert len(strips) == len(colors) == ROLLOUTS
-        successes.append(sum(c == ok_rgba for c in colors))
-    assert successes == [s.successes for s in result.decision.scores]
-    assert 0 < sum(successes) < ROLLOUTS * len(successes)  # the test would be weak otherwise
+    d = result.decision
+    counts = []
+    for k, s in enumerate(d.scores):
+        ok = [len(rrd.column(f"/rollouts/{kind}/{k}", "LineStrips3D:strips")[0]) if f"/rollouts/{kind}/{k}" in rrd.entities() else 0
+              for kind in ("succeeded", "failed")]
+        assert sum(ok) == ROLLOUTS
+        counts.append(ok[0])
+    assert counts == [s.successes for s in d.scores]
+    assert 0 < sum(counts) < ROLLOUTS * len(counts)  # the test would be weak otherwise
+    k = next(k for k, c in enumerate(counts) if c)
+    assert rrd.column(f"/rollouts/succeeded/{k}", "LineStrips3D:colors")[0] == [int.from_bytes(bytes(SUCCEEDED_RGBA), "big")]
     small = Rrd(record_episode(result, tmp_path / "small.rrd", rollout_sample=3))
-    assert len(small.column("/rollouts/0", "LineStrips3D:strips")[0]) == 3
+    assert sum(len(small.column(e, "LineStrips3D:strips")[0]) for e in small.entities() if e.startswith("/rollouts/") and e.endswith("/0")) == 3
 
 
-def test_blueprint_is_stored_in_the_file(episodes, tmp_path):
+def test_blueprint_is_stored_in_the_file_and_each_layout_has_its_own_application(episodes, tmp_path):
     rrd = Rrd(record_episode(episodes[0][3], tmp_path / "ep.rrd"))
     assert len(rrd.blueprints) == 1
-    assert rrd.blueprints[0].application_id == rrd.recordings[0].application_id == APPLICATION_ID
+    assert rrd.blueprints[0].application_id == rrd.recordings[0].application_id == application_id("crux", False)
+    base = Rrd(record_episode(episodes[1], tmp_path / "base.rrd"))
+    assert base.recordings[0].application_id == base.blueprints[0].application_id == application_id("baseline", False)
+    ids = {application_id(a, c) for a in ("baseline", "crux") for c in (False, True)} | {SWEEP_APPLICATION_ID}
+    assert len(ids) == 5  # a file never inherits another layout in the viewer
     assert {"3D", "TextDocument", "BarChart", "TextLog"} <= set(rrd.view_classes())
     queries = set()
     for c in rrd.blueprint_chunks:
@@ -247,16 +248,16 @@ def test_concurrent_recordings_do_not_mix(episodes, tmp_path):
         assert centers.shape[0] == len(result.execution.positions)
         assert np.allclose(centers[:, :2], result.execution.positions, atol=1e-6)
         text = rrd.column("/info/decision", "TextDocument:text")[0][0]
-        assert f"**Seed:** {result.seed}" in text
+        assert f"**seed:** {result.seed}" in text
     assert len(ids) == 2
     assert not list(tmp_path.glob(".*.part"))
 
 
 def test_interrupted_writer_leaves_a_finalised_file(tmp_path):
     path = tmp_path / "broken.rrd"
-    with pytest.raises(RuntimeError, match="boom"), Recorder(path, "interrupted") as rec:
+    with pytest.raises(RuntimeError, match="boom"), Recorder(path, "interrupted", rrb.Blueprint(), "test") as rec:
         assert not path.exists()  # nothing half-written ever sits at the target
-        rec.stream.log("world/thing", recording.rr.Points3D([[0.0, 0.0, 0.0]]), static=True)
+        rec.stream.log("world/thing", rr.Points3D([[0.0, 0.0, 0.0]]), static=True)
         raise RuntimeError("boom")
     rrd = Rrd(path)  # reads the footer: the file was finalised
     assert "/world/thing" in rrd.entities()
@@ -264,14 +265,25 @@ def test_interrupted_writer_leaves_a_finalised_file(tmp_path):
     assert not list(tmp_path.glob(".*.part"))
 
 
-def test_ctrl_c_during_an_episode_recording_leaves_what_was_logged(episodes, tmp_path, monkeypatch):
-    def interrupt(*args, **kwargs):
+class _InterruptedExecution:
+    """An execution whose trajectory is interrupted (Ctrl-C) when the recording reaches it."""
+
+    def __init__(self, execution):
+        self.targets, self.success, self.settle_error_m = execution.targets, execution.success, execution.settle_error_m
+
+    @property
+    def positions(self):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(recording, "_log_agent", interrupt)
+
+def test_ctrl_c_during_an_episode_recording_leaves_what_was_logged(episodes, tmp_path):
+    import dataclasses
+
+    result = episodes[0][3]
+    interrupted = dataclasses.replace(result, execution=_InterruptedExecution(result.execution))
     path = tmp_path / "ctrl-c.rrd"
     with pytest.raises(KeyboardInterrupt):
-        record_episode(episodes[0][3], path)
+        record_episode(interrupted, path)
     rrd = Rrd(path)
     assert "/plans" in rrd.entities() and "/world/agent" not in rrd.entities()
     assert rrd.status() == "incomplete: KeyboardInterrupt"
@@ -281,7 +293,7 @@ def test_ctrl_c_during_an_episode_recording_leaves_what_was_logged(episodes, tmp
 
 def test_recorder_refuses_a_missing_folder(tmp_path):
     with pytest.raises(OutputPathError):
-        Recorder(tmp_path / "no-such-folder" / "x.rrd", "x")
+        Recorder(tmp_path / "no-such-folder" / "x.rrd", "x", rrb.Blueprint(), "test")
     with pytest.raises(ConfigError):
         record_episode(None, tmp_path / "x.rrd", rollout_sample=-1)
 
@@ -294,8 +306,10 @@ def test_sweep_recording_has_the_series(tmp_path):
         for agent, vs in values.items()
         for i, p in ((2, 0.2), (0, 0.0), (1, 0.1))
     ]
-    rrd = Rrd(record_sweep(tmp_path / "sweep.rrd", points))
+    png = (Path(__file__).resolve().parents[1] / "assets" / "figures" / "figure1.png").read_bytes()
+    rrd = Rrd(record_sweep(tmp_path / "sweep.rrd", points, png))
     assert rrd.recordings[0].application_id == SWEEP_APPLICATION_ID
+    assert rrd.column("/figure", "EncodedImage:media_type")[0] == ["image/png"] and "2D" in rrd.view_classes()
     assert "TimeSeries" in rrd.view_classes()
     for agent in values:
         mine = sorted((p for p in points if p.agent == agent), key=lambda p: p.p_slip)
@@ -359,7 +373,7 @@ _RENDER_SCRIPT = textwrap.dedent(
         sys.exit(0)
     from crux_mj.agents.episode import run_episode
     from crux_mj.config import AgentConfig, RunConfig
-    from crux_mj.io.recording import record_episode
+    from crux_mj.io.episode_recording import record_episode
     from crux_mj.rollouts.engine import MujocoEngine
     with MujocoEngine(nthread=1) as engine:
         result = run_episode(RunConfig(agent=AgentConfig(rollouts=5)), "crux", 3, engine, keep_paths=5)

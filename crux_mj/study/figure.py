@@ -14,8 +14,8 @@ from ..io.files import write_atomic
 PAPER_TABLE2 = {0.0: (0.340, 0.412), 0.1: (0.150, 0.160), 0.2: (0.074, 0.076), 0.3: (0.040, 0.056), 0.4: (0.022, 0.024)}
 
 
-def figure1(path: Path, t1: list[dict], t2: list[dict]) -> None:
-    """Figure 1: (a) robust success against p_slip with CI bands, (b) moderate regime bars."""
+def figure1(path: Path, t1: list[dict], t2: list[dict]) -> bytes:
+    """Figure 1: (a) robust success against p_slip with CI bands, (b) moderate regime bars; written to ``path``, returned as PNG bytes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -56,3 +56,4 @@ def figure1(path: Path, t1: list[dict], t2: list[dict]) -> None:
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
     plt.close(fig)
     write_atomic(path, buf.getvalue())
+    return buf.getvalue()

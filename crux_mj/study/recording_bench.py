@@ -14,7 +14,7 @@ import numpy as np
 
 from ..agents.episode import run_episode
 from ..config import ROLLOUT_SAMPLE, RunConfig, noise_preset
-from ..io.recording import record_episode
+from ..io.episode_recording import record_episode
 from ..rollouts.engine import MujocoEngine
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..agents.decision import hoeffding_gap
 from ..io.files import dumps, write_atomic
-from ..io.recording import SweepPoint, record_sweep
+from ..io.sweep_recording import SweepPoint, record_sweep
 from ..config import AGENTS
 from .figure import PAPER_TABLE2, figure1
 from .protocol import TaskOutcome
@@ -279,6 +279,6 @@ def write_reports(out: Path, cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSu
         write_atomic(out / "extension.json", dumps(ext))
         write_atomic(out / "extension.csv", _csv(ext))
         write_atomic(out / "extension.md", extension_md(ext))
-    figure1(out / "figure1.png", t1, t2)
-    record_sweep(out / "sweep.rrd", [SweepPoint(r["p_slip"], r["agent"], r["robust_success"], *r["ci95"]) for r in t2])
+    png = figure1(out / "figure1.png", t1, t2)
+    record_sweep(out / "sweep.rrd", [SweepPoint(r["p_slip"], r["agent"], r["robust_success"], *r["ci95"]) for r in t2], png)
     return s

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..errors import ConfigError, OutputPathError, ResultsMismatchError
 from ..io.files import dumps, write_atomic
-from ..io.recording import record_episode
+from ..io.episode_recording import record_episode
 from ..rollouts.models import make_world_model
 from .protocol import ReproduceConfig, TaskOutcome, run_task
 from .report import write_reports

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..config import ArenaConfig
 from .grid import cell_rowcol_to_xy
-from .meshes import object_mesh
+from .meshes import AGENT_RGBA, object_mesh
 from .tasks import Task
 
 _LINE_WIDTH_FRAC = 0.02
@@ -60,7 +60,7 @@ def build_spec(arena: ArenaConfig, task: Task | None) -> mujoco.MjSpec:
     sphere.type = mujoco.mjtGeom.mjGEOM_SPHERE
     sphere.size = [arena.agent_radius_m, 0.0, 0.0]
     sphere.mass = arena.agent_mass_kg
-    sphere.rgba = [0.1, 0.3, 0.9, 1.0]
+    sphere.rgba = list(AGENT_RGBA)
     _visual(sphere)
     reach = half - arena.cell_size_m / 2.0
     for name, joint in (("servo_x", "agent_x"), ("servo_y", "agent_y")):

@@ -16,6 +16,8 @@ import numpy as np
 import trimesh
 
 SHAPE_ORDER = ("box", "sphere", "cylinder", "cone", "capsule", "torus", "octahedron", "ring")
+#: The agent's colour, in the scene and in recordings: a dark grey no object's hue comes near.
+AGENT_RGBA = (0.15, 0.15, 0.15, 1.0)
 
 
 def assets_dir() -> Path:
