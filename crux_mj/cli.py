@@ -231,7 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``crux-mj`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    environment.prepare(render=bool(getattr(args, "render", False)))
+    environment.prepare(render=args.command == "episode" and args.render)
     try:
         return int(args.func(args))
     except CruxError as exc:

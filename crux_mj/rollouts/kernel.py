@@ -127,13 +127,16 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
         while True:
             if move < 0:
                 # the members after t actions: their kept paths, their own automata (closed
-                # loop) through the cells of the last action, and whether they stop
+                # loop) through the cells of the last action, whether they stop, and the
+                # executed move at action t of those that do not
                 all_sink, min_need = True, NO_NEED
                 for j in range(n_judges):
                     if not jsink[j, qs[j]]:
                         all_sink = False
                         min_need = min(min_need, jdist[j, qs[j], here])
                 kept = lo
+                for mv in range(4):
+                    counts[mv] = 0
                 for i in range(lo, hi):
                     m = perm[i]
                     k, rho, d, limit = mem[m, _M_POLICY], mem[m, _M_RHO], mem[m, _M_DRAW], mem[m, _M_LIMIT]
@@ -157,25 +160,20 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
                     ):
                         for j in range(n_judges):
                             success[k, j, rho, d] = jaccepting[j, qs[j]]
-                    else:
-                        perm[kept] = m
-                        kept += 1
-                hi = kept
-                if hi == lo:
-                    break
-                # each member's executed move at action t
-                for mv in range(4):
-                    counts[mv] = 0
-                for i in range(lo, hi):
-                    m = perm[i]
-                    k, d = mem[m, _M_POLICY], mem[m, _M_DRAW]
+                        continue
+                    # still running: its executed move at action t
                     if closed:
                         c = command(True, 0, own_first[k, mem[m, _M_OWN], here])
                     else:
                         c = command(False, actions[k, t], -1)
                     c = executed_move(c, slip_u[d, t], choice_u[d, t], m_pslip[m])
-                    cmd[i] = c
+                    perm[kept] = m
+                    cmd[kept] = c
                     counts[c] += 1
+                    kept += 1
+                hi = kept
+                if hi == lo:
+                    break
                 move, groups = -1, 0
                 for mv in range(4):
                     if counts[mv] > 0:

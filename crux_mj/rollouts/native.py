@@ -18,6 +18,7 @@ import ctypes
 import functools
 import glob
 import os
+import platform
 import threading
 
 import mujoco
@@ -217,7 +218,7 @@ def store_at(typingctx, ary, i, value):
 
 
 # x86's spin-wait hint, through LLVM's intrinsic; on other CPUs a waiting worker spins without one
-_PAUSE = os.uname().machine == "x86_64" if hasattr(os, "uname") else False
+_PAUSE = platform.machine().lower() in ("x86_64", "amd64")
 
 
 @intrinsic

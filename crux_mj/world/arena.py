@@ -100,34 +100,7 @@ def _add_scene(spec: mujoco.MjSpec, arena: ArenaConfig, task: Task, agent: mujoc
     floor.rgba = [0.92, 0.92, 0.88, 1.0]
     _visual(floor)
 
-    width = _LINE_WIDTH_FRAC * cell
-    for i in range(g + 1):
-        offset = -half + i * cell
-        for axis, name in ((0, f"line_col_{i}"), (1, f"line_row_{i}")):
-            line = world.add_geom()
-            line.name = name
-            line.type = mujoco.mjtGeom.mjGEOM_BOX
-            line.size = [width / 2, half, 0.001] if axis == 0 else [half, width / 2, 0.001]
-            line.pos = [offset, 0.0, 0.001] if axis == 0 else [0.0, offset, 0.001]
-            line.rgba = [0.35, 0.35, 0.35, 1.0]
-            _visual(line)
-
-    thick = arena.wall_half_thickness_m
-    h = arena.wall_height_m
-    for name, pos, size in (
-        ("wall_north", [0.0, half + thick, h / 2], [half + 2 * thick, thick, h / 2]),
-        ("wall_south", [0.0, -half - thick, h / 2], [half + 2 * thick, thick, h / 2]),
-        ("wall_east", [half + thick, 0.0, h / 2], [thick, half, h / 2]),
-        ("wall_west", [-half - thick, 0.0, h / 2], [thick, half, h / 2]),
-    ):
-        wall = world.add_geom()
-        wall.name = name
-        wall.type = mujoco.mjtGeom.mjGEOM_BOX
-        wall.pos = pos
-        wall.size = size
-        wall.rgba = [0.45, 0.4, 0.35, 1.0]
-        _visual(wall)
-
+    _add_lines_and_walls(world, arena)
     agent_site = agent.add_site()
     agent_site.name = "agent_site"
     agent_site.size = [0.2 * arena.agent_radius_m, 0.0, 0.0]
@@ -159,6 +132,39 @@ def _add_scene(spec: mujoco.MjSpec, arena: ArenaConfig, task: Task, agent: mujoc
     sensor.type = mujoco.mjtSensor.mjSENS_FRAMEPOS
     sensor.objtype = mujoco.mjtObj.mjOBJ_SITE
     sensor.objname = "agent_site"
+
+
+def _add_lines_and_walls(world: mujoco.MjsBody, arena: ArenaConfig) -> None:
+    """The cell lines on the floor and the four boundary walls (where the joint limits are)."""
+    g, cell = arena.grid_size, arena.cell_size_m
+    half = g * cell / 2.0
+    width = _LINE_WIDTH_FRAC * cell
+    for i in range(g + 1):
+        offset = -half + i * cell
+        for axis, name in ((0, f"line_col_{i}"), (1, f"line_row_{i}")):
+            line = world.add_geom()
+            line.name = name
+            line.type = mujoco.mjtGeom.mjGEOM_BOX
+            line.size = [width / 2, half, 0.001] if axis == 0 else [half, width / 2, 0.001]
+            line.pos = [offset, 0.0, 0.001] if axis == 0 else [0.0, offset, 0.001]
+            line.rgba = [0.35, 0.35, 0.35, 1.0]
+            _visual(line)
+
+    thick = arena.wall_half_thickness_m
+    h = arena.wall_height_m
+    for name, pos, size in (
+        ("wall_north", [0.0, half + thick, h / 2], [half + 2 * thick, thick, h / 2]),
+        ("wall_south", [0.0, -half - thick, h / 2], [half + 2 * thick, thick, h / 2]),
+        ("wall_east", [half + thick, 0.0, h / 2], [thick, half, h / 2]),
+        ("wall_west", [-half - thick, 0.0, h / 2], [thick, half, h / 2]),
+    ):
+        wall = world.add_geom()
+        wall.name = name
+        wall.type = mujoco.mjtGeom.mjGEOM_BOX
+        wall.pos = pos
+        wall.size = size
+        wall.rgba = [0.45, 0.4, 0.35, 1.0]
+        _visual(wall)
 
 
 def build_model(arena: ArenaConfig, task: Task) -> mujoco.MjModel:
