@@ -24,6 +24,14 @@ class UnsupportedTaskError(CruxError, ValueError):
     """A formal task lies outside the fragment a module can handle."""
 
 
+class FormulaSyntaxError(CruxError, ValueError):
+    """A formula in the text syntax does not parse; the message gives the position."""
+
+
+class UnsatisfiableTaskError(CruxError, ValueError):
+    """A task can never be satisfied, or not on the given layout from the given start."""
+
+
 class OutputPathError(CruxError, OSError):
     """An output path is missing, unwritable, or would overwrite results."""
 

@@ -26,13 +26,14 @@ import numpy as np
 import crux_mj
 from crux_mj.agents.decision import crux_candidates
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
-from crux_mj.logic.automata import ordered_visit_automaton
+from crux_mj.logic.automata import compile_task
+from crux_mj.logic.formulas import ordered_visit
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.reference import ReferenceWorldModel
 from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
 from crux_mj.world.noise import NoiseBatch, draw_noise_batch
 from crux_mj.world.physics import Physics
-from crux_mj.world.tasks import sample_task
+from crux_mj.language.tasks import sample_task
 
 P_POOL = [0.0, 0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
 R_POOL = [0, 0, 1, 2, 3, 5]
@@ -60,7 +61,7 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
     policies = []
     for _ in range(int(rng.choice([1, 1, 2, 3, 5, 8, 13]))):
         if closed:
-            policies.append(ClosedLoop(ordered_visit_automaton(_random_order(rng, task.labels), task.objects, g)))
+            policies.append(ClosedLoop(compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g)))
         elif rng.random() < 0.5:
             actions = scores[int(rng.integers(len(scores)))].plan.actions
             policies.append(OpenLoop(actions[: int(rng.integers(0, len(actions) + 1))] if rng.random() < 0.3 else actions))
@@ -68,7 +69,7 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             policies.append(OpenLoop(tuple(int(a) for a in rng.integers(0, 4, int(rng.integers(0, horizon + 1))))))
     if rng.random() < 0.15:
         policies += policies[: max(1, len(policies) // 2)]  # duplicates
-    judges = tuple(ordered_visit_automaton(_random_order(rng, task.labels), task.objects, g) for _ in range(int(rng.integers(1, 4))))
+    judges = tuple(compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g) for _ in range(int(rng.integers(1, 4))))
     regimes = []
     for _ in range(int(rng.integers(1, 6))):
         if regimes and rng.random() < 0.2:

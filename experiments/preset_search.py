@@ -33,7 +33,7 @@ from crux_mj.study.stats import mean_ci95
 from crux_mj.world.noise import draw_noise_batch
 from crux_mj.world.physics import Physics
 from crux_mj.world.seeding import STREAM_EVALUATION, STREAM_TASK, child, generator, root
-from crux_mj.world.tasks import sample_task
+from crux_mj.language.tasks import sample_task
 
 #: The paper's baseline robust success where it reports one: (p_slip, radius) is ours to
 #: choose, so these are matched by value, not by setting.

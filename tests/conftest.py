@@ -7,11 +7,13 @@ import pytest
 
 from crux_mj.agents.decision import CandidateScore, crux_candidates, true_automaton
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.logic.automata import compile_task
+from crux_mj.logic.formulas import ordered_visit
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.request import RolloutRequest
 from crux_mj.world.noise import draw_noise_batch
 from crux_mj.world.physics import Physics
-from crux_mj.world.tasks import sample_task
+from crux_mj.language.tasks import sample_task
 
 
 @pytest.fixture(scope="session")
@@ -54,3 +56,8 @@ def draws(seed: int, count: int, horizon: int = 30):
 
 
 MILD = NoiseConfig(0.15, 1)
+
+
+def visit_automaton(order, layout, grid_size):
+    """The ordered visit of ``order`` compiled over ``layout``."""
+    return compile_task(ordered_visit(tuple(order)), tuple(layout), grid_size)

@@ -11,7 +11,7 @@ from crux_mj.config import AgentConfig, NoiseConfig, RunConfig
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.request import RolloutResult
 from crux_mj.world.physics import Physics
-from crux_mj.world.tasks import sample_task
+from crux_mj.language.tasks import sample_task
 
 
 def test_clean_regime_both_agents_solve_every_task(engine):

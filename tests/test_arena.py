@@ -5,7 +5,7 @@ from crux_mj.config import ArenaConfig, TaskConfig
 from crux_mj.world.arena import build_model, rollout_model
 from crux_mj.world.grid import cell_rowcol_to_xy
 from crux_mj.world.physics import STATE_SPEC
-from crux_mj.world.tasks import sample_task
+from crux_mj.language.tasks import sample_task
 
 OBJ_TYPES = {
     "body": (mujoco.mjtObj.mjOBJ_BODY, "nbody"),

@@ -5,9 +5,11 @@ from collections import deque
 import numpy as np
 import pytest
 
-from crux_mj.errors import InstructionError, UnsupportedTaskError
-from crux_mj.logic.automata import UNREACHABLE, TaskAutomaton, compile_task, ordered_visit_automaton
-from crux_mj.logic.formulas import Always, Prop, holds, ordered_visit
+from crux_mj.errors import InstructionError, UnsatisfiableTaskError
+from conftest import visit_automaton
+
+from crux_mj.logic.automata import UNREACHABLE, TaskAutomaton, compile_task
+from crux_mj.logic.formulas import holds, ordered_visit, parse_formula
 from crux_mj.logic.planner import plan
 from crux_mj.world.grid import Action, Cell, cell_index, step_cell
 
@@ -31,7 +33,7 @@ def test_the_automaton_accepts_exactly_the_traces_the_formula_holds_on():
         n = int(rng.integers(1, 5))
         layout, _, labels = _layout(rng, grid, n)
         order = tuple(labels[i] for i in rng.permutation(n))[: int(rng.integers(1, n + 1))]
-        automaton = ordered_visit_automaton(order, layout, grid)
+        automaton = visit_automaton(order, layout, grid)
         object_cells = [cell_index(c, grid) for _, c in layout]
         for _ in range(40):  # random traces, mostly over the objects' cells, with repeats
             trace = rng.choice(object_cells + [0, 5, 10], size=int(rng.integers(1, 14))).tolist()
@@ -44,7 +46,7 @@ def test_the_automaton_accepts_exactly_the_traces_the_formula_holds_on():
 def test_objects_sharing_a_cell_are_visited_at_once():
     # F(A & F B) holds where A and B coincide: the automaton advances through both
     layout = (("A", Cell(1, 1)), ("B", Cell(1, 1)))
-    automaton = ordered_visit_automaton(("A", "B"), layout, 3)
+    automaton = visit_automaton(("A", "B"), layout, 3)
     assert automaton.accepts([4]) and holds(ordered_visit(("A", "B")), [frozenset({"A", "B"})])
 
 
@@ -83,7 +85,7 @@ def test_dist_is_the_fewest_moves_found_by_brute_force(grid):
         n = int(rng.integers(1, 4 if grid == 3 else 3))
         layout, _, labels = _layout(rng, grid, n)
         order = tuple(labels[i] for i in rng.permutation(n))
-        automaton = ordered_visit_automaton(order, layout, grid)
+        automaton = visit_automaton(order, layout, grid)
         for c in range(grid * grid):
             start = Cell(c // grid, c % grid)
             want = _brute_force_moves(start, layout, order, grid, limit=4 * grid * n)
@@ -124,7 +126,7 @@ def test_plans_are_those_of_the_leg_by_leg_bfs_planner():
         n = int(rng.integers(1, min(5, grid * grid - 1) + 1))
         layout, start, labels = _layout(rng, grid, n)
         order = tuple(labels[i] for i in rng.permutation(n))[: int(rng.integers(1, n + 1))]
-        got = plan(ordered_visit_automaton(order, layout, grid), start)
+        got = plan(visit_automaton(order, layout, grid), start)
         assert got.actions == _leg_by_leg_plan(start, layout, order, grid), (grid, layout, start, order)
         assert got.cells[0] == start and got.cells[-1] == dict(layout)[order[-1]]
 
@@ -136,7 +138,7 @@ def test_plans_satisfy_their_task_and_are_shortest(grid):
         n = int(rng.integers(1, 3))
         layout, start, labels = _layout(rng, grid, n)
         order = tuple(labels[i] for i in rng.permutation(n))
-        p = plan(ordered_visit_automaton(order, layout, grid), start)
+        p = plan(visit_automaton(order, layout, grid), start)
         trace = [cell_index(c, grid) for c in p.cells]
         assert holds(ordered_visit(order), _labels(trace, layout, grid))
         assert p.length == _brute_force_moves(start, layout, order, grid, limit=p.length)
@@ -145,7 +147,7 @@ def test_plans_satisfy_their_task_and_are_shortest(grid):
 def test_first_move_leads_to_acceptance_in_dist_moves():
     rng = np.random.default_rng(3)
     layout, _, labels = _layout(rng, 5, 4)
-    automaton = ordered_visit_automaton(tuple(labels), layout, 5)
+    automaton = visit_automaton(tuple(labels), layout, 5)
     for q in range(automaton.n_states):
         for c in range(25):
             moves, state, cell = 0, q, c
@@ -162,22 +164,26 @@ def test_first_move_leads_to_acceptance_in_dist_moves():
 def test_a_task_that_cannot_be_met_is_reported():
     never = TaskAutomaton.build("never", 3, 0, np.zeros((1, 9), dtype=np.int64), np.array([False]))
     assert (never.dist == UNREACHABLE).all() and (never.first_move == -1).all()
-    with pytest.raises(UnsupportedTaskError, match="no path"):
+    with pytest.raises(UnsatisfiableTaskError, match="no path"):
         plan(never, Cell(0, 0))
+    # satisfiable, but not on this layout from this start: stay on A until B, A and B apart
+    apart = compile_task(parse_formula("A U B"), (("A", Cell(0, 0)), ("B", Cell(2, 2))), 3)
+    with pytest.raises(UnsatisfiableTaskError, match="no path"):
+        plan(apart, Cell(0, 0))
 
 
 def test_compile_refuses_unknown_objects_and_other_fragments():
     layout = (("A", Cell(0, 0)),)
     with pytest.raises(InstructionError, match="'Z'"):
         compile_task(ordered_visit(("Z",)), layout, 3)
-    with pytest.raises(UnsupportedTaskError):
-        compile_task(Always(Prop("A")), layout, 3)
+    with pytest.raises(UnsatisfiableTaskError, match="contradicts itself"):
+        compile_task(parse_formula("G !A & F A"), layout, 3)
     with pytest.raises(ValueError):
         TaskAutomaton.build("bad", 3, 0, np.zeros((2, 4), dtype=np.int64), np.array([False, True]))
 
 
 def test_tables_are_read_only():
-    automaton = ordered_visit_automaton(("A",), (("A", Cell(0, 0)),), 3)
+    automaton = visit_automaton(("A",), (("A", Cell(0, 0)),), 3)
     for table in (automaton.delta, automaton.dist, automaton.first_move, automaton.accepting, automaton.sink):
         with pytest.raises(ValueError):
             table[0] = 1
@@ -187,6 +193,6 @@ def test_the_tie_breaking_is_vertical_moves_first():
     # expansion order up, down, left, right with first-discoverer parents: (1, 0) is
     # found before (0, 1), so (1, 1) is reached through it
     one = (("A", Cell(1, 1)),)
-    assert plan(ordered_visit_automaton(("A",), one, 4), Cell(0, 0)).actions == (Action.DOWN, Action.RIGHT)
-    assert plan(ordered_visit_automaton(("A",), (("A", Cell(0, 0)),), 4), Cell(2, 2)).actions == (0, 0, 2, 2)
-    assert plan(ordered_visit_automaton(("A",), one, 4), Cell(1, 1)).actions == ()
+    assert plan(visit_automaton(("A",), one, 4), Cell(0, 0)).actions == (Action.DOWN, Action.RIGHT)
+    assert plan(visit_automaton(("A",), (("A", Cell(0, 0)),), 4), Cell(2, 2)).actions == (0, 0, 2, 2)
+    assert plan(visit_automaton(("A",), one, 4), Cell(1, 1)).actions == ()

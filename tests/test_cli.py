@@ -60,7 +60,7 @@ def test_episode_json_keys_and_recording(tmp_path):
     for c in s["candidates"]:
         assert set(c) >= {"goal", "plan_length", "robust_success_estimate", "rollouts"}
         assert c["rollouts"] == 40 and 0.0 <= c["robust_success_estimate"] <= 1.0
-    assert s["candidates"][0]["goal"] == s["true_goal"]
+    assert s["candidates"][0]["formula"] == s["true_goal"]
     assert out.stat().st_size > 0
     # an existing recording is not overwritten silently
     again = run("episode", "--seed", "7", "--rollouts", "5", "--record", str(out))

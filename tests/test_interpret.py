@@ -3,7 +3,8 @@ import pytest
 
 from crux_mj.errors import ConfigError, InstructionError
 from crux_mj.language.interpret import generate_candidates, parse_instruction
-from crux_mj.world.tasks import INSTRUCTION_TEMPLATES, render_instruction
+from crux_mj.logic.formulas import visit_order
+from crux_mj.language.tasks import INSTRUCTION_TEMPLATES, render_instruction
 
 
 def test_parser_orders_by_first_occurrence_for_every_template():
@@ -23,13 +24,13 @@ def test_candidates_base_first_distinct_capped_and_complete():
     rng = np.random.default_rng(0)
     base = ("A", "B", "C")
     cands = generate_candidates(base, 8, rng)
-    orders = [c.order for c in cands]
+    orders = [visit_order(c.goal) for c in cands]
     assert orders[0] == base and cands[0].origin == "base"
     assert orders[1] == ("C", "B", "A")
     assert ("A", "B") in orders and ("A",) in orders
     assert len(set(orders)) == len(orders) == 8  # 6 permutations + 2 truncations
     for k in (1, 2, 5):  # a smaller cap keeps a prefix of the same list
-        assert [c.order for c in generate_candidates(base, k, np.random.default_rng(0))] == orders[:k]
+        assert [visit_order(c.goal) for c in generate_candidates(base, k, np.random.default_rng(0))] == orders[:k]
     with pytest.raises(ConfigError):
         generate_candidates(base, 0, rng)
 
@@ -37,10 +38,10 @@ def test_candidates_base_first_distinct_capped_and_complete():
 def test_candidates_for_many_objects_are_distinct_permutations():
     base = tuple("ABCDEFGH")
     cands = generate_candidates(base, 20, np.random.default_rng(1))
-    assert len(cands) == 20 and len({c.order for c in cands}) == 20
-    assert all(sorted(c.order) == sorted(base) for c in cands if c.origin == "shuffled")
+    assert len(cands) == 20 and len({visit_order(c.goal) for c in cands}) == 20
+    assert all(sorted(visit_order(c.goal)) == sorted(base) for c in cands if c.origin == "shuffled")
     assert [c.origin for c in cands[:9]] == ["base", "reverse"] + ["truncated"] * 7
 
 
 def test_single_label_instruction_has_one_candidate():
-    assert [c.order for c in generate_candidates(("A",), 8, np.random.default_rng(0))] == [("A",)]
+    assert [visit_order(c.goal) for c in generate_candidates(("A",), 8, np.random.default_rng(0))] == [("A",)]

@@ -10,12 +10,12 @@ from crux_mj.rollouts.reference import simulate
 from crux_mj.rollouts.request import RolloutRequest
 from crux_mj.world.grid import cell_index, cells_of
 from crux_mj.world.physics import Physics
-from crux_mj.world.tasks import sample_task
+from crux_mj.language.tasks import sample_task
 
 
 def _run(arena, task, noise, batch, closed_loop=False):
     ph = Physics(arena, task)
-    (score,) = candidate_scores(task, [Candidate(task.true_order, "base")], 30)
+    (score,) = candidate_scores(task, [Candidate(task.true_goal, "base")], 30)
     req = RolloutRequest(ph, ph.get_state(), (score.policy(closed_loop),), (true_automaton(task),), (noise,), batch, 30)
     traj = simulate(req, 0, 0, 0, ph.data)
     steps = arena.steps_per_action

@@ -25,6 +25,7 @@ from crux_mj.io.episode_recording import SUCCEEDED_RGBA, TIMELINE_SIM, TIMELINE_
 from crux_mj.io.recorder import STATUS_COMPLETE, Recorder
 from crux_mj.io.sweep_recording import APPLICATION_ID as SWEEP_APPLICATION_ID
 from crux_mj.io.sweep_recording import TIMELINE_P_SLIP, SweepPoint, record_sweep
+from crux_mj.logic.formulas import describe
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.world.grid import cell_rowcol_to_xy
 
@@ -117,11 +118,11 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     assert len(strips) == len(labels) == len(radii) == len(d.scores)
     for k, s in enumerate(d.scores):
         assert np.allclose(np.array(strips[k])[:, :2], _cells_xy(s.plan.cells, arena), atol=1e-6)
-        assert labels[k] == f"{k}: {' -> '.join(s.candidate.order)}"
+        assert labels[k] == f"{k}: {describe(s.candidate.goal)}"
         assert (radii[k] == max(radii)) == (k == d.chosen_index)
     assert rrd.column("/plans", "LineStrips3D:show_labels")[0] == [False]  # on hover, not piled up in the arena
     (tag,) = rrd.column("/plans/chosen", "Points3D:labels")[0]
-    assert tag == "chosen: " + " -> ".join(d.chosen.candidate.order)
+    assert tag == "chosen: " + describe(d.chosen.candidate.goal)
     assert np.allclose(rrd.column("/plans/chosen", "Points3D:positions")[0][0][:2], _cells_xy(d.chosen.plan.cells[-1:], arena)[0])
     assert rrd.column("/world/labels", "Points3D:labels")[0] == list(result.task.labels)
     start_labels = rrd.column("/world/start", "Points3D:labels")[0]

@@ -5,12 +5,12 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import MILD, candidates, draws, request
+from conftest import MILD, candidates, draws, request, visit_automaton
 
 from crux_mj.agents.decision import true_automaton
 from crux_mj.config import NoiseConfig
 from crux_mj.errors import ConfigError
-from crux_mj.logic.automata import ordered_visit_automaton
+from crux_mj.logic.formulas import visit_order
 from crux_mj.rollouts.engine import GridWorldModel, MujocoEngine
 from crux_mj.rollouts.reference import ReferenceWorldModel, simulate
 from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
@@ -22,7 +22,7 @@ REGIMES = (NoiseConfig(0.0, 0), NoiseConfig(0.15, 1), NoiseConfig(0.3, 2), Noise
 def _two_judges(physics):
     """The true task, and another order of the same objects: two verdicts per rollout."""
     task = physics.task
-    other = ordered_visit_automaton(tuple(reversed(task.true_order)), task.objects, task.grid_size)
+    other = visit_automaton(tuple(reversed(visit_order(task.true_goal))), task.objects, task.grid_size)
     return (true_automaton(task), other)
 
 
@@ -149,7 +149,7 @@ def test_bad_requests_are_refused(arena):
         RolloutRequest(physics, state[:5], (mixed[0],), judge, (MILD,), batch, 30)
     with pytest.raises(ConfigError, match="non-empty"):
         RolloutRequest(physics, state, (mixed[0],), (), (MILD,), batch, 30)
-    small = ordered_visit_automaton(("A",), (("A", physics.task.objects[0][1]),), 7)
+    small = visit_automaton(("A",), (("A", physics.task.objects[0][1]),), 7)
     with pytest.raises(ConfigError, match="6x6 grid"):
         RolloutRequest(physics, state, (mixed[0],), (small,), (MILD,), batch, 30)
     for bad in ({"nthread": 0}, {"max_members": 0}):

@@ -15,12 +15,13 @@ import numpy as np
 from ..config import AGENTS, AgentConfig, NoiseConfig
 from ..errors import ConfigError
 from ..language.interpret import Candidate, generate_candidates, parse_instruction
-from ..logic.automata import TaskAutomaton, ordered_visit_automaton
+from ..logic.automata import TaskAutomaton, compile_task
+from ..logic.formulas import ordered_visit
 from ..logic.planner import Plan, plan
 from ..rollouts.request import ClosedLoop, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
 from ..world.noise import NoiseBatch
 from ..world.physics import Physics
-from ..world.tasks import Task
+from ..language.tasks import Task
 
 def hoeffding_gap(n_candidates: int, rollouts: int, delta: float) -> float:
     """Theorem 3: with probability at least 1 - delta, p_best - p_chosen <= ``2 * sqrt(log(2K / delta) / (2N))``.
@@ -99,21 +100,21 @@ class Decision:
 
 def true_automaton(task: Task) -> TaskAutomaton:
     """The true task phi* compiled over the task's arena."""
-    return ordered_visit_automaton(task.true_order, task.objects, task.grid_size)
+    return compile_task(task.true_goal, task.objects, task.grid_size)
 
 
 def candidate_scores(task: Task, candidates: list[Candidate], horizon: int) -> list[CandidateScore]:
     """Each candidate with its automaton and its plan from the nominal start, cut to ``horizon``, not yet scored."""
     out = []
     for c in candidates:
-        automaton = ordered_visit_automaton(c.order, task.objects, task.grid_size)
+        automaton = compile_task(c.goal, task.objects, task.grid_size)
         out.append(CandidateScore(c, plan(automaton, task.start).truncated(horizon), automaton))
     return out
 
 
 def decide_baseline(task: Task, horizon: int) -> Decision:
     """The baseline: parse once, plan with BFS, no robustness reasoning."""
-    base = Candidate(parse_instruction(task.instruction, task.labels), "base")
+    base = Candidate(ordered_visit(parse_instruction(task.instruction, task.labels)), "base")
     return Decision("baseline", tuple(candidate_scores(task, [base], horizon)), 0)
 
 

@@ -15,7 +15,8 @@ from ..world.grid import index_cell
 from ..world.noise import draw_noise, draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
-from ..world.tasks import Task, sample_task
+from ..language.tasks import Task, sample_task
+from ..logic.formulas import describe, ordered_visit
 from .decision import AGENTS, CandidateScore, Decision, decide_baseline, decide_crux, true_automaton
 
 
@@ -55,15 +56,14 @@ class EpisodeResult:
             "agent": d.agent,
             "world_model": self.world_model,
             "instruction": self.task.instruction,
-            "true_goal": list(self.task.true_order),
-            "true_goal_formula": true_automaton(self.task).name,
+            "true_goal": str(self.task.true_goal),
             "objects": {label: list(cell) for label, cell in self.task.objects},
             "start": list(self.task.start),
             "noise": asdict(self.config.noise),
             "candidates": [
                 {
-                    "goal": list(s.candidate.order),
-                    "formula": s.automaton.name,
+                    "goal": describe(s.candidate.goal),
+                    "formula": str(s.candidate.goal),
                     "origin": s.candidate.origin,
                     "plan_length": s.plan.length,
                     "robust_success_estimate": s.estimate,
@@ -72,7 +72,7 @@ class EpisodeResult:
                 for s in d.scores
             ],
             "chosen": d.chosen_index,
-            "chosen_goal": list(d.chosen.candidate.order),
+            "chosen_goal": str(d.chosen.candidate.goal),
             "hoeffding_gap": d.hoeffding_gap,
             "delta": d.delta,
             "executed_start": [int(v) for v in self.execution.targets[0]],
@@ -125,7 +125,7 @@ def with_instruction(task: Task, instruction: str) -> Task:
     Raises:
         InstructionError: If the instruction is empty or names an object not in the arena.
     """
-    return replace(task, instruction=instruction, true_order=parse_instruction(instruction, task.labels))
+    return replace(task, instruction=instruction, true_goal=ordered_visit(parse_instruction(instruction, task.labels)))
 
 
 def run_episode(

@@ -33,6 +33,7 @@ import rerun.blueprint as rrb
 from ..agents.decision import true_automaton
 from ..agents.episode import EpisodeResult
 from ..config import ArenaConfig
+from ..logic.formulas import describe
 from ..errors import ConfigError
 from ..world.grid import ACTION_DELTAS, Action, Cell, cell_index, cell_rowcol_to_xy, cells_of, cells_rowcol_to_xy
 from ..world.meshes import AGENT_RGBA, object_mesh
@@ -121,14 +122,14 @@ def _log_plans(stream: rr.RecordingStream, result: EpisodeResult, z_m: float) ->
     d, arena = result.decision, result.config.arena
     chosen = np.arange(len(d.scores)) == d.chosen_index
     strips = [with_z(_cells_xy(np.array(s.plan.cells), arena), z_m + 0.002 * k) for k, s in enumerate(d.scores)]
-    labels = [f"{k}: {' -> '.join(s.candidate.order)}" for k, s in enumerate(d.scores)]
+    labels = [f"{k}: {describe(s.candidate.goal)}" for k, s in enumerate(d.scores)]
     plans = rr.LineStrips3D(
         strips, colors=np.where(chosen, *rgba32([CHOSEN_RGBA, PLAN_RGBA])), radii=np.where(chosen, 0.02, 0.008).astype(np.float32),
         labels=labels, show_labels=False,
     )
     stream.log("plans", plans, static=True)
     end = strips[d.chosen_index][-1] + [0.0, 0.0, 2.0 * result.config.arena.object_size_m]  # above the object's own label
-    tag = rr.Points3D([end], labels=[f"chosen: {' -> '.join(d.chosen.candidate.order)}"], colors=rgba32(CHOSEN_RGBA), radii=0.02, show_labels=True)
+    tag = rr.Points3D([end], labels=[f"chosen: {describe(d.chosen.candidate.goal)}"], colors=rgba32(CHOSEN_RGBA), radii=0.02, show_labels=True)
     stream.log("plans/chosen", tag, static=True)
 
 
@@ -214,7 +215,7 @@ def _episode_events(result: EpisodeResult) -> dict[str, list[tuple[int, str, str
             went = next((Action(b).name for b in range(4) if np.array_equal(ACTION_DELTAS[b], move)), "nowhere (wall)")
             slips.append((t * steps + 1, "WARN", f"action {t} slipped: commanded {Action(a).name}, moved {went}"))
     ok = result.execution.success
-    verdict = f"verdict: {'SUCCESS' if ok else 'FAILURE'} on the true goal {' -> '.join(task.true_order)}"
+    verdict = f"verdict: {'SUCCESS' if ok else 'FAILURE'} on the true goal {describe(task.true_goal)}"
     return {"visits": visits, "slips": slips, "verdict": [(len(positions) - 1, "INFO" if ok else "ERROR", verdict)]}
 
 
@@ -231,10 +232,10 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
     d, noise, task = result.decision, result.config.noise, result.task
     verdict = "SUCCESS" if result.execution.success else "FAILURE"
     lines = [
-        f"**{verdict}**: executed candidate {d.chosen_index} ({' -> '.join(d.chosen.candidate.order)}); "
-        f"the true goal is {' -> '.join(task.true_order)}",
+        f"**{verdict}**: executed candidate {d.chosen_index} ({describe(d.chosen.candidate.goal)}); "
+        f"the true goal is {describe(task.true_goal)}",
         "",
-        f"**Instruction:** {task.instruction}  **True goal:** `{true_automaton(task).name}`",
+        f"**Instruction:** {task.instruction}  **True goal:** `{task.true_goal}`",
         "",
         f"**Agent:** {d.agent} · **world model:** {result.world_model} · **seed:** {result.seed} · "
         f"**p_slip** {noise.p_slip} · **start radius** {noise.start_radius}",
@@ -242,7 +243,7 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
     ]
     if d.hoeffding_gap is None:
         lines += ["| k | goal | origin | plan |", "|---|---|---|---|"]
-        lines += [f"| {k} | {' -> '.join(s.candidate.order)} | {s.candidate.origin} | {s.plan.length} |" for k, s in enumerate(d.scores)]
+        lines += [f"| {k} | {describe(s.candidate.goal)} | {s.candidate.origin} | {s.plan.length} |" for k, s in enumerate(d.scores)]
         lines += ["", "The baseline executes the plan of its single parse; it runs no rollouts."]
         return "\n".join(lines)
     h = d.hoeffding_gap / 2.0
@@ -251,7 +252,7 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
         mark = " **chosen**" if k == d.chosen_index else ""
         drawn = "" if sample is None else f"{int(sample[k][1].sum())} / {len(sample[k][1])}"
         lines.append(
-            f"| {k}{mark} | {' -> '.join(s.candidate.order)} | {s.candidate.origin} | {s.plan.length} | {s.estimate:.3f} "
+            f"| {k}{mark} | {describe(s.candidate.goal)} | {s.candidate.origin} | {s.plan.length} | {s.estimate:.3f} "
             f"({s.successes}) | [{max(s.estimate - h, 0.0):.3f}, {min(s.estimate + h, 1.0):.3f}] | {drawn} |"
         )
     lines += [

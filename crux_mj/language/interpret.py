@@ -21,17 +21,13 @@ class Candidate:
     """One candidate interpretation of an instruction.
 
     Attributes:
-        order: The visit order this candidate commits to.
-        origin: How it was generated: ``base``, ``reverse``, ``truncated`` or ``shuffled``.
+        goal: The formal task this candidate commits to.
+        origin: How it was generated: the paper's ``base``, ``reverse``, ``truncated`` or
+            ``shuffled``; a ``reading`` of the instruction; or a ``hedge`` of several readings.
     """
 
-    order: tuple[str, ...]
+    goal: Formula
     origin: str
-
-    @property
-    def goal(self) -> Formula:
-        """The candidate's formal task."""
-        return ordered_visit(self.order)
 
 
 def parse_instruction(instruction: str, known_labels: Iterable[str]) -> tuple[str, ...]:
@@ -94,7 +90,7 @@ def generate_candidates(
     def add(order: tuple[str, ...], origin: str) -> None:
         if len(out) < max_candidates and order and order not in seen:
             seen.add(order)
-            out.append(Candidate(order, origin))
+            out.append(Candidate(ordered_visit(order), origin))
 
     add(base, "base")
     add(tuple(reversed(base)), "reverse")

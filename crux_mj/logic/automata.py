@@ -24,22 +24,24 @@ same verdict.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numba
 import numpy as np
 
-from ..errors import InstructionError
+from ..errors import InstructionError, UnsatisfiableTaskError, UnsupportedTaskError
 from ..world.grid import Cell, cell_index, neighbour_table
-from .formulas import Formula, ordered_visit, visit_order
+from .formulas import Always, And, Const, Eventually, Formula, Implies, Not, Or, Prop, Until, atoms, subformulas
 
 #: ``dist`` of a (state, cell) from which the automaton can never accept.
 UNREACHABLE = 1 << 40
 
 #: A layout: the objects' labels and cells.
 Layout = tuple[tuple[str, Cell], ...]
+#: Most temporal operators in one task: its states are truth tables over them (2**n entries).
+MAX_TEMPORAL = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,45 +145,127 @@ def _sinks(delta: np.ndarray, accepting: np.ndarray) -> np.ndarray:
         sink = keep
 
 
-def layout_cells(layout: Layout, labels: Sequence[str], grid_size: int) -> list[int]:
-    """The cell index of each label, in order.
+def compile_task(formula: Formula, layout: Layout, grid_size: int) -> TaskAutomaton:
+    """The minimal automaton over the cells of ``layout`` of the LTLf task ``formula``.
+
+    By formula progression: a state is the obligation the rest of the trace must meet, a
+    boolean function of the formula's temporal subformulas (``F``, ``G`` and ``U``) that
+    each say "this holds from the next position on". Reading a cell's label progresses
+    every such subformula (``F p`` to ``p | next F p``, ``G p`` to ``p & next G p``, ``p U q``
+    to ``q | (p & next p U q)``); a trace may end where the obligation holds with every
+    ``G`` true and every ``F`` and ``U`` false. States are canonical truth tables, so there
+    are finitely many; the automaton is then minimised over the layout's labels.
 
     Raises:
-        InstructionError: If a label names no object of the layout.
+        InstructionError: If the formula names an object not in the layout.
+        UnsatisfiableTaskError: If no trace over these objects satisfies it.
     """
-    cells = dict(layout)
-    missing = [label for label in labels if label not in cells]
-    if missing:
-        raise InstructionError(f"the task names object {missing[0]!r}, which is not in the arena ({', '.join(cells)})")
-    return [cell_index(cells[label], grid_size) for label in labels]
+    return _compile(formula, tuple(layout), grid_size)
 
 
 @lru_cache(maxsize=4096)
-def ordered_visit_automaton(order: tuple[str, ...], layout: Layout, grid_size: int) -> TaskAutomaton:
-    """The ordered visit of ``order`` (``F(a & F(b & ...))``) over the cells of ``layout``.
+def _compile(formula: Formula, layout: Layout, grid_size: int) -> TaskAutomaton:
+    cells = dict(layout)
+    missing = [a for a in atoms(formula) if a not in cells]
+    if missing:
+        raise InstructionError(f"the task names object {missing[0]!r}, which is not in the arena ({', '.join(cells)})")
+    # the letters: what a cell's label can be (the objects in it, usually one, or none); cell -> letter
+    label_of = [frozenset() for _ in range(grid_size * grid_size)]
+    for name, cell in layout:
+        label_of[cell_index(cell, grid_size)] |= {name}
+    letters = list(dict.fromkeys([frozenset()] + label_of))
+    letter_of = np.array([letters.index(label) for label in label_of], dtype=np.int64)
+    temporal = list(dict.fromkeys(f for f in subformulas(formula) if isinstance(f, (Eventually, Always, Until))))
+    if len(temporal) > MAX_TEMPORAL:
+        raise UnsupportedTaskError(f"the task has {len(temporal)} temporal operators, more than {MAX_TEMPORAL}")
+    n = len(temporal)
+    assignments = np.arange(1 << n)
+    var = [(assignments >> i) & 1 == 1 for i in range(n)]  # var[i][y]: subformula i holds next, in assignment y
+    index = {t: i for i, t in enumerate(temporal)}
+    memo: dict[tuple[int, frozenset], np.ndarray] = {}  # keyed by node identity: the formula tree is alive throughout
 
-    State j means the first j objects have been visited in order. Reading the cell of
-    object j advances to j + 1, and on through any next objects in the same cell, as
-    ``F(a & F b)`` holds at once where a and b coincide.
-    """
-    goals = layout_cells(layout, order, grid_size)
-    m = len(goals)
-    delta = np.empty((m + 1, grid_size * grid_size), dtype=np.int64)
-    for q in range(m + 1):
-        for c in range(grid_size * grid_size):
-            nxt = q
-            while nxt < m and goals[nxt] == c:
-                nxt += 1
-            delta[q, c] = nxt
-    accepting = np.arange(m + 1) == m
-    return TaskAutomaton.build(str(ordered_visit(order)), grid_size, 0, delta, accepting)
+    def progress(f: Formula, letter: frozenset) -> np.ndarray:
+        """The obligation ``f`` leaves after a position labelled ``letter``, as a truth table over the assignments."""
+        key = (id(f), letter)
+        if key not in memo:
+            memo[key] = _progress(f, letter)
+        return memo[key]
+
+    def _progress(f: Formula, letter: frozenset) -> np.ndarray:
+        if isinstance(f, Const):
+            return np.full(1 << n, f.value)
+        if isinstance(f, Prop):
+            return np.full(1 << n, f.name in letter)
+        if isinstance(f, Not):
+            return ~progress(f.sub, letter)
+        if isinstance(f, Eventually):
+            return progress(f.sub, letter) | var[index[f]]
+        if isinstance(f, Always):
+            return progress(f.sub, letter) & var[index[f]]
+        left, right = progress(f.left, letter), progress(f.right, letter)
+        if isinstance(f, And):
+            return left & right
+        if isinstance(f, Or):
+            return left | right
+        if isinstance(f, Implies):
+            return ~left | right
+        return right | (left & var[index[f]])  # Until
+
+    # each temporal subformula's obligation after each letter, as the next assignment of each y
+    after = [sum(progress(t, letter).astype(np.int64) << i for i, t in enumerate(temporal)) if n else np.zeros(1, np.int64)
+             for letter in letters]
+    end = sum(1 << i for i, t in enumerate(temporal) if isinstance(t, Always))  # where a trace may stop
+    # states: 0 is the start (before the first label); the others are truth tables
+    tables, keys, rows, frontier = [None], {}, {}, [0]
+    while frontier:
+        q = frontier.pop()
+        rows[q] = []
+        for li, letter in enumerate(letters):
+            table = progress(formula, letter) if q == 0 else tables[q][after[li]]
+            key = table.tobytes()
+            if key not in keys:
+                keys[key] = len(tables)
+                tables.append(table)
+                frontier.append(keys[key])
+            rows[q].append(keys[key])
+    letter_delta = np.array([rows[q] for q in range(len(tables))], dtype=np.int64)
+    accepting = np.array([False] + [bool(t[end]) for t in tables[1:]])
+    letter_delta, accepting, initial = _minimise(letter_delta, accepting)
+    if not _reaches(letter_delta, accepting, initial):
+        raise UnsatisfiableTaskError(f"the task {formula} can never be satisfied: it contradicts itself")
+    return TaskAutomaton.build(str(formula), grid_size, initial, letter_delta[:, letter_of], accepting)
 
 
-def compile_task(formula: Formula, layout: Layout, grid_size: int) -> TaskAutomaton:
-    """The automaton of a formal task over ``layout``.
+def _minimise(delta: np.ndarray, accepting: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Moore's partition refinement: states with the same future merged, numbered by first appearance (the start 0)."""
+    rows = delta.tolist()
+    block = [int(a) for a in accepting]
+    while True:
+        signatures = [(block[q], *(block[r] for r in row)) for q, row in enumerate(rows)]
+        number = {sig: i for i, sig in enumerate(dict.fromkeys(signatures))}
+        refined = [number[sig] for sig in signatures]
+        if len(number) == len(set(block)):
+            block = refined
+            break
+        block = refined
+    size = max(block) + 1
+    new_delta = np.zeros((size, delta.shape[1]), dtype=np.int64)
+    new_accepting = np.zeros(size, dtype=bool)
+    for q, row in enumerate(rows):
+        new_delta[block[q]] = [block[r] for r in row]
+        new_accepting[block[q]] = accepting[q]
+    return new_delta, new_accepting, block[0]
 
-    Raises:
-        UnsupportedTaskError: If the formula lies outside the fragment compiled here (ordered visits).
-        InstructionError: If it names an object not in the layout.
-    """
-    return ordered_visit_automaton(visit_order(formula), layout, grid_size)
+
+def _reaches(delta: np.ndarray, accepting: np.ndarray, start: int) -> bool:
+    """Whether some word leads from ``start`` to an accepting state."""
+    seen, stack = {start}, [start]
+    while stack:
+        q = stack.pop()
+        if accepting[q]:
+            return True
+        for nxt in delta[q].tolist():
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return False

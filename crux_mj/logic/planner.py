@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..errors import UnsupportedTaskError
+from ..errors import UnsatisfiableTaskError
 from ..world.grid import Cell, cell_index, index_cell, neighbour_table
 from .automata import TaskAutomaton
 
@@ -45,7 +45,7 @@ def plan(automaton: TaskAutomaton, start: Cell) -> Plan:
     """The shortest plan from ``start`` after which ``automaton`` accepts.
 
     Raises:
-        UnsupportedTaskError: If no sequence of moves from ``start`` satisfies the task.
+        UnsatisfiableTaskError: If no sequence of moves from ``start`` satisfies the task.
     """
     g = automaton.grid_size
     here = cell_index(start, g)
@@ -55,7 +55,7 @@ def plan(automaton: TaskAutomaton, start: Cell) -> Plan:
     while not automaton.accepting[q]:
         move = int(automaton.first_move[q, here])
         if move < 0:
-            raise UnsupportedTaskError(f"no path from {tuple(start)} satisfies {automaton.name} on this layout")
+            raise UnsatisfiableTaskError(f"no path from {tuple(start)} satisfies {automaton.name} on this layout")
         here = int(nbr[here, move])
         q = int(automaton.delta[q, here])
         actions.append(move)

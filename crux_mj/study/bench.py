@@ -24,7 +24,7 @@ from ..rollouts.reference import ReferenceWorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import child, generator, root
-from ..world.tasks import sample_task
+from ..language.tasks import sample_task
 
 
 @dataclass(frozen=True)

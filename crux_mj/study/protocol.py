@@ -24,7 +24,8 @@ from ..rollouts.request import WorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
-from ..world.tasks import sample_task
+from ..language.tasks import sample_task
+from ..logic.formulas import visit_order
 
 SWEEP_P_SLIPS = (0.0, 0.1, 0.2, 0.3, 0.4)
 #: Largest task count of one run (a safeguard against typos; the default is 500).
@@ -272,7 +273,7 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> tuple
                 episode = EpisodeResult(cfg.seed, run_cfg, world_model.name, task, decision, executed(decision.chosen, run_cfg))
                 episodes.append((name, episode))
     physics.set_state(base_state)
-    return TaskOutcome(index, task.instruction, task.true_order, len(scores), regimes), episodes, steps
+    return TaskOutcome(index, task.instruction, visit_order(task.true_goal), len(scores), regimes), episodes, steps
 
 
 def load_config_file(path: str | Path | None, quick: bool = False, overrides: dict | None = None) -> ReproduceConfig:

@@ -22,7 +22,7 @@ import numpy as np
 from ..config import ArenaConfig
 from .grid import cell_rowcol_to_xy
 from .meshes import AGENT_RGBA, object_mesh
-from .tasks import Task
+from .layout import Placement
 
 _LINE_WIDTH_FRAC = 0.02
 
@@ -32,7 +32,7 @@ def _visual(geom: mujoco.MjsGeom) -> None:
     geom.conaffinity = 0
 
 
-def build_spec(arena: ArenaConfig, task: Task | None) -> mujoco.MjSpec:
+def build_spec(arena: ArenaConfig, task: Placement | None) -> mujoco.MjSpec:
     """Build the arena as an ``MjSpec`` (not yet compiled): the full scene of ``task``, or the physics alone for None."""
     half = arena.grid_size * arena.cell_size_m / 2.0
     spec = mujoco.MjSpec()
@@ -76,7 +76,7 @@ def build_spec(arena: ArenaConfig, task: Task | None) -> mujoco.MjSpec:
     return spec
 
 
-def _add_scene(spec: mujoco.MjSpec, arena: ArenaConfig, task: Task, agent: mujoco.MjsBody) -> None:
+def _add_scene(spec: mujoco.MjSpec, arena: ArenaConfig, task: Placement, agent: mujoco.MjsBody) -> None:
     """What only the eye needs: light, camera, floor, cell lines, walls, object meshes and sites, the agent's sensor."""
     g, cell = arena.grid_size, arena.cell_size_m
     half = g * cell / 2.0
@@ -167,7 +167,7 @@ def _add_lines_and_walls(world: mujoco.MjsBody, arena: ArenaConfig) -> None:
         _visual(wall)
 
 
-def build_model(arena: ArenaConfig, task: Task) -> mujoco.MjModel:
+def build_model(arena: ArenaConfig, task: Placement) -> mujoco.MjModel:
     """Compile the full scene of one task."""
     return build_spec(arena, task).compile()
 

@@ -8,7 +8,7 @@ import numpy as np
 from ..config import ArenaConfig
 from .arena import build_model, rollout_model
 from .grid import Cell, cell_index, cell_rowcol_to_xy, centres_xy
-from .tasks import Task
+from .layout import Placement
 
 #: The state that defines a rollout's start: everything ``mj_step`` integrates from
 #: (time, qpos, qvel, act, warm start, controls, applied forces, ...). Counterfactual
@@ -28,7 +28,7 @@ class Physics:
         task: The task whose objects and start the arena shows.
     """
 
-    def __init__(self, arena: ArenaConfig, task: Task) -> None:
+    def __init__(self, arena: ArenaConfig, task: Placement) -> None:
         self.arena = arena
         self.task = task
         self.model = build_model(arena, task)

@@ -1,14 +1,15 @@
-"""Task sampling: objects at distinct cells, a start cell, a true goal and its instruction."""
+"""Tasks: a layout, the true goal (an LTLf formula) and the instruction the agents read; the paper's sampler."""
 
 from __future__ import annotations
 
-import string
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import ArenaConfig, TaskConfig
-from .grid import Cell
+from ..logic.formulas import Formula, ordered_visit, parse_formula
+from ..world.grid import Cell
+from ..world.layout import object_labels, sample_layout
 
 #: Instruction templates; ``{seq}`` is the visit order joined by the template's joiner.
 INSTRUCTION_TEMPLATES: tuple[tuple[str, str], ...] = (
@@ -20,11 +21,6 @@ INSTRUCTION_TEMPLATES: tuple[tuple[str, str], ...] = (
 )
 
 
-def object_labels(n: int) -> tuple[str, ...]:
-    """The first ``n`` labels: A, B, C, ..."""
-    return tuple(string.ascii_uppercase[:n])
-
-
 def render_instruction(order: tuple[str, ...], template_index: int) -> str:
     """Render the visit order with the chosen template."""
     template, joiner = INSTRUCTION_TEMPLATES[template_index % len(INSTRUCTION_TEMPLATES)]
@@ -33,21 +29,21 @@ def render_instruction(order: tuple[str, ...], template_index: int) -> str:
 
 @dataclass(frozen=True)
 class Task:
-    """One sampled task.
+    """One task.
 
     Attributes:
         grid_size: Cells per side of the grid the task lives on.
         objects: ``(label, cell)`` pairs at distinct cells.
         start: The agent's nominal start cell (holds no object).
-        true_order: The true visit order: the paper's phi* is the ordered visit of it.
         instruction: The natural-language instruction shown to the agents.
+        true_goal: The true task phi*, which no agent sees (CRUX's oracle scoring excepted).
     """
 
     grid_size: int
     objects: tuple[tuple[str, Cell], ...]
     start: Cell
-    true_order: tuple[str, ...]
     instruction: str
+    true_goal: Formula
 
     @property
     def object_cells(self) -> dict[str, Cell]:
@@ -65,8 +61,8 @@ class Task:
             "grid_size": self.grid_size,
             "objects": {label: list(cell) for label, cell in self.objects},
             "start": list(self.start),
-            "true_order": list(self.true_order),
             "instruction": self.instruction,
+            "true_goal": str(self.true_goal),
         }
 
     @classmethod
@@ -76,13 +72,13 @@ class Task:
             grid_size=int(data["grid_size"]),
             objects=tuple((label, Cell(*cell)) for label, cell in data["objects"].items()),
             start=Cell(*data["start"]),
-            true_order=tuple(data["true_order"]),
             instruction=data["instruction"],
+            true_goal=parse_formula(data["true_goal"]),
         )
 
 
 def sample_task(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generator) -> Task:
-    """Sample objects at distinct random cells, an empty start, a random order and an instruction.
+    """The paper's task: objects at distinct random cells, an empty start, a random visit order, a templated instruction.
 
     Args:
         arena: Grid size.
@@ -92,18 +88,8 @@ def sample_task(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generat
     Raises:
         ConfigError: If the objects and the agent do not fit on the grid.
     """
-    task_cfg.check_fits(arena)
-    g = arena.grid_size
-    n = task_cfg.n_objects
-    picks = rng.choice(g * g, size=n + 1, replace=False)
-    cells = [Cell(int(i) // g, int(i) % g) for i in picks]
-    labels = object_labels(n)
-    order = tuple(labels[i] for i in rng.permutation(n))
+    objects, start = sample_layout(arena, task_cfg, rng)
+    labels = object_labels(task_cfg.n_objects)
+    order = tuple(labels[i] for i in rng.permutation(task_cfg.n_objects))
     template_index = int(rng.integers(len(INSTRUCTION_TEMPLATES)))
-    return Task(
-        grid_size=g,
-        objects=tuple(zip(labels, cells[:n])),
-        start=cells[n],
-        true_order=order,
-        instruction=render_instruction(order, template_index),
-    )
+    return Task(arena.grid_size, objects, start, render_instruction(order, template_index), ordered_visit(order))
