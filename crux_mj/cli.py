@@ -16,7 +16,16 @@ from dataclasses import replace
 
 from . import __version__, environment
 from .config import (
-    AGENTS, NOISE_PRESETS, ROLLOUT_SAMPLE, WORLD_MODELS, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset,
+    AGENTS,
+    NOISE_PRESETS,
+    ROLLOUT_SAMPLE,
+    WORLD_MODELS,
+    AgentConfig,
+    ArenaConfig,
+    NoiseConfig,
+    RunConfig,
+    TaskConfig,
+    noise_preset,
 )
 from .errors import ConfigError, CruxError
 
@@ -34,16 +43,29 @@ class _Parser(argparse.ArgumentParser):
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--noise", default="moderate", help=f"noise regime: {', '.join(NOISE_PRESETS)} (default moderate)")
     p.add_argument("--p-slip", type=float, default=None, help="action slip probability, overrides the regime")
-    p.add_argument("--start-radius", type=int, default=None, help="start perturbation L1 radius in cells, overrides the regime")
+    p.add_argument(
+        "--start-radius", type=int, default=None, help="start perturbation L1 radius in cells, overrides the regime"
+    )
     p.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side (default 6)")
     p.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects (default 3)")
     p.add_argument("--horizon", type=int, default=None, help="episode horizon in actions (default 2*(G-1)*objects)")
-    p.add_argument("--candidates", type=int, default=AgentConfig.max_candidates, help="K, CRUX's candidate cap (default 8)")
+    p.add_argument(
+        "--candidates", type=int, default=AgentConfig.max_candidates, help="K, CRUX's candidate cap (default 8)"
+    )
     p.add_argument("--rollouts", type=int, default=AgentConfig.rollouts, help="N, rollouts per candidate (default 200)")
     p.add_argument("--delta", type=float, default=AgentConfig.delta, help="delta of Theorem 3's gap (default 0.05)")
-    p.add_argument("--world-model", default="mujoco", choices=WORLD_MODELS, help="where counterfactual rollouts run (default mujoco)")
+    p.add_argument(
+        "--world-model",
+        default="mujoco",
+        choices=WORLD_MODELS,
+        help="where counterfactual rollouts run (default mujoco)",
+    )
     p.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
-    p.add_argument("--closed-loop", action="store_true", help="execute plans closed loop, re-planning from the physical cell (extension)")
+    p.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="execute plans closed loop, re-planning from the physical cell (extension)",
+    )
 
 
 def run_config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -57,7 +79,9 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
         arena=replace(ArenaConfig(), grid_size=args.grid_size),
         task=TaskConfig(n_objects=args.objects, horizon_actions=args.horizon),
         noise=noise,
-        agent=AgentConfig(max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta, closed_loop=args.closed_loop),
+        agent=AgentConfig(
+            max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta, closed_loop=args.closed_loop
+        ),
     )
 
 
@@ -83,7 +107,12 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     world_model = make_world_model(args.world_model, nthread=args.threads)
     try:
         result = run_episode(
-            cfg, args.agent, args.seed, world_model, instruction=args.instruction, keep_paths=ROLLOUT_SAMPLE if args.record else 0
+            cfg,
+            args.agent,
+            args.seed,
+            world_model,
+            instruction=args.instruction,
+            keep_paths=ROLLOUT_SAMPLE if args.record else 0,
         )
     finally:
         world_model.close()
@@ -108,7 +137,9 @@ def _print_episode(s: dict) -> None:
     for k, c in enumerate(s["candidates"]):
         est = "   -  " if c["robust_success_estimate"] is None else f"{c['robust_success_estimate']:.3f}"
         mark = "*" if k == s["chosen"] else " "
-        print(f" {mark} [{k}] {' -> '.join(c['goal']):<20} {c['origin']:<10} plan {c['plan_length']:>2}  p-hat {est}  N={c['rollouts']}")
+        print(
+            f" {mark} [{k}] {' -> '.join(c['goal']):<20} {c['origin']:<10} plan {c['plan_length']:>2}  p-hat {est}  N={c['rollouts']}"
+        )
     if s["hoeffding_gap"] is not None:
         print(f"Theorem 3 gap (delta={s['delta']}): {s['hoeffding_gap']:.3f}")
     print(f"success     : {s['success']}")
@@ -154,22 +185,24 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .study.reproduce import run_reproduction
 
     _simulating()
-    cfg = load_config_file(args.config, quick=args.quick, overrides={
-        "tasks": args.tasks,
-        "selection_rollouts": args.selection_rollouts,
-        "eval_rollouts": args.eval_rollouts,
-        "candidates": args.candidates,
-        "seed": args.seed,
-        "world_model": args.world_model,
-    })
+    cfg = load_config_file(
+        args.config,
+        quick=args.quick,
+        overrides={
+            "tasks": args.tasks,
+            "selection_rollouts": args.selection_rollouts,
+            "eval_rollouts": args.eval_rollouts,
+            "candidates": args.candidates,
+            "seed": args.seed,
+            "world_model": args.world_model,
+        },
+    )
     timing = run_reproduction(
         cfg, args.out, resume=args.resume, force=args.force, workers=args.workers, progress=not args.no_progress
     )
     rate = timing.get("rollouts_per_s")
     rate_txt = f"{rate:,.0f} rollouts/s" if rate else "no new rollouts"
-    sys.stderr.write(
-        f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s, {rate_txt}\n"
-    )
+    sys.stderr.write(f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s, {rate_txt}\n")
     return 0
 
 
@@ -181,7 +214,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The full ``crux-mj`` parser."""
-    parser = _Parser(prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts.")
+    parser = _Parser(
+        prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts."
+    )
     parser.add_argument("--version", action="version", version=f"crux-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -190,9 +225,15 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--seed", type=int, default=0, help="fixes the task, the candidates and all noise")
     ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
     ep.add_argument("--force", action="store_true", help="overwrite an existing recording")
-    ep.add_argument("--render", action="store_true", help="also log MuJoCo camera frames (offscreen, EGL on headless Linux)")
+    ep.add_argument(
+        "--render", action="store_true", help="also log MuJoCo camera frames (offscreen, EGL on headless Linux)"
+    )
     ep.add_argument("--json", action="store_true", help="print one JSON object")
-    ep.add_argument("--instruction", default=None, help="use this instruction instead of the sampled one; it also sets the true goal")
+    ep.add_argument(
+        "--instruction",
+        default=None,
+        help="use this instruction instead of the sampled one; it also sets the true goal",
+    )
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
 
@@ -201,7 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quick", action="store_true", help="a small budget (smoke test, well under a minute)")
     rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     rep.add_argument("--force", action="store_true", help="replace results already in --out")
-    rep.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it (default: all cores)")
+    rep.add_argument(
+        "--workers", type=int, default=None, help="rollout threads; results do not depend on it (default: all cores)"
+    )
     rep.add_argument("--config", default=None, help="JSON file of ReproduceConfig fields")
     rep.add_argument("--tasks", type=int, default=None, help="tasks, shared by all seven regimes")
     rep.add_argument("--selection-rollouts", type=int, default=None, help="N, CRUX's rollouts per candidate")

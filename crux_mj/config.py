@@ -89,13 +89,11 @@ class ArenaConfig:
                 _check_positive(f.name, getattr(self, f.name))
         if self.agent_radius_m >= self.cell_size_m / 2:
             raise ConfigError(
-                f"agent_radius_m ({self.agent_radius_m}) must be less than half a cell "
-                f"({self.cell_size_m / 2})"
+                f"agent_radius_m ({self.agent_radius_m}) must be less than half a cell ({self.cell_size_m / 2})"
             )
         if self.action_duration_s < self.timestep_s:
             raise ConfigError(
-                f"action_duration_s ({self.action_duration_s}) must be at least one "
-                f"timestep ({self.timestep_s})"
+                f"action_duration_s ({self.action_duration_s}) must be at least one timestep ({self.timestep_s})"
             )
         if self.object_size_frac >= 1.0:
             raise ConfigError("object_size_frac must be below 1 so an object fits in its cell")
@@ -149,11 +147,6 @@ class NoiseConfig:
             raise ConfigError(f"start_radius must be a whole number of cells, got {self.start_radius!r}")
         if self.start_radius < 0:
             raise ConfigError(f"start_radius must not be negative, got {self.start_radius}")
-
-    @property
-    def is_clean(self) -> bool:
-        """True when no noise acts at all."""
-        return self.p_slip == 0.0 and self.start_radius == 0
 
 
 #: Named noise regimes. ``moderate`` and ``more`` were chosen so that the *baseline*

@@ -26,6 +26,7 @@ import numpy as np
 import crux_mj
 from crux_mj.agents.decision import crux_candidates
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.language.tasks import sample_task
 from crux_mj.logic.automata import compile_task
 from crux_mj.logic.formulas import ordered_visit
 from crux_mj.rollouts.engine import MujocoEngine
@@ -33,7 +34,6 @@ from crux_mj.rollouts.reference import ReferenceWorldModel
 from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
 from crux_mj.world.noise import NoiseBatch, draw_noise_batch
 from crux_mj.world.physics import Physics
-from crux_mj.language.tasks import sample_task
 
 P_POOL = [0.0, 0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
 R_POOL = [0, 0, 1, 2, 3, 5]
@@ -48,7 +48,9 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
     """Case ``i``: a request, and the engine settings to run it with."""
     rng = np.random.default_rng(1000 + i)
     g = int(rng.choice([2, 3, 4, 5, 6, 6, 8]))
-    arena = ArenaConfig(grid_size=g, action_duration_s=float(rng.choice([0.24, 0.24, 0.1, 0.06])))  # short: may not settle
+    arena = ArenaConfig(
+        grid_size=g, action_duration_s=float(rng.choice([0.24, 0.24, 0.1, 0.06]))
+    )  # short: may not settle
     n_obj = int(rng.integers(1, min(4, g * g - 1) + 1))
     task = sample_task(arena, TaskConfig(n_objects=n_obj), np.random.default_rng(int(rng.integers(1 << 30))))
     physics = Physics(arena, task)
@@ -57,19 +59,26 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
         physics.data.qvel[:2] = rng.normal(0, 0.1, 2)
     closed = bool(rng.random() < 0.45)
     horizon = int(rng.choice([0, 1, 3, 8, 15, 25]))
-    scores = crux_candidates(task, AgentConfig(max_candidates=24), np.random.default_rng(int(rng.integers(1 << 30))), horizon)
+    scores = crux_candidates(
+        task, AgentConfig(max_candidates=24), np.random.default_rng(int(rng.integers(1 << 30))), horizon
+    )
     policies = []
     for _ in range(int(rng.choice([1, 1, 2, 3, 5, 8, 13]))):
         if closed:
             policies.append(ClosedLoop(compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g)))
         elif rng.random() < 0.5:
             actions = scores[int(rng.integers(len(scores)))].plan.actions
-            policies.append(OpenLoop(actions[: int(rng.integers(0, len(actions) + 1))] if rng.random() < 0.3 else actions))
+            policies.append(
+                OpenLoop(actions[: int(rng.integers(0, len(actions) + 1))] if rng.random() < 0.3 else actions)
+            )
         else:
             policies.append(OpenLoop(tuple(int(a) for a in rng.integers(0, 4, int(rng.integers(0, horizon + 1))))))
     if rng.random() < 0.15:
         policies += policies[: max(1, len(policies) // 2)]  # duplicates
-    judges = tuple(compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g) for _ in range(int(rng.integers(1, 4))))
+    judges = tuple(
+        compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g)
+        for _ in range(int(rng.integers(1, 4)))
+    )
     regimes = []
     for _ in range(int(rng.integers(1, 6))):
         if regimes and rng.random() < 0.2:
@@ -78,7 +87,9 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             p = float(rng.random()) if rng.random() < 0.2 else float(rng.choice(P_POOL))
             regimes.append(NoiseConfig(p, int(rng.choice(R_POOL))))
     size = int(min(rng.choice([0, 1, 2, 5, 13, 40]), max(1, 400 // (len(policies) * len(regimes)))))
-    draws = draw_noise_batch(np.random.SeedSequence(int(rng.integers(1 << 30))), size, horizon + int(rng.choice([0, 0, 2])))
+    draws = draw_noise_batch(
+        np.random.SeedSequence(int(rng.integers(1 << 30))), size, horizon + int(rng.choice([0, 0, 2]))
+    )
     if rng.random() < 0.5:  # uniforms exactly on the regimes' p_slip and on the choice / start boundaries
         shape = draws.slip_u.shape
         draws = NoiseBatch(
@@ -86,8 +97,16 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             np.where(rng.random(shape) < 0.6, rng.choice(TIES, shape), draws.slip_u),
             np.where(rng.random(shape) < 0.5, rng.choice([0.0, 1 / 3, 2 / 3, 0.9999999], shape), draws.choice_u),
         )
-    request = RolloutRequest(physics, physics.get_state(), tuple(policies), judges, tuple(regimes), draws, horizon,
-                             keep=int(rng.choice([0, 0, 1, 3])))
+    request = RolloutRequest(
+        physics,
+        physics.get_state(),
+        tuple(policies),
+        judges,
+        tuple(regimes),
+        draws,
+        horizon,
+        keep=int(rng.choice([0, 0, 1, 3])),
+    )
     settings = {"nthread": int(rng.integers(1, 4)), "max_members": int(rng.choice([1, 2, 7, 50, 4096]))}
     return request, settings
 
@@ -104,7 +123,14 @@ def run_case(i: int, verbose: bool = False) -> tuple[bool, bool]:
             if not early and ref.paths is not None:
                 ok &= got.paths is not None and np.array_equal(got.paths, ref.paths, equal_nan=True)
     if verbose or not ok:
-        print(i, "OK" if ok else "MISMATCH", request.shape, settings, "closed" if request.closed_loop else "open", flush=True)
+        print(
+            i,
+            "OK" if ok else "MISMATCH",
+            request.shape,
+            settings,
+            "closed" if request.closed_loop else "open",
+            flush=True,
+        )
     return ok, request.closed_loop
 
 
@@ -121,8 +147,11 @@ def main() -> int:
         closed += was_closed
         if not ok:
             bad.append(i)
-    print(f"cases {start}..{start + count - 1}: {count} run, {len(bad)} mismatches {bad}, {closed} closed loop, "
-          f"{time.time() - t0:.0f}s", flush=True)
+    print(
+        f"cases {start}..{start + count - 1}: {count} run, {len(bad)} mismatches {bad}, {closed} closed loop, "
+        f"{time.time() - t0:.0f}s",
+        flush=True,
+    )
     return 1 if bad else 0
 
 

@@ -28,19 +28,21 @@ import numpy as np
 from crux_mj.agents.decision import crux_request, decide_baseline
 from crux_mj.config import WORLD_MODELS, ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.errors import CruxError
+from crux_mj.language.tasks import sample_task
 from crux_mj.rollouts.models import make_world_model
 from crux_mj.study.stats import mean_ci95
 from crux_mj.world.noise import draw_noise_batch
 from crux_mj.world.physics import Physics
 from crux_mj.world.seeding import STREAM_EVALUATION, STREAM_TASK, child, generator, root
-from crux_mj.language.tasks import sample_task
 
 #: The paper's baseline robust success where it reports one: (p_slip, radius) is ours to
 #: choose, so these are matched by value, not by setting.
 PAPER_BASELINE = {"Table 1 moderate": 0.032, "Table 1 more": 0.011, "Table 2 p_slip 0.0": 0.340}
 
 
-def search(tasks: int, rollouts: int, p_slips: list[float], radii: list[int], world_model: str, seed: int) -> list[dict]:
+def search(
+    tasks: int, rollouts: int, p_slips: list[float], radii: list[int], world_model: str, seed: int
+) -> list[dict]:
     """Baseline robust success under each (p_slip, radius), over the same tasks and draws."""
     arena, task_cfg = ArenaConfig(), TaskConfig()
     horizon = task_cfg.horizon(arena)
@@ -64,7 +66,9 @@ def search(tasks: int, rollouts: int, p_slips: list[float], radii: list[int], wo
     rows = []
     for nz, w in zip(noises, wins):
         ci = mean_ci95(w)
-        rows.append({"p_slip": nz.p_slip, "start_radius": nz.start_radius, "robust_success": ci.mean, "ci95": [ci.lo, ci.hi]})
+        rows.append(
+            {"p_slip": nz.p_slip, "start_radius": nz.start_radius, "robust_success": ci.mean, "ci95": [ci.lo, ci.hi]}
+        )
     return rows
 
 
@@ -86,12 +90,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"preset_search: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps({"tasks": args.tasks, "rollouts": args.rollouts, "world_model": args.world_model, "rows": rows, "paper": PAPER_BASELINE}))
+        print(
+            json.dumps(
+                {
+                    "tasks": args.tasks,
+                    "rollouts": args.rollouts,
+                    "world_model": args.world_model,
+                    "rows": rows,
+                    "paper": PAPER_BASELINE,
+                }
+            )
+        )
         return 0
-    print(f"Baseline robust success, {args.tasks} tasks x {args.rollouts} fresh rollouts, world model {args.world_model}\n")
+    print(
+        f"Baseline robust success, {args.tasks} tasks x {args.rollouts} fresh rollouts, world model {args.world_model}\n"
+    )
     print("| start_radius | p_slip | robust success [95 % CI] |\n|---|---|---|")
     for r in rows:
-        print(f"| {r['start_radius']} | {r['p_slip']:g} | {r['robust_success']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] |")
+        print(
+            f"| {r['start_radius']} | {r['p_slip']:g} | {r['robust_success']:.3f} [{r['ci95'][0]:.3f}, {r['ci95'][1]:.3f}] |"
+        )
     print("\nPaper's baseline: " + ", ".join(f"{k} {v:.3f}" for k, v in PAPER_BASELINE.items()))
     return 0
 

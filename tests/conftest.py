@@ -7,13 +7,13 @@ import pytest
 
 from crux_mj.agents.decision import CandidateScore, crux_candidates, true_automaton
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.language.tasks import sample_task
 from crux_mj.logic.automata import compile_task
 from crux_mj.logic.formulas import ordered_visit
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.request import RolloutRequest
 from crux_mj.world.noise import draw_noise_batch
 from crux_mj.world.physics import Physics
-from crux_mj.language.tasks import sample_task
 
 
 @pytest.fixture(scope="session")
@@ -42,7 +42,9 @@ def candidates(arena: ArenaConfig, seed: int, k: int = 3, n_objects: int = 3) ->
     return Physics(arena, task), scores
 
 
-def request(physics: Physics, scores: list[CandidateScore], regimes, draws, closed_loop=False, judges=None, **kw) -> RolloutRequest:
+def request(
+    physics: Physics, scores: list[CandidateScore], regimes, draws, closed_loop=False, judges=None, **kw
+) -> RolloutRequest:
     """A request of ``scores``' policies from the live state, judged by the true task unless ``judges`` are given."""
     horizon = kw.pop("horizon", draws.horizon)
     judges = (true_automaton(physics.task),) if judges is None else tuple(judges)

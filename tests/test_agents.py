@@ -8,10 +8,10 @@ from conftest import draws
 from crux_mj.agents.decision import crux_candidates, decide_crux, hoeffding_gap, select_index
 from crux_mj.agents.episode import run_episode
 from crux_mj.config import AgentConfig, NoiseConfig, RunConfig
+from crux_mj.language.tasks import sample_task
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.request import RolloutResult
 from crux_mj.world.physics import Physics
-from crux_mj.language.tasks import sample_task
 
 
 def test_clean_regime_both_agents_solve_every_task(engine):
@@ -53,7 +53,9 @@ def test_crux_picks_the_candidate_known_to_be_more_robust(arena):
     assert len(set(plans)) == len(plans)
     best = 5
     wm = KnownRobustness({plan: (0.7 if k == best else 0.3) for k, plan in enumerate(plans)})
-    d = decide_crux(Physics(arena, task), wm, NoiseConfig(0.3, 1), cfg, np.random.default_rng(0), draws(1, cfg.rollouts), 30)
+    d = decide_crux(
+        Physics(arena, task), wm, NoiseConfig(0.3, 1), cfg, np.random.default_rng(0), draws(1, cfg.rollouts), 30
+    )
     assert d.chosen_index == best and wm.calls == 1
     assert abs(d.chosen.estimate - 0.7) < hoeffding_gap(len(plans), cfg.rollouts, 0.05)
 

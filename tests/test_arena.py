@@ -2,10 +2,10 @@ import mujoco
 import numpy as np
 
 from crux_mj.config import ArenaConfig, TaskConfig
+from crux_mj.language.tasks import sample_task
 from crux_mj.world.arena import build_model, rollout_model
 from crux_mj.world.grid import cell_rowcol_to_xy
 from crux_mj.world.physics import STATE_SPEC
-from crux_mj.language.tasks import sample_task
 
 OBJ_TYPES = {
     "body": (mujoco.mjtObj.mjOBJ_BODY, "nbody"),
@@ -51,7 +51,9 @@ def test_object_sites_at_cell_centres_and_meshes_do_not_collide():
         gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"object_{label}_mesh")
         assert model.geom_contype[gid] == 0 and model.geom_conaffinity[gid] == 0
     # distinct colours per label
-    rgbas = {tuple(model.site_rgba[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"object_{l}")]) for l in task.labels}
+    rgbas = {
+        tuple(model.site_rgba[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"object_{l}")]) for l in task.labels
+    }
     assert len(rgbas) == len(task.labels)
 
 

@@ -1,13 +1,13 @@
 """Task automata over cells against the LTLf evaluator, brute-force search, and the leg-by-leg BFS planner."""
 
+import itertools
 from collections import deque
 
 import numpy as np
 import pytest
-
-from crux_mj.errors import InstructionError, UnsatisfiableTaskError
 from conftest import visit_automaton
 
+from crux_mj.errors import InstructionError, UnsatisfiableTaskError
 from crux_mj.logic.automata import UNREACHABLE, TaskAutomaton, compile_task
 from crux_mj.logic.formulas import holds, ordered_visit, parse_formula
 from crux_mj.logic.planner import plan
@@ -196,3 +196,51 @@ def test_the_tie_breaking_is_vertical_moves_first():
     assert plan(visit_automaton(("A",), one, 4), Cell(0, 0)).actions == (Action.DOWN, Action.RIGHT)
     assert plan(visit_automaton(("A",), (("A", Cell(0, 0)),), 4), Cell(2, 2)).actions == (0, 0, 2, 2)
     assert plan(visit_automaton(("A",), one, 4), Cell(1, 1)).actions == ()
+
+
+# ---- any formula of the fragment ----------------------------------------------------------------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from test_formulas import formulas  # noqa: E402
+
+from crux_mj.logic.formulas import compress_trace  # noqa: E402
+
+LAYOUT = (("A", Cell(0, 1)), ("B", Cell(2, 2)), ("C", Cell(1, 0)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(formulas(), st.lists(st.integers(0, 8), min_size=1, max_size=10))
+def test_compiled_automata_agree_with_the_evaluator_on_any_trace_of_cells(f, cells):
+    labels = _labels(cells, LAYOUT, 3)
+    try:
+        automaton = compile_task(f, LAYOUT, 3)
+    except UnsatisfiableTaskError:
+        assert not holds(f, labels)  # nothing satisfies it, so neither does this trace
+        return
+    assert automaton.accepts(cells) == holds(f, labels) == holds(f, compress_trace(labels))
+
+
+@settings(max_examples=150, deadline=None)
+@given(formulas())
+def test_plans_of_any_formula_satisfy_it_and_are_shortest(f):
+    start = Cell(0, 0)
+    try:
+        p = plan(compile_task(f, LAYOUT, 3), start)
+    except UnsatisfiableTaskError:
+        assert _brute_force_formula(f, start, 7) is None  # not within a few moves either
+        return
+    assert holds(f, _labels([cell_index(c, 3) for c in p.cells], LAYOUT, 3))
+    assert p.length == _brute_force_formula(f, start, p.length)
+
+
+def _brute_force_formula(f, start, limit):
+    """Fewest moves from ``start`` on the 3x3 layout after which ``f`` holds, trying every move sequence."""
+    for length in range(limit + 1):
+        for moves in itertools.product(range(4), repeat=length):
+            cells, here = [start], start
+            for a in moves:
+                here = step_cell(here, a, 3)
+                cells.append(here)
+            if holds(f, _labels([cell_index(c, 3) for c in cells], LAYOUT, 3)):
+                return length
+    return None

@@ -6,16 +6,31 @@ import subprocess
 import sys
 
 FLOAT_KEYS = (
-    "steps_per_s_engine", "steps_per_s_limit", "steps_per_s_limit_full_model", "lean_model_speedup", "steps_per_s_limit_1thread",
-    "ratio_to_limit", "ratio_to_limit_closed_loop", "thread_scaling", "ms_per_decision", "rollouts_per_s",
-    "speedup_vs_reference", "warm_up_s", "peak_rss_mb",
+    "steps_per_s_engine",
+    "steps_per_s_limit",
+    "steps_per_s_limit_full_model",
+    "lean_model_speedup",
+    "steps_per_s_limit_1thread",
+    "ratio_to_limit",
+    "ratio_to_limit_closed_loop",
+    "thread_scaling",
+    "ms_per_decision",
+    "rollouts_per_s",
+    "speedup_vs_reference",
+    "warm_up_s",
+    "peak_rss_mb",
 )
 
 
 def _bench(*args):
     env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
-    r = subprocess.run([sys.executable, "-m", "crux_mj", "bench", "--smoke", "--json", *args], capture_output=True, text=True,
-                       timeout=600, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "crux_mj", "bench", "--smoke", "--json", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
@@ -37,7 +52,16 @@ def test_bench_smoke_json():
 
 def test_recording_bench_smoke_json():
     figures = _bench("--recording")
-    for key in ("episode_ms", "episode_keeping_paths_ms", "record_ms", "file_kb_median", "file_kb_max", "rerun_import_s",
-                "loop_ms_per_episode_plain", "loop_ms_per_episode_keeping_paths", "loop_ms_per_episode_recorded"):
+    for key in (
+        "episode_ms",
+        "episode_keeping_paths_ms",
+        "record_ms",
+        "file_kb_median",
+        "file_kb_max",
+        "rerun_import_s",
+        "loop_ms_per_episode_plain",
+        "loop_ms_per_episode_keeping_paths",
+        "loop_ms_per_episode_recorded",
+    ):
         assert isinstance(figures[key], float) and figures[key] > 0, key
     assert figures["workload"]["episodes"] == 2 and figures["loop"]["rounds"] == 1

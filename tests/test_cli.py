@@ -51,7 +51,20 @@ def test_record_path_under_a_file_or_onto_a_folder(tmp_path):
 
 def test_episode_json_keys_and_recording(tmp_path):
     out = tmp_path / "ep7.rrd"
-    r = run("episode", "--agent", "crux", "--noise", "moderate", "--seed", "7", "--rollouts", "40", "--record", str(out), "--json")
+    r = run(
+        "episode",
+        "--agent",
+        "crux",
+        "--noise",
+        "moderate",
+        "--seed",
+        "7",
+        "--rollouts",
+        "40",
+        "--record",
+        str(out),
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     for key in ("instruction", "true_goal", "agent", "candidates", "chosen", "hoeffding_gap", "success", "seed"):

@@ -9,11 +9,15 @@ EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
 
 def _run(script: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(EXPERIMENTS / script), *args], capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, str(EXPERIMENTS / script), *args], capture_output=True, text=True, timeout=600
+    )
 
 
 def test_preset_search_reports_every_setting_and_clean_success_is_one():
-    r = _run("preset_search.py", "--tasks", "3", "--rollouts", "8", "--p-slip", "0", "0.3", "--radius", "0", "2", "--json")
+    r = _run(
+        "preset_search.py", "--tasks", "3", "--rollouts", "8", "--p-slip", "0", "0.3", "--radius", "0", "2", "--json"
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     rows = {(row["p_slip"], row["start_radius"]): row for row in out["rows"]}

@@ -3,8 +3,8 @@ import pytest
 
 from crux_mj.errors import ConfigError, InstructionError
 from crux_mj.language.interpret import generate_candidates, parse_instruction
-from crux_mj.logic.formulas import visit_order
 from crux_mj.language.tasks import INSTRUCTION_TEMPLATES, render_instruction
+from crux_mj.logic.formulas import visit_order
 
 
 def test_parser_orders_by_first_occurrence_for_every_template():

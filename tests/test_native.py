@@ -79,7 +79,13 @@ print(json.dumps(got))
 def test_the_kernel_runs_on_every_thread_pool_and_with_fewer_threads_than_workers(env):
     """numba's own workqueue (no OpenMP installed), and one thread running the kernel's 2 or 3 workers in turn."""
     tests = os.path.dirname(__file__)
-    r = subprocess.run([sys.executable, "-c", _SUBPROCESS_RUN, tests], capture_output=True, text=True, env={**os.environ, **env}, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-c", _SUBPROCESS_RUN, tests],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     if "NUMBA_THREADING_LAYER" in env:
@@ -117,7 +123,12 @@ np.save(sys.argv[2], got.paths)
 
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "paths.npy")
-        r = subprocess.run([sys.executable, "-c", subprocess_code, os.path.dirname(__file__), out], capture_output=True, text=True, timeout=600)
+        r = subprocess.run(
+            [sys.executable, "-c", subprocess_code, os.path.dirname(__file__), out],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert r.returncode == 0, r.stderr
         without = np.load(out)
     assert native.mujoco_timers_on()  # this process keeps them

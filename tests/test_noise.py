@@ -19,8 +19,12 @@ def _within(count, n, p):
 
 
 def _executed(p_slip, batch, commanded):
-    return np.array([[executed_move(int(c), u, v, p_slip) for c, u, v in zip(commanded, su, cu)]
-                     for su, cu in zip(batch.slip_u, batch.choice_u)])
+    return np.array(
+        [
+            [executed_move(int(c), u, v, p_slip) for c, u, v in zip(commanded, su, cu)]
+            for su, cu in zip(batch.slip_u, batch.choice_u)
+        ]
+    )
 
 
 @pytest.mark.parametrize("p_slip", [0.0, 0.1, 0.3, 0.7, 1.0])

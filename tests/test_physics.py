@@ -6,11 +6,11 @@ from conftest import draws
 from crux_mj.agents.decision import candidate_scores, true_automaton
 from crux_mj.config import ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.language.interpret import Candidate
+from crux_mj.language.tasks import sample_task
 from crux_mj.rollouts.reference import simulate
 from crux_mj.rollouts.request import RolloutRequest
 from crux_mj.world.grid import cell_index, cells_of
 from crux_mj.world.physics import Physics
-from crux_mj.language.tasks import sample_task
 
 
 def _run(arena, task, noise, batch, closed_loop=False):
@@ -31,7 +31,9 @@ def test_clean_plans_settle_within_tolerance_at_every_action_end(arena):
         assert traj.targets.tolist() == [cell_index(c, arena.grid_size) for c in plan.cells]
         assert err.max() <= arena.settle_tolerance_m and traj.accepted[0]
         # the cell under the agent at each action end is the planned cell
-        ends = cells_of(traj.positions[arena.steps_per_action :: arena.steps_per_action], arena.grid_size, arena.cell_size_m)
+        ends = cells_of(
+            traj.positions[arena.steps_per_action :: arena.steps_per_action], arena.grid_size, arena.cell_size_m
+        )
         assert np.array_equal(ends, traj.targets[1:])
 
 

@@ -92,17 +92,30 @@ def _cells_xy(cells, arena):
     return np.array([cell_rowcol_to_xy(c, arena.grid_size, arena.cell_size_m) for c in cells])
 
 
-
 def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     result = episodes[0][3]
     path = record_episode(result, tmp_path / "ep.rrd")
     rrd = Rrd(path)
     d = result.decision
-    expected = {"/world/floor", "/world/lines", "/world/walls", "/world/agent", "/world/trajectory", "/world/start", "/info/decision"}
-    expected |= {f"/world/objects/{label}" for label in result.task.labels} | {"/world/labels", "/plans", "/plans/chosen"}
+    expected = {
+        "/world/floor",
+        "/world/lines",
+        "/world/walls",
+        "/world/agent",
+        "/world/trajectory",
+        "/world/start",
+        "/info/decision",
+    }
+    expected |= {f"/world/objects/{label}" for label in result.task.labels} | {
+        "/world/labels",
+        "/plans",
+        "/plans/chosen",
+    }
     expected |= {"/estimates/p_hat", "/estimates/chosen", "/events/visits", "/events/verdict"}
     assert expected <= rrd.entities()
-    assert any(e.startswith("/rollouts/failed/") for e in rrd.entities()) and any(e.startswith("/rollouts/succeeded/") for e in rrd.entities())
+    assert any(e.startswith("/rollouts/failed/") for e in rrd.entities()) and any(
+        e.startswith("/rollouts/succeeded/") for e in rrd.entities()
+    )
     assert not any(e.startswith("/camera") for e in rrd.entities())
     assert len(rrd.recordings) == 1 and rrd.recordings[0].application_id == application_id("crux", False)
     assert rrd.status() == STATUS_COMPLETE
@@ -123,7 +136,9 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     assert rrd.column("/plans", "LineStrips3D:show_labels")[0] == [False]  # on hover, not piled up in the arena
     (tag,) = rrd.column("/plans/chosen", "Points3D:labels")[0]
     assert tag == "chosen: " + describe(d.chosen.candidate.goal)
-    assert np.allclose(rrd.column("/plans/chosen", "Points3D:positions")[0][0][:2], _cells_xy(d.chosen.plan.cells[-1:], arena)[0])
+    assert np.allclose(
+        rrd.column("/plans/chosen", "Points3D:positions")[0][0][:2], _cells_xy(d.chosen.plan.cells[-1:], arena)[0]
+    )
     assert rrd.column("/world/labels", "Points3D:labels")[0] == list(result.task.labels)
     start_labels = rrd.column("/world/start", "Points3D:labels")[0]
     moved = tuple(result.execution.targets[0]) != tuple(result.task.start)
@@ -141,7 +156,9 @@ def test_episode_entities_plans_and_static_logging(episodes, tmp_path):
     assert np.allclose(x, np.arange(len(p_hat))) and np.allclose(v, p_hat)
     text = rrd.column("/info/decision", "TextDocument:text")[0][0]
     first = text.splitlines()[0]
-    assert ("SUCCESS" if result.execution.success else "FAILURE") in first and f"candidate {d.chosen_index}" in first  # the verdict first
+    assert (
+        "SUCCESS" if result.execution.success else "FAILURE"
+    ) in first and f"candidate {d.chosen_index}" in first  # the verdict first
     assert result.task.instruction in text and all(f"| {k}" in text for k in range(len(d.scores)))
 
 
@@ -173,16 +190,29 @@ def test_rollout_strips_are_the_rollouts_crux_counted(episodes, tmp_path):
     d = result.decision
     counts = []
     for k, s in enumerate(d.scores):
-        ok = [len(rrd.column(f"/rollouts/{kind}/{k}", "LineStrips3D:strips")[0]) if f"/rollouts/{kind}/{k}" in rrd.entities() else 0
-              for kind in ("succeeded", "failed")]
+        ok = [
+            len(rrd.column(f"/rollouts/{kind}/{k}", "LineStrips3D:strips")[0])
+            if f"/rollouts/{kind}/{k}" in rrd.entities()
+            else 0
+            for kind in ("succeeded", "failed")
+        ]
         assert sum(ok) == ROLLOUTS
         counts.append(ok[0])
     assert counts == [s.successes for s in d.scores]
     assert 0 < sum(counts) < ROLLOUTS * len(counts)  # the test would be weak otherwise
     k = next(k for k, c in enumerate(counts) if c)
-    assert rrd.column(f"/rollouts/succeeded/{k}", "LineStrips3D:colors")[0] == [int.from_bytes(bytes(SUCCEEDED_RGBA), "big")]
+    assert rrd.column(f"/rollouts/succeeded/{k}", "LineStrips3D:colors")[0] == [
+        int.from_bytes(bytes(SUCCEEDED_RGBA), "big")
+    ]
     small = Rrd(record_episode(result, tmp_path / "small.rrd", rollout_sample=3))
-    assert sum(len(small.column(e, "LineStrips3D:strips")[0]) for e in small.entities() if e.startswith("/rollouts/") and e.endswith("/0")) == 3
+    assert (
+        sum(
+            len(small.column(e, "LineStrips3D:strips")[0])
+            for e in small.entities()
+            if e.startswith("/rollouts/") and e.endswith("/0")
+        )
+        == 3
+    )
 
 
 def test_blueprint_is_stored_in_the_file_and_each_layout_has_its_own_application(episodes, tmp_path):

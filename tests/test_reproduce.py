@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from crux_mj.errors import ConfigError, OutputPathError, ResultsMismatchError
-from crux_mj.study.protocol import ReproduceConfig, RegimeOutcome, TaskOutcome, load_config_file, run_task
+from crux_mj.study.protocol import RegimeOutcome, ReproduceConfig, TaskOutcome, load_config_file, run_task
 from crux_mj.study.reproduce import LOCK_FILE, TASKS_FILE, read_tasks, run_reproduction
 
 DETERMINISTIC = [
@@ -30,13 +30,20 @@ def _files(folder):
 def test_quick_end_to_end_in_a_subprocess(tmp_path):
     out = tmp_path / "results"
     r = subprocess.run(
-        [sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True, timeout=600
+        [sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert r.returncode == 0, r.stderr
     n = ReproduceConfig.quick().tasks
-    assert f"{n}/{n}" in r.stderr and f"wrote {out} ({n} tasks)" in r.stderr  # the progress bar's last state, then the summary
+    assert (
+        f"{n}/{n}" in r.stderr and f"wrote {out} ({n} tasks)" in r.stderr
+    )  # the progress bar's last state, then the summary
     t1 = json.loads((out / "table1.json").read_text())
-    assert {(row["regime"], row["agent"]) for row in t1} == {(g, a) for g in ("moderate", "more") for a in ("baseline", "crux")}
+    assert {(row["regime"], row["agent"]) for row in t1} == {
+        (g, a) for g in ("moderate", "more") for a in ("baseline", "crux")
+    }
     for row in t1:
         assert set(row) >= {"regime", "agent", "clean_success", "robust_success", "ci95", "tasks"}
         lo, hi = row["ci95"]
@@ -47,7 +54,10 @@ def test_quick_end_to_end_in_a_subprocess(tmp_path):
     for row in t2:
         assert set(row) >= {"p_slip", "start_radius", "agent", "robust_success", "ci95", "tasks"}
     # robust success falls with p_slip (the runs share tasks and noise draws, so this is exact)
-    base = [r_["robust_success"] for r_ in sorted((r_ for r_ in t2 if r_["agent"] == "baseline"), key=lambda r_: r_["p_slip"])]
+    base = [
+        r_["robust_success"]
+        for r_ in sorted((r_ for r_ in t2 if r_["agent"] == "baseline"), key=lambda r_: r_["p_slip"])
+    ]
     assert all(a >= b for a, b in zip(base, base[1:])) and base[0] > base[-1]
     ext = json.loads((out / "extension.json").read_text())
     closed = {(r_["regime"]): r_["robust_success"] for r_ in ext if r_["agent"] == "baseline (closed loop)"}
@@ -60,7 +70,9 @@ def test_quick_end_to_end_in_a_subprocess(tmp_path):
     recorded = sorted(p.name for p in (out / "episodes").glob("*.rrd"))
     assert recorded == [f"task000_{g}_{a}.rrd" for g in ("moderate", "more") for a in ("baseline", "crux")]
     # an existing non-empty results folder is an error without --resume or --force
-    again = subprocess.run([sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True)
+    again = subprocess.run(
+        [sys.executable, "-m", "crux_mj", "reproduce", "--quick", "--out", str(out)], capture_output=True, text=True
+    )
     assert again.returncode == 2 and len(again.stderr.strip().splitlines()) == 1
 
 
@@ -162,14 +174,18 @@ def test_recorded_episodes_are_the_decisions_the_task_made():
     cfg = tiny(tasks=1, episodes_recorded=1)
     with MujocoEngine(nthread=1) as eng:
         outcome, episodes, steps = run_task(cfg, 0, eng)
-    assert [(g, e.decision.agent) for g, e in episodes] == [(g, a) for g in ("moderate", "more") for a in ("baseline", "crux")]
+    assert [(g, e.decision.agent) for g, e in episodes] == [
+        (g, a) for g in ("moderate", "more") for a in ("baseline", "crux")
+    ]
     assert steps > 0
     for regime, episode in episodes:
         if episode.decision.agent == "crux":
             r = outcome.regimes[regime]
             assert episode.decision.chosen_index == r.chosen
             assert [s.successes for s in episode.decision.scores] == list(r.selection_successes)
-            assert episode.decision.rollout_ok.sum(axis=1).tolist() == list(r.selection_successes)  # every draw kept (N = 12)
+            assert episode.decision.rollout_ok.sum(axis=1).tolist() == list(
+                r.selection_successes
+            )  # every draw kept (N = 12)
     assert TaskOutcome.from_json(json.loads(json.dumps(outcome.to_json()))) == outcome
 
 
@@ -201,11 +217,24 @@ def test_summary_statistics_on_hand_made_rows():
 @pytest.mark.parametrize(
     "values",
     [
-        {"tasks": 1.5}, {"tasks": True}, {"tasks": "ten"}, {"seed": -1}, {"seed": 1.5}, {"seed": "x"},
-        {"eval_rollouts": 1.5}, {"closed_loop_extension": "no"}, {"sweep_p_slips": 0.2},
-        {"sweep_p_slips": []}, {"sweep_p_slips": [0.123]}, {"sweep_p_slips": [0.1, 0.1]},
-        {"sweep_p_slips": [1.2]}, {"world_model": "dream"}, {"moderate": {"p_slip": 0.1}},
-        {"candidates": 0}, {"grid_size": 1}, {"n_objects": 40},
+        {"tasks": 1.5},
+        {"tasks": True},
+        {"tasks": "ten"},
+        {"seed": -1},
+        {"seed": 1.5},
+        {"seed": "x"},
+        {"eval_rollouts": 1.5},
+        {"closed_loop_extension": "no"},
+        {"sweep_p_slips": 0.2},
+        {"sweep_p_slips": []},
+        {"sweep_p_slips": [0.123]},
+        {"sweep_p_slips": [0.1, 0.1]},
+        {"sweep_p_slips": [1.2]},
+        {"world_model": "dream"},
+        {"moderate": {"p_slip": 0.1}},
+        {"candidates": 0},
+        {"grid_size": 1},
+        {"n_objects": 40},
     ],
 )
 def test_config_file_rejects_bad_values(tmp_path, values):

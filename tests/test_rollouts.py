@@ -16,7 +16,14 @@ from crux_mj.rollouts.reference import ReferenceWorldModel, simulate
 from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
 
 # p_slip only, radius too, a duplicate regime, the clean regime, starts clamped at the borders
-REGIMES = (NoiseConfig(0.0, 0), NoiseConfig(0.15, 1), NoiseConfig(0.3, 2), NoiseConfig(0.3, 2), NoiseConfig(0.0, 2), NoiseConfig(0.45, 3))
+REGIMES = (
+    NoiseConfig(0.0, 0),
+    NoiseConfig(0.15, 1),
+    NoiseConfig(0.3, 2),
+    NoiseConfig(0.3, 2),
+    NoiseConfig(0.0, 2),
+    NoiseConfig(0.45, 3),
+)
 
 
 def _two_judges(physics):
@@ -76,7 +83,13 @@ def test_identical_across_threads_chunk_sizes_and_early_stopping(arena, closed_l
     physics, scores = candidates(arena, 4, k=8)
     req = request(physics, scores, REGIMES, draws(8, 150), closed_loop)
     results, steps = [], []
-    for nthread, chunk, early in ((1, 1 << 20, True), (2, 1 << 20, True), (3, 1 << 20, True), (2, 37, True), (1, 1 << 20, False)):
+    for nthread, chunk, early in (
+        (1, 1 << 20, True),
+        (2, 1 << 20, True),
+        (3, 1 << 20, True),
+        (2, 37, True),
+        (1, 1 << 20, False),
+    ):
         with MujocoEngine(nthread=nthread, max_members=chunk) as eng:
             got = eng.evaluate(dataclasses.replace(req, early_stop=early))
         results.append(got.success)
@@ -94,7 +107,14 @@ def test_physics_and_grid_agree_when_the_agent_settles(arena, engine, closed_loo
     grid = GridWorldModel()
     for seed in range(3):
         physics, scores = candidates(arena, 10 + seed, k=8)
-        req = request(physics, scores, (NoiseConfig(0.25, 1), NoiseConfig(0.1, 3)), draws(seed, 100), closed_loop, judges=_two_judges(physics))
+        req = request(
+            physics,
+            scores,
+            (NoiseConfig(0.25, 1), NoiseConfig(0.1, 3)),
+            draws(seed, 100),
+            closed_loop,
+            judges=_two_judges(physics),
+        )
         physics_ok, grid_ok = engine.evaluate(req), grid.evaluate(req)
         assert np.array_equal(physics_ok.success, grid_ok.success)
         assert grid_ok.steps == 0 and physics_ok.steps > 0
@@ -102,11 +122,17 @@ def test_physics_and_grid_agree_when_the_agent_settles(arena, engine, closed_loo
 
 def test_a_duplicate_regime_costs_no_physics_and_gives_the_same_outcomes(arena, engine):
     physics, scores = candidates(arena, 6, k=8)
-    regimes = (NoiseConfig(0.1, 2), NoiseConfig(0.2, 2), NoiseConfig(0.3, 2))  # the same starts, slips that agree at first
+    regimes = (
+        NoiseConfig(0.1, 2),
+        NoiseConfig(0.2, 2),
+        NoiseConfig(0.3, 2),
+    )  # the same starts, slips that agree at first
     once = engine.evaluate(request(physics, scores, regimes, draws(21, 60)))
     twice = engine.evaluate(request(physics, scores, regimes + regimes[2:], draws(21, 60)))
     assert twice.steps == once.steps
-    assert np.array_equal(twice.success[:, :, 3], once.success[:, :, 2]) and np.array_equal(twice.success[:, :, :3], once.success)
+    assert np.array_equal(twice.success[:, :, 3], once.success[:, :, 2]) and np.array_equal(
+        twice.success[:, :, :3], once.success
+    )
     alone = [engine.evaluate(request(physics, scores, (nz,), draws(21, 60))) for nz in regimes]
     assert all(np.array_equal(a.success[:, :, 0], once.success[:, :, i]) for i, a in enumerate(alone))
     assert once.steps < 0.8 * sum(a.steps for a in alone)  # regimes that agree share their physics

@@ -41,7 +41,9 @@ class _Words(np.random.bit_generator.ISeedSequence):
 
 def test_pcg64_uniforms_are_numpys_for_any_seed_words():
     rng = np.random.default_rng(0)
-    words = rng.integers(0, 2**63, (500, 4), dtype=np.uint64) * np.uint64(2) + rng.integers(0, 2, (500, 4), dtype=np.uint64)
+    words = rng.integers(0, 2**63, (500, 4), dtype=np.uint64) * np.uint64(2) + rng.integers(
+        0, 2, (500, 4), dtype=np.uint64
+    )
     words[:3] = 0
     words[3:6] = np.uint64(2**64 - 1)  # carries through every word
     ours = streams.noise_uniforms(words, 23)
@@ -49,7 +51,9 @@ def test_pcg64_uniforms_are_numpys_for_any_seed_words():
     assert np.array_equal(_bits(ours), _bits(ref))
 
 
-@pytest.mark.parametrize("entropy", [0, 7, 2**32 + 5, 2**127 - 1, [3, 2**40], ["12", "0x10"], np.array([3, 4], dtype=np.uint32)])
+@pytest.mark.parametrize(
+    "entropy", [0, 7, 2**32 + 5, 2**127 - 1, [3, 2**40], ["12", "0x10"], np.array([3, 4], dtype=np.uint32)]
+)
 @pytest.mark.parametrize("spawn_key,pool_size", [((), 4), ((2,), 4), ((2, 5, 1, 0, 9), 8)])
 def test_bulk_streams_are_numpys_own(entropy, spawn_key, pool_size):
     parent = np.random.SeedSequence(entropy, spawn_key=spawn_key, pool_size=pool_size)

@@ -12,16 +12,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import AGENTS, AgentConfig, NoiseConfig
+from ..config import AgentConfig, NoiseConfig
 from ..errors import ConfigError
 from ..language.interpret import Candidate, generate_candidates, parse_instruction
+from ..language.tasks import Task
 from ..logic.automata import TaskAutomaton, compile_task
 from ..logic.formulas import ordered_visit
 from ..logic.planner import Plan, plan
 from ..rollouts.request import ClosedLoop, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
 from ..world.noise import NoiseBatch
 from ..world.physics import Physics
-from ..language.tasks import Task
+
 
 def hoeffding_gap(n_candidates: int, rollouts: int, delta: float) -> float:
     """Theorem 3: with probability at least 1 - delta, p_best - p_chosen <= ``2 * sqrt(log(2K / delta) / (2N))``.
@@ -118,20 +119,33 @@ def decide_baseline(task: Task, horizon: int) -> Decision:
     return Decision("baseline", tuple(candidate_scores(task, [base], horizon)), 0)
 
 
-def crux_candidates(task: Task, agent_cfg: AgentConfig, candidate_rng: np.random.Generator, horizon: int) -> list[CandidateScore]:
+def crux_candidates(
+    task: Task, agent_cfg: AgentConfig, candidate_rng: np.random.Generator, horizon: int
+) -> list[CandidateScore]:
     """CRUX's candidates (base parse first), each with its automaton and plan."""
     base = parse_instruction(task.instruction, task.labels)
     return candidate_scores(task, generate_candidates(base, agent_cfg.max_candidates, candidate_rng), horizon)
 
 
 def crux_request(
-    physics: Physics, scores: list[CandidateScore], closed_loop: bool, noises: tuple[NoiseConfig, ...], draws: NoiseBatch,
-    horizon: int, keep: int = 0,
+    physics: Physics,
+    scores: list[CandidateScore],
+    closed_loop: bool,
+    noises: tuple[NoiseConfig, ...],
+    draws: NoiseBatch,
+    horizon: int,
+    keep: int = 0,
 ) -> RolloutRequest:
     """CRUX's counterfactual rollouts from the live state: every candidate on the same draws, judged by the true task."""
     return RolloutRequest(
-        physics, physics.get_state(), tuple(s.policy(closed_loop) for s in scores), (true_automaton(physics.task),),
-        noises, draws, horizon, keep,
+        physics,
+        physics.get_state(),
+        tuple(s.policy(closed_loop) for s in scores),
+        (true_automaton(physics.task),),
+        noises,
+        draws,
+        horizon,
+        keep,
     )
 
 

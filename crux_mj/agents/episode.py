@@ -6,18 +6,18 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ..config import RunConfig
+from ..config import AGENTS, RunConfig
 from ..errors import ConfigError
 from ..language.interpret import parse_instruction
+from ..language.tasks import Task, sample_task
+from ..logic.formulas import describe, ordered_visit
 from ..rollouts.reference import simulate
 from ..rollouts.request import RolloutRequest, WorldModel
 from ..world.grid import index_cell
 from ..world.noise import draw_noise, draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
-from ..language.tasks import Task, sample_task
-from ..logic.formulas import describe, ordered_visit
-from .decision import AGENTS, CandidateScore, Decision, decide_baseline, decide_crux, true_automaton
+from .decision import CandidateScore, Decision, decide_baseline, decide_crux, true_automaton
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,17 @@ class Execution:
 
 @dataclass(frozen=True)
 class EpisodeResult:
-    """An episode's inputs, decision and outcome."""
+    """An episode's inputs, decision and outcome.
+
+    Attributes:
+        seed: The root seed.
+        config: The run configuration.
+        world_model: Where the decision's rollouts ran.
+        task: The task.
+        decision: The agent's decision.
+        execution: What happened in the live simulation.
+        task_index: For task i of an experiment, i: its streams are child i of the root seed's.
+    """
 
     seed: int
     config: RunConfig
@@ -47,12 +57,21 @@ class EpisodeResult:
     task: Task
     decision: Decision
     execution: Execution
+    task_index: int | None = None
+
+    @property
+    def title(self) -> str:
+        """``crux seed 7``, or ``crux seed 0 task 3`` for a task of an experiment."""
+        return f"{self.decision.agent} seed {self.seed}" + (
+            "" if self.task_index is None else f" task {self.task_index}"
+        )
 
     def summary(self) -> dict:
         """The episode as plain JSON-ready data (the keys ``crux-mj episode --json`` prints)."""
         d = self.decision
         return {
             "seed": self.seed,
+            "task_index": self.task_index,
             "agent": d.agent,
             "world_model": self.world_model,
             "instruction": self.task.instruction,
@@ -83,7 +102,12 @@ class EpisodeResult:
 
 
 def decide(
-    agent: str, physics: Physics, cfg: RunConfig, world_model: WorldModel, streams: np.random.SeedSequence, keep_paths: int = 0
+    agent: str,
+    physics: Physics,
+    cfg: RunConfig,
+    world_model: WorldModel,
+    streams: np.random.SeedSequence,
+    keep_paths: int = 0,
 ) -> Decision:
     """Run one agent's decision on the live simulation (``keep_paths``: see :func:`~crux_mj.agents.decision.decide_crux`).
 
@@ -96,7 +120,14 @@ def decide(
     if agent == "crux":
         rollouts = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.agent.rollouts, horizon)
         return decide_crux(
-            physics, world_model, cfg.noise, cfg.agent, generator(streams, STREAM_CANDIDATES), rollouts, horizon, keep_paths
+            physics,
+            world_model,
+            cfg.noise,
+            cfg.agent,
+            generator(streams, STREAM_CANDIDATES),
+            rollouts,
+            horizon,
+            keep_paths,
         )
     raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(AGENTS)}")
 
@@ -108,14 +139,21 @@ def execute(physics: Physics, cfg: RunConfig, chosen: CandidateScore, rng: np.ra
     """
     horizon = cfg.task.horizon(cfg.arena)
     request = RolloutRequest(
-        physics, physics.get_state(), (chosen.policy(cfg.agent.closed_loop),), (true_automaton(physics.task),),
-        (cfg.noise,), draw_noise(rng, horizon), horizon,
+        physics,
+        physics.get_state(),
+        (chosen.policy(cfg.agent.closed_loop),),
+        (true_automaton(physics.task),),
+        (cfg.noise,),
+        draw_noise(rng, horizon),
+        horizon,
     )
     trajectory = simulate(request, 0, 0, 0, physics.data)
     targets = np.array([index_cell(c, cfg.arena.grid_size) for c in trajectory.targets], dtype=np.int64)
     steps = cfg.arena.steps_per_action
     ends = trajectory.positions[steps::steps]
-    settle = float(np.max(np.linalg.norm(ends - physics.centres_xy[trajectory.targets[1:]], axis=1))) if len(ends) else 0.0
+    settle = (
+        float(np.max(np.linalg.norm(ends - physics.centres_xy[trajectory.targets[1:]], axis=1))) if len(ends) else 0.0
+    )
     return Execution(targets, trajectory.positions, bool(trajectory.accepted[0]), settle)
 
 

@@ -33,9 +33,10 @@ import rerun.blueprint as rrb
 from ..agents.decision import true_automaton
 from ..agents.episode import EpisodeResult
 from ..config import ArenaConfig
-from ..logic.formulas import describe
 from ..errors import ConfigError
-from ..world.grid import ACTION_DELTAS, Action, Cell, cell_index, cell_rowcol_to_xy, cells_of, cells_rowcol_to_xy
+from ..logic.formulas import describe
+from ..world.arena import wall_boxes
+from ..world.grid import Action, Cell, cell_index, cell_rowcol_to_xy, cells_of, cells_rowcol_to_xy, step_cell
 from ..world.meshes import AGENT_RGBA, object_mesh
 from .recorder import Recorder, rgba32, with_z
 from .render import render_frames
@@ -80,14 +81,22 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
     rows, cols = np.divmod(np.arange(g * g), g)
     tiles = with_z(_cells_xy(np.stack([rows, cols], axis=1), arena), -0.005)
     colors = np.where((rows + cols) % 2 == 0, *rgba32(_TILE_RGBA))
-    stream.log("world/floor", rr.Boxes3D(centers=tiles, half_sizes=[[cell / 2, cell / 2, 0.005]], colors=colors, fill_mode="solid"), static=True)
+    stream.log(
+        "world/floor",
+        rr.Boxes3D(centers=tiles, half_sizes=[[cell / 2, cell / 2, 0.005]], colors=colors, fill_mode="solid"),
+        static=True,
+    )
     ticks = np.linspace(-half, half, g + 1)
-    lines = [[[t, -half, 0.002], [t, half, 0.002]] for t in ticks] + [[[-half, t, 0.002], [half, t, 0.002]] for t in ticks]
+    lines = [[[t, -half, 0.002], [t, half, 0.002]] for t in ticks] + [
+        [[-half, t, 0.002], [half, t, 0.002]] for t in ticks
+    ]
     stream.log("world/lines", rr.LineStrips3D(lines, colors=rgba32((90, 90, 90)), radii=0.004), static=True)
-    w, h = arena.wall_half_thickness_m, arena.wall_height_m / 2.0
+    boxes = wall_boxes(arena)
     walls = rr.Boxes3D(
-        centers=[[0, half + w, h], [0, -half - w, h], [half + w, 0, h], [-half - w, 0, h]],
-        half_sizes=[[half + 2 * w, w, h]] * 2 + [[w, half, h]] * 2, colors=rgba32((115, 100, 90)), fill_mode="solid",
+        centers=[b[1] for b in boxes],
+        half_sizes=[b[2] for b in boxes],
+        colors=rgba32((115, 100, 90)),
+        fill_mode="solid",
     )
     stream.log("world/walls", walls, static=True)
     scale = arena.object_size_m  # as in the arena's spec, so the meshes match what MuJoCo renders
@@ -97,10 +106,16 @@ def _log_arena(stream: rr.RecordingStream, arena: ArenaConfig, objects: Sequence
         x, y = cell_rowcol_to_xy(obj_cell, g, cell)
         albedo = int(rgba32(tuple(int(255 * c) for c in mesh.rgba))[0])
         positions = mesh.vertices * scale + [x, y, scale / 2.0]
-        stream.log(f"world/objects/{label}", rr.Mesh3D(vertex_positions=positions, triangle_indices=mesh.faces, albedo_factor=albedo), static=True)
+        stream.log(
+            f"world/objects/{label}",
+            rr.Mesh3D(vertex_positions=positions, triangle_indices=mesh.faces, albedo_factor=albedo),
+            static=True,
+        )
         tags.append([x, y, 1.3 * scale])
     # white tags: the labels' boxes take the points' colour, and dark text reads on white
-    labels = rr.Points3D(tags, labels=[label for label, _ in objects], radii=0.01, colors=rgba32((255, 255, 255)), show_labels=True)
+    labels = rr.Points3D(
+        tags, labels=[label for label, _ in objects], radii=0.01, colors=rgba32((255, 255, 255)), show_labels=True
+    )
     stream.log("world/labels", labels, static=True)
 
 
@@ -113,7 +128,11 @@ def _log_start(stream: rr.RecordingStream, result: EpisodeResult) -> None:
     else:
         cells, labels, colors = [nominal, executed], ["nominal start", "perturbed start"], [START_RGBA, _AGENT]
     points = with_z(_cells_xy(np.array(cells), arena), 0.02)
-    stream.log("world/start", rr.Points3D(points, labels=labels, colors=rgba32(colors), radii=0.05, show_labels=True), static=True)
+    stream.log(
+        "world/start",
+        rr.Points3D(points, labels=labels, colors=rgba32(colors), radii=0.05, show_labels=True),
+        static=True,
+    )
 
 
 def _log_plans(stream: rr.RecordingStream, result: EpisodeResult, z_m: float) -> None:
@@ -124,12 +143,25 @@ def _log_plans(stream: rr.RecordingStream, result: EpisodeResult, z_m: float) ->
     strips = [with_z(_cells_xy(np.array(s.plan.cells), arena), z_m + 0.002 * k) for k, s in enumerate(d.scores)]
     labels = [f"{k}: {describe(s.candidate.goal)}" for k, s in enumerate(d.scores)]
     plans = rr.LineStrips3D(
-        strips, colors=np.where(chosen, *rgba32([CHOSEN_RGBA, PLAN_RGBA])), radii=np.where(chosen, 0.02, 0.008).astype(np.float32),
-        labels=labels, show_labels=False,
+        strips,
+        colors=np.where(chosen, *rgba32([CHOSEN_RGBA, PLAN_RGBA])),
+        radii=np.where(chosen, 0.02, 0.008).astype(np.float32),
+        labels=labels,
+        show_labels=False,
     )
     stream.log("plans", plans, static=True)
-    end = strips[d.chosen_index][-1] + [0.0, 0.0, 2.0 * result.config.arena.object_size_m]  # above the object's own label
-    tag = rr.Points3D([end], labels=[f"chosen: {describe(d.chosen.candidate.goal)}"], colors=rgba32(CHOSEN_RGBA), radii=0.02, show_labels=True)
+    end = strips[d.chosen_index][-1] + [
+        0.0,
+        0.0,
+        2.0 * result.config.arena.object_size_m,
+    ]  # above the object's own label
+    tag = rr.Points3D(
+        [end],
+        labels=[f"chosen: {describe(d.chosen.candidate.goal)}"],
+        colors=rgba32(CHOSEN_RGBA),
+        radii=0.02,
+        show_labels=True,
+    )
     stream.log("plans/chosen", tag, static=True)
 
 
@@ -151,7 +183,9 @@ def _hold_last(xy: np.ndarray) -> np.ndarray:
     return xy[np.arange(n)[:, None], last]
 
 
-def _log_rollouts(stream: rr.RecordingStream, arena: ArenaConfig, sample: list[tuple[np.ndarray, np.ndarray]], z_m: float) -> None:
+def _log_rollouts(
+    stream: rr.RecordingStream, arena: ArenaConfig, sample: list[tuple[np.ndarray, np.ndarray]], z_m: float
+) -> None:
     """Each candidate's rollout sample as faint strips, under ``rollouts/succeeded`` and ``rollouts/failed``
     (each hidden with one click in the viewer)."""
     for k, (xy, ok) in enumerate(sample):
@@ -159,7 +193,9 @@ def _log_rollouts(stream: rr.RecordingStream, arena: ArenaConfig, sample: list[t
         strips = with_z(xy + fan[:, None, None], z_m)
         for kind, mask, rgba in (("succeeded", ok, SUCCEEDED_RGBA), ("failed", ~ok, FAILED_RGBA)):
             if mask.any():
-                stream.log(f"rollouts/{kind}/{k}", rr.LineStrips3D(strips[mask], colors=rgba32(rgba), radii=0.003), static=True)
+                stream.log(
+                    f"rollouts/{kind}/{k}", rr.LineStrips3D(strips[mask], colors=rgba32(rgba), radii=0.003), static=True
+                )
 
 
 def _log_estimates(stream: rr.RecordingStream, result: EpisodeResult) -> None:
@@ -167,8 +203,13 @@ def _log_estimates(stream: rr.RecordingStream, result: EpisodeResult) -> None:
     d = result.decision
     p = np.array([s.estimate for s in d.scores], dtype=np.float64)
     k = np.arange(len(p), dtype=np.float64)
-    for name, x, values, rgba in (("p_hat", k, p, PLAN_RGBA), ("chosen", k[[d.chosen_index]], p[[d.chosen_index]], CHOSEN_RGBA)):
-        chart = rr.BarChart(values, abscissa=x, widths=np.full(len(x), 0.6, dtype=np.float32), color=int(rgba32(rgba)[0]))
+    for name, x, values, rgba in (
+        ("p_hat", k, p, PLAN_RGBA),
+        ("chosen", k[[d.chosen_index]], p[[d.chosen_index]], CHOSEN_RGBA),
+    ):
+        chart = rr.BarChart(
+            values, abscissa=x, widths=np.full(len(x), 0.6, dtype=np.float32), color=int(rgba32(rgba)[0])
+        )
         stream.log(f"estimates/{name}", chart, static=True)
 
 
@@ -180,7 +221,9 @@ def _log_agent(stream: rr.RecordingStream, result: EpisodeResult) -> None:
     columns = rr.Ellipsoids3D.columns(centers=pts)
     stream.send_columns("world/agent", indexes=_time_columns(np.arange(len(pts)), arena), columns=columns)
     r = arena.agent_radius_m
-    stream.log("world/agent", rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=rgba32(_AGENT), fill_mode="solid"), static=True)
+    stream.log(
+        "world/agent", rr.Ellipsoids3D(half_sizes=[[r, r, r]], colors=rgba32(_AGENT), fill_mode="solid"), static=True
+    )
     stream.log("world/trajectory", rr.LineStrips3D([pts], colors=rgba32(_AGENT), radii=0.01), static=True)
 
 
@@ -198,7 +241,9 @@ def _episode_events(result: EpisodeResult) -> dict[str, list[tuple[int, str, str
         before, q = q, int(truth.delta[q, c])
         if c in by_cell:
             if q != before:
-                visits.append((i, "INFO", f"visit {by_cell[c]}: the true goal advances, {truth.dist[q, c]} moves from done"))
+                visits.append(
+                    (i, "INFO", f"visit {by_cell[c]}: the true goal advances, {truth.dist[q, c]} moves from done")
+                )
             else:
                 visits.append((i, "DEBUG", f"visit {by_cell[c]}: no progress on the true goal"))
         prev = c
@@ -209,10 +254,13 @@ def _episode_events(result: EpisodeResult) -> dict[str, list[tuple[int, str, str
     # where the agent was, which the policy knows, so only the open-loop case is shown.
     actions = () if cfg.agent.closed_loop else result.decision.chosen.plan.actions
     for t, a in enumerate(actions[: len(targets) - 1]):
-        intended = np.clip(targets[t] + ACTION_DELTAS[a], 0, g - 1)
-        if not np.array_equal(intended, targets[t + 1]):
-            move = targets[t + 1] - targets[t]
-            went = next((Action(b).name for b in range(4) if np.array_equal(ACTION_DELTAS[b], move)), "nowhere (wall)")
+        here, there = Cell(*targets[t]), Cell(*targets[t + 1])
+        if step_cell(here, a, g) != there:
+            went = (
+                "nowhere (wall)"
+                if there == here
+                else next(Action(b).name for b in Action if step_cell(here, b, g) == there)
+            )
             slips.append((t * steps + 1, "WARN", f"action {t} slipped: commanded {Action(a).name}, moved {went}"))
     ok = result.execution.success
     verdict = f"verdict: {'SUCCESS' if ok else 'FAILURE'} on the true goal {describe(task.true_goal)}"
@@ -224,7 +272,9 @@ def _log_events(stream: rr.RecordingStream, result: EpisodeResult) -> None:
     for kind, events in _episode_events(result).items():
         if events:
             columns = rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events])
-            stream.send_columns(f"events/{kind}", indexes=_time_columns([e[0] for e in events], result.config.arena), columns=columns)
+            stream.send_columns(
+                f"events/{kind}", indexes=_time_columns([e[0] for e in events], result.config.arena), columns=columns
+            )
 
 
 def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.ndarray]] | None) -> str:
@@ -237,17 +287,25 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
         "",
         f"**Instruction:** {task.instruction}  **True goal:** `{task.true_goal}`",
         "",
-        f"**Agent:** {d.agent} · **world model:** {result.world_model} · **seed:** {result.seed} · "
+        f"**Agent:** {d.agent} · **world model:** {result.world_model} · **seed:** {result.seed}"
+        + ("" if result.task_index is None else f" · **task:** {result.task_index}")
+        + " · "
         f"**p_slip** {noise.p_slip} · **start radius** {noise.start_radius}",
         "",
     ]
     if d.hoeffding_gap is None:
         lines += ["| k | goal | origin | plan |", "|---|---|---|---|"]
-        lines += [f"| {k} | {describe(s.candidate.goal)} | {s.candidate.origin} | {s.plan.length} |" for k, s in enumerate(d.scores)]
+        lines += [
+            f"| {k} | {describe(s.candidate.goal)} | {s.candidate.origin} | {s.plan.length} |"
+            for k, s in enumerate(d.scores)
+        ]
         lines += ["", "The baseline executes the plan of its single parse; it runs no rollouts."]
         return "\n".join(lines)
     h = d.hoeffding_gap / 2.0
-    lines += ["| k | goal | origin | plan | p-hat (of N) | Hoeffding interval | drawn |", "|---|---|---|---|---|---|---|"]
+    lines += [
+        "| k | goal | origin | plan | p-hat (of N) | Hoeffding interval | drawn |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for k, s in enumerate(d.scores):
         mark = " **chosen**" if k == d.chosen_index else ""
         drawn = "" if sample is None else f"{int(sample[k][1].sum())} / {len(sample[k][1])}"
@@ -268,14 +326,25 @@ def episode_blueprint(arena: ArenaConfig, has_estimates: bool, has_camera: bool)
     """The episode layout: the arena in 3D (and the camera) over the events, beside the decision and the estimates."""
     half = arena.grid_size * arena.cell_size_m / 2.0
     scene = rrb.Spatial3DView(
-        origin="/", name="Arena", contents=["+ /world/**", "+ /plans/**", "+ /rollouts/**"], line_grid=rrb.LineGrid3D(visible=False),
-        eye_controls=rrb.EyeControls3D(position=[0.0, -1.25 * half, 2.1 * half], look_target=[0.0, -0.1 * half, 0.0], eye_up=[0.0, 0.0, 1.0]),
+        origin="/",
+        name="Arena",
+        contents=["+ /world/**", "+ /plans/**", "+ /rollouts/**"],
+        line_grid=rrb.LineGrid3D(visible=False),
+        eye_controls=rrb.EyeControls3D(
+            position=[0.0, -1.25 * half, 2.1 * half], look_target=[0.0, -0.1 * half, 0.0], eye_up=[0.0, 0.0, 1.0]
+        ),
     )
     left = [scene] + ([rrb.Spatial2DView(origin="camera", name="MuJoCo camera")] if has_camera else [])
     left.append(rrb.TextLogView(origin="events", name="Events"))
     right: list[rrb.View] = [rrb.TextDocumentView(origin="info/decision", name="Decision")]
     if has_estimates:
-        right.append(rrb.BarChartView(origin="estimates", name="p-hat per candidate k (orange: chosen)", plot_legend=rrb.PlotLegend(visible=False)))
+        right.append(
+            rrb.BarChartView(
+                origin="estimates",
+                name="p-hat per candidate k (orange: chosen)",
+                plot_legend=rrb.PlotLegend(visible=False),
+            )
+        )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(*left, row_shares=[4, 3, 2][: len(left)] if has_camera else [3, 1]),
@@ -312,9 +381,13 @@ def record_episode(result: EpisodeResult, path: Path, rollout_sample: int = 16, 
     kept = 0 if d.rollout_paths is None else d.rollout_paths.shape[1]
     sample = _rollout_sample(result, min(rollout_sample, kept)) if has_estimates and rollout_sample and kept else None
     blueprint = episode_blueprint(cfg.arena, has_estimates, frames is not None)
-    with Recorder(path, f"crux_mj {d.agent} seed {result.seed}", blueprint, application_id(d.agent, frames is not None)) as rec:
+    with Recorder(path, f"crux_mj {result.title}", blueprint, application_id(d.agent, frames is not None)) as rec:
         s, z = rec.stream, cfg.arena.agent_radius_m
-        s.log("info/decision", rr.TextDocument(decision_markdown(result, sample), media_type=rr.MediaType.MARKDOWN), static=True)
+        s.log(
+            "info/decision",
+            rr.TextDocument(decision_markdown(result, sample), media_type=rr.MediaType.MARKDOWN),
+            static=True,
+        )
         _log_arena(s, cfg.arena, result.task.objects)
         _log_start(s, result)
         _log_plans(s, result, z)

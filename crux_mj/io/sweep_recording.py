@@ -61,12 +61,23 @@ def p_slip_percent(p_slip: float) -> int:
 
 def sweep_blueprint(has_figure: bool) -> rrb.Blueprint:
     """The sweep layout: the series over p_slip and the table, beside Figure 1."""
-    series = rrb.TimeSeriesView(origin="sweep", name="Robust success (y) against p_slip in percent (x); faint: 95 % CI",
-                                plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop, visible=True))
+    series = rrb.TimeSeriesView(
+        origin="sweep",
+        name="Robust success (y) against p_slip in percent (x); faint: 95 % CI",
+        plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop, visible=True),
+    )
     left = rrb.Vertical(series, rrb.TextDocumentView(origin="info/table", name="Sweep"), row_shares=[3, 2])
-    top = rrb.Horizontal(left, rrb.Spatial2DView(origin="figure", name="Figure 1"), column_shares=[1, 1]) if has_figure else left
-    return rrb.Blueprint(top, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-                         rrb.TimePanel(timeline=TIMELINE_P_SLIP, state="collapsed"))
+    top = (
+        rrb.Horizontal(left, rrb.Spatial2DView(origin="figure", name="Figure 1"), column_shares=[1, 1])
+        if has_figure
+        else left
+    )
+    return rrb.Blueprint(
+        top,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE_P_SLIP, state="collapsed"),
+    )
 
 
 def record_sweep(path: Path, points: Sequence[SweepPoint], figure_png: bytes | None = None) -> Path:
@@ -91,17 +102,30 @@ def record_sweep(path: Path, points: Sequence[SweepPoint], figure_png: bytes | N
             index = [rr.TimeColumn(TIMELINE_P_SLIP, sequence=[times[p.p_slip] for p in mine])]
             first = a == 0
             for field, styles in (
-                ("robust_success", [rr.SeriesLines(colors=[rgb], widths=[5.0 if first else 2.0], names=[agent]),
-                                    rr.SeriesPoints(colors=[rgb], markers=["circle" if first else "cross"],
-                                                    marker_sizes=[6.0 if first else 5.0], names=[agent])]),
+                (
+                    "robust_success",
+                    [
+                        rr.SeriesLines(colors=[rgb], widths=[5.0 if first else 2.0], names=[agent]),
+                        rr.SeriesPoints(
+                            colors=[rgb],
+                            markers=["circle" if first else "cross"],
+                            marker_sizes=[6.0 if first else 5.0],
+                            names=[agent],
+                        ),
+                    ],
+                ),
                 ("ci_lo", [rr.SeriesLines(colors=[(*rgb, 170)], widths=[1.5], names=[f"{agent} 95% CI low"])]),
                 ("ci_hi", [rr.SeriesLines(colors=[(*rgb, 170)], widths=[1.5], names=[f"{agent} 95% CI high"])]),
             ):
                 entity = f"sweep/{agent}/{field}"
                 for style in styles:
                     rec.stream.log(entity, style, static=True)
-                rec.stream.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=[getattr(p, field) for p in mine]))
-            table += [f"| {agent} | {p.p_slip:g} | {p.robust_success:.3f} | [{p.ci_lo:.3f}, {p.ci_hi:.3f}] |" for p in mine]
+                rec.stream.send_columns(
+                    entity, indexes=index, columns=rr.Scalars.columns(scalars=[getattr(p, field) for p in mine])
+                )
+            table += [
+                f"| {agent} | {p.p_slip:g} | {p.robust_success:.3f} | [{p.ci_lo:.3f}, {p.ci_hi:.3f}] |" for p in mine
+            ]
         rec.stream.log("info/table", rr.TextDocument("\n".join(table), media_type=rr.MediaType.MARKDOWN), static=True)
         if figure_png is not None:
             rec.stream.log("figure", rr.EncodedImage(contents=figure_png, media_type="image/png"), static=True)

@@ -50,9 +50,7 @@ def parse_instruction(instruction: str, known_labels: Iterable[str]) -> tuple[st
     order: list[str] = []
     for label in _LABEL_TOKEN.findall(instruction):
         if label not in known:
-            raise InstructionError(
-                f"the instruction names object {label!r}, but the arena has only {', '.join(known)}"
-            )
+            raise InstructionError(f"the instruction names object {label!r}, but the arena has only {', '.join(known)}")
         if label not in order:
             order.append(label)
     if not order:
@@ -62,9 +60,7 @@ def parse_instruction(instruction: str, known_labels: Iterable[str]) -> tuple[st
     return tuple(order)
 
 
-def generate_candidates(
-    base: tuple[str, ...], max_candidates: int, rng: np.random.Generator
-) -> list[Candidate]:
+def generate_candidates(base: tuple[str, ...], max_candidates: int, rng: np.random.Generator) -> list[Candidate]:
     """CRUX's candidate set: base order, reverse, truncations, then shuffles; de-duplicated, capped at K.
 
     Truncations keep the longest prefixes first. Shuffles are drawn from ``rng``; when

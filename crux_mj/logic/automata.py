@@ -73,8 +73,12 @@ class TaskAutomaton:
         """Derive ``dist``, ``first_move`` and ``sink`` from the transitions, by one search over the product."""
         delta = np.ascontiguousarray(delta, dtype=np.int64)
         accepting = np.ascontiguousarray(accepting, dtype=np.bool_)
-        if delta.ndim != 2 or delta.shape != (len(accepting), grid_size * grid_size) or not 0 <= initial < len(accepting):
-            raise ValueError(f"an automaton over a {grid_size}x{grid_size} grid needs delta (states, {grid_size ** 2})")
+        if (
+            delta.ndim != 2
+            or delta.shape != (len(accepting), grid_size * grid_size)
+            or not 0 <= initial < len(accepting)
+        ):
+            raise ValueError(f"an automaton over a {grid_size}x{grid_size} grid needs delta (states, {grid_size**2})")
         dist, first_move = _product_search(delta, accepting, neighbour_table(grid_size))
         tables = (delta, accepting, dist, first_move, _sinks(delta, accepting))
         for table in tables:
@@ -90,9 +94,13 @@ class TaskAutomaton:
         """The state after reading the start cell ``cell`` (a row-major index)."""
         return int(self.delta[self.initial, cell])
 
-    def run(self, cells: Iterable[int], state: int | None = None) -> int:
-        """The state after reading ``cells`` from ``state`` (default: before the start cell), repeats skipped."""
-        q, last = (self.initial, -1) if state is None else (state, -1)
+    def run(self, cells: Iterable[int], state: int | None = None, last: int = -1) -> int:
+        """The state after reading the cell changes of ``cells`` from ``state`` (default: before the start cell).
+
+        A cell equal to the one before it (``last`` for the first) is not read again: the
+        tasks are stutter-invariant, and this is the judge every path applies.
+        """
+        q = self.initial if state is None else state
         for c in cells:
             if c != last:
                 q, last = int(self.delta[q, c]), c
@@ -212,8 +220,10 @@ def _compile(formula: Formula, layout: Layout, grid_size: int) -> TaskAutomaton:
         return right | (left & var[index[f]])  # Until
 
     # each temporal subformula's obligation after each letter, as the next assignment of each y
-    after = [sum(progress(t, letter).astype(np.int64) << i for i, t in enumerate(temporal)) if n else np.zeros(1, np.int64)
-             for letter in letters]
+    after = [
+        sum(progress(t, letter).astype(np.int64) << i for i, t in enumerate(temporal)) if n else np.zeros(1, np.int64)
+        for letter in letters
+    ]
     end = sum(1 << i for i, t in enumerate(temporal) if isinstance(t, Always))  # where a trace may stop
     # states: 0 is the start (before the first label); the others are truth tables
     tables, keys, rows, frontier = [None], {}, {}, [0]

@@ -36,7 +36,6 @@ MAX_MEMBERS = 16384
 class _KernelModel:
     """What both kernel world models share: chunking, the request's tables, the thread count."""
 
-    name = "kernel"
     abstract = False
 
     def __init__(self, nthread: int | None = None, max_members: int = MAX_MEMBERS) -> None:
@@ -69,8 +68,12 @@ class _KernelModel:
             kept = max(0, min(keep, hi) - lo)
             draws = request.draws.subset(slice(lo, hi))
             inputs = KernelInputs(
-                **fixed, keep=kept, start_u=np.ascontiguousarray(draws.start_u), slip_u=np.ascontiguousarray(draws.slip_u),
-                choice_u=np.ascontiguousarray(draws.choice_u), success=np.zeros((k, j, r, hi - lo), dtype=np.bool_),
+                **fixed,
+                keep=kept,
+                start_u=np.ascontiguousarray(draws.start_u),
+                slip_u=np.ascontiguousarray(draws.slip_u),
+                choice_u=np.ascontiguousarray(draws.choice_u),
+                success=np.zeros((k, j, r, hi - lo), dtype=np.bool_),
                 paths=np.full((k, r, kept, samples, 2), np.nan),
             )
             actions += self._run(inputs)
@@ -106,6 +109,9 @@ class _KernelModel:
 class MujocoEngine(_KernelModel):
     """Counterfactual rollouts in real MuJoCo physics at close to MuJoCo's own speed.
 
+    One engine serves one thread at a time (its workers' MjData are its own); engines on
+    several threads run at once.
+
     Args:
         nthread: Worker threads, including the caller's; default ``os.cpu_count()``.
         max_members: Rollouts per kernel call (see :data:`MAX_MEMBERS`).
@@ -126,7 +132,9 @@ class MujocoEngine(_KernelModel):
             fns = native.mujoco_functions()
             datas = [mujoco.MjData(model) for _ in range(self.nthread)]  # about 0.7 ms each: made once per model
             fields = {
-                "fns": fns, "model": model._address, "datas": np.array([d._address for d in datas], dtype=np.int64),
+                "fns": fns,
+                "model": model._address,
+                "datas": np.array([d._address for d in datas], dtype=np.int64),
                 "qpos": np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
                 "ctrl": np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
             }
@@ -150,7 +158,13 @@ class GridWorldModel(_KernelModel):
 
     def _workers(self, request: RolloutRequest) -> dict:
         rows = np.array([row.ctypes.data for row in self._scratch], dtype=np.int64)
-        return {"fns": np.zeros(3, dtype=np.int64), "model": 0, "datas": np.zeros(self.nthread, dtype=np.int64), "qpos": rows, "ctrl": rows + 16}
+        return {
+            "fns": np.zeros(3, dtype=np.int64),
+            "model": 0,
+            "datas": np.zeros(self.nthread, dtype=np.int64),
+            "qpos": rows,
+            "ctrl": rows + 16,
+        }
 
 
 def _tables(request: RolloutRequest) -> dict:
@@ -168,15 +182,30 @@ def _tables(request: RolloutRequest) -> dict:
         own = _no_automata(k)
     judges = _automata_tables(request.judges)
     return {
-        "spec": int(STATE_SPEC), "base_state": np.ascontiguousarray(request.base_state, dtype=np.float64),
-        "nominal": physics.start_index, "offsets": offsets, "n_offsets": n_offsets,
+        "spec": int(STATE_SPEC),
+        "base_state": np.ascontiguousarray(request.base_state, dtype=np.float64),
+        "nominal": physics.start_index,
+        "offsets": offsets,
+        "n_offsets": n_offsets,
         "p_slip": np.array([nz.p_slip for nz in request.regimes], dtype=np.float64),
-        "closed": request.closed_loop, "limits": request.limits, "actions": actions,
-        "own_initial": own["initial"], "own_delta": own["delta"], "own_accepting": own["accepting"], "own_first": own["first_move"],
-        "judge_initial": judges["initial"], "judge_delta": judges["delta"], "judge_accepting": judges["accepting"],
-        "judge_sink": judges["sink"], "judge_dist": judges["dist"],
-        "centres": physics.centres_xy, "grid_size": arena.grid_size, "cell_size": float(arena.cell_size_m),
-        "steps": arena.steps_per_action, "tolerance": float(arena.settle_tolerance_m), "early_stop": bool(request.early_stop),
+        "closed": request.closed_loop,
+        "limits": request.limits,
+        "actions": actions,
+        "own_initial": own["initial"],
+        "own_delta": own["delta"],
+        "own_accepting": own["accepting"],
+        "own_first": own["first_move"],
+        "judge_initial": judges["initial"],
+        "judge_delta": judges["delta"],
+        "judge_accepting": judges["accepting"],
+        "judge_sink": judges["sink"],
+        "judge_dist": judges["dist"],
+        "centres": physics.centres_xy,
+        "grid_size": arena.grid_size,
+        "cell_size": float(arena.cell_size_m),
+        "steps": arena.steps_per_action,
+        "tolerance": float(arena.settle_tolerance_m),
+        "early_stop": bool(request.early_stop),
     }
 
 
@@ -193,4 +222,9 @@ def _automata_tables(automata: tuple[TaskAutomaton, ...]) -> dict[str, np.ndarra
 def _no_automata(k: int) -> dict[str, np.ndarray]:
     """Placeholders for the own automata of ``k`` open-loop policies, which the kernel never reads."""
     zeros = np.zeros((k, 1, 1), dtype=np.int64)
-    return {"initial": np.zeros(k, dtype=np.int64), "delta": zeros, "accepting": np.zeros((k, 1), dtype=np.bool_), "first_move": zeros}
+    return {
+        "initial": np.zeros(k, dtype=np.int64),
+        "delta": zeros,
+        "accepting": np.zeros((k, 1), dtype=np.bool_),
+        "first_move": zeros,
+    }

@@ -37,8 +37,19 @@ import numba
 import numpy as np
 
 from ..world.grid import cell_of
+from ..world.physics import STATE_X, STATE_Y
 from .native import add_at, call_md, call_mdsi, cas, f64ptr, load_at, spin_pause, store_at
-from .rules import NO_NEED, command, executed_move, next_target, policy_over, settled, start_cell, start_state, verdicts_final
+from .rules import (
+    NO_NEED,
+    command,
+    executed_move,
+    next_target,
+    policy_over,
+    settled,
+    start_cell,
+    start_state,
+    verdicts_final,
+)
 
 #: The kernel's inputs and outputs, one record (shapes: K policies, J judges, R regimes, D draws,
 #: H actions of noise, Q automaton states, C cells, W workers, S state entries).
@@ -47,20 +58,36 @@ KernelInputs = namedtuple(
     [
         "fns",  # int64 (3,): addresses of mj_step, mj_setState, mj_getState
         "model",  # address of the rollout mjModel
-        "datas", "qpos", "ctrl",  # int64 (W,): each worker's mjData and the addresses of its qpos and ctrl
+        "datas",
+        "qpos",
+        "ctrl",  # int64 (W,): each worker's mjData and the addresses of its qpos and ctrl
         "spec",  # the mjtState spec of the copied states
         "base_state",  # float64 (S,): the live state rollouts start from
         "abstract",  # no physics: the agent jumps to its target cell
         "nominal",  # the nominal start cell
-        "offsets", "n_offsets", "p_slip",  # per regime: start offsets (R, n, 2) and their count (R,), p_slip (R,)
-        "start_u", "slip_u", "choice_u",  # the draws' uniforms (D,), (D, H), (D, H)
+        "offsets",
+        "n_offsets",
+        "p_slip",  # per regime: start offsets (R, n, 2) and their count (R,), p_slip (R,)
+        "start_u",
+        "slip_u",
+        "choice_u",  # the draws' uniforms (D,), (D, H), (D, H)
         "closed",  # closed-loop policies (else open loop)
         "limits",  # int64 (K,): plan length, or the horizon closed loop
         "actions",  # int64 (K, L): open-loop plans
-        "own_initial", "own_delta", "own_accepting", "own_first",  # closed loop: each policy's own automaton
-        "judge_initial", "judge_delta", "judge_accepting", "judge_sink", "judge_dist",  # the J judged automata
+        "own_initial",
+        "own_delta",
+        "own_accepting",
+        "own_first",  # closed loop: each policy's own automaton
+        "judge_initial",
+        "judge_delta",
+        "judge_accepting",
+        "judge_sink",
+        "judge_dist",  # the J judged automata
         "centres",  # float64 (C, 2): cell centres
-        "grid_size", "cell_size", "steps", "tolerance",  # the arena
+        "grid_size",
+        "cell_size",
+        "steps",
+        "tolerance",  # the arena
         "early_stop",  # stop members whose verdicts are final
         "keep",  # keep the paths of draws < keep
         "success",  # out: bool (K, J, R, D)
@@ -203,7 +230,12 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
                     for mv in range(move + 1, 4):
                         if counts[mv] == 0:
                             continue
-                        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = pos, pos + counts[mv], t, new_row
+                        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = (
+                            pos,
+                            pos + counts[mv],
+                            t,
+                            new_row,
+                        )
                         nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE] = target, here, mv
                         for j in range(n_judges):
                             nodes[top, _N_JUDGES + j] = qs[j]
@@ -307,8 +339,13 @@ def run(inp):
         if per_cell[c] == per_cell[c + 1]:
             continue
         states[top, :] = start_state(inp.base_state, inp.centres, inp.nominal, c)
-        here = c if inp.abstract else cell_of(states[top, 1], states[top, 2], g, inp.cell_size)
-        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = per_cell[c], per_cell[c + 1], 0, top
+        here = c if inp.abstract else cell_of(states[top, STATE_X], states[top, STATE_Y], g, inp.cell_size)
+        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = (
+            per_cell[c],
+            per_cell[c + 1],
+            0,
+            top,
+        )
         nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE] = c, here, -1
         for j in range(n_judges):
             nodes[top, _N_JUDGES + j] = inp.judge_delta[j, inp.judge_initial[j], here]
@@ -316,5 +353,16 @@ def run(inp):
     ctl = np.zeros(4, dtype=np.int64)
     ctl[_TOP], ctl[_OPEN], ctl[_ROWS] = top, top, top
     actions_run = np.zeros(inp.datas.shape[0], dtype=np.int64)
-    _workers(inp, ctl, nodes, perm, np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), mem, m_pslip, states, actions_run)
+    _workers(
+        inp,
+        ctl,
+        nodes,
+        perm,
+        np.empty(cap, dtype=np.int64),
+        np.empty(cap, dtype=np.int64),
+        mem,
+        m_pslip,
+        states,
+        actions_run,
+    )
     return actions_run.sum()

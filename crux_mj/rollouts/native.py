@@ -70,7 +70,10 @@ def call_mdsi(typingctx, fn, m, d, s, spec):
         fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P, _I8P, ir.IntType(32)])
         f = builder.inttoptr(args[0], fnty.as_pointer())
         spec32 = builder.trunc(args[4], ir.IntType(32))
-        builder.call(f, [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P), builder.inttoptr(args[3], _I8P), spec32])
+        builder.call(
+            f,
+            [builder.inttoptr(args[1], _I8P), builder.inttoptr(args[2], _I8P), builder.inttoptr(args[3], _I8P), spec32],
+        )
         return context.get_dummy_value()
 
     return sig, codegen
@@ -92,7 +95,9 @@ _CHECK_XML = """<mujoco><worldbody><body><joint name="x" type="slide" axis="1 0 
 def library_path() -> str:
     """The path of the MuJoCo C library next to the bindings."""
     folder = os.path.dirname(mujoco.__file__)
-    found = sorted(glob.glob(os.path.join(folder, "libmujoco*.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib")))
+    found = sorted(
+        glob.glob(os.path.join(folder, "libmujoco*.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
+    )
     found += sorted(glob.glob(os.path.join(folder, "mujoco*.dll")))
     if not found:
         raise EngineError(
@@ -113,8 +118,13 @@ def load_mujoco_functions() -> np.ndarray:
     lib.mj_versionString.restype = ctypes.c_char_p
     version = lib.mj_versionString().decode()
     if version != mujoco.mj_versionString():
-        raise EngineError(f"MuJoCo's C library {path} is version {version}, the bindings {mujoco.mj_versionString()}; reinstall mujoco")
-    fns = np.array([ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step", "mj_setState", "mj_getState")], dtype=np.int64)
+        raise EngineError(
+            f"MuJoCo's C library {path} is version {version}, the bindings {mujoco.mj_versionString()}; reinstall mujoco"
+        )
+    fns = np.array(
+        [ctypes.cast(getattr(lib, f), ctypes.c_void_p).value for f in ("mj_step", "mj_setState", "mj_getState")],
+        dtype=np.int64,
+    )
     check_functions(fns, path)
     return fns
 
@@ -128,7 +138,12 @@ def check_functions(fns: np.ndarray, path: str) -> None:
     model = mujoco.MjModel.from_xml_string(_CHECK_XML)
     data, expected = mujoco.MjData(model), mujoco.MjData(model)
     state = np.array([0.25, 0.1, -0.3, 0.7], dtype=np.float64)  # time, qpos, qvel, ctrl
-    spec = int(mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL | mujoco.mjtState.mjSTATE_CTRL)
+    spec = int(
+        mujoco.mjtState.mjSTATE_TIME
+        | mujoco.mjtState.mjSTATE_QPOS
+        | mujoco.mjtState.mjSTATE_QVEL
+        | mujoco.mjtState.mjSTATE_CTRL
+    )
     got, want = np.empty_like(state), np.empty_like(state)
     _step_through(fns, model._address, data._address, state.copy(), got, spec)
     mujoco.mj_setState(model, expected, state, spec)
@@ -227,7 +242,9 @@ def spin_pause(typingctx):
 
     def codegen(context, builder, signature, args):
         if _PAUSE:
-            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause")
+            fn = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse2.pause"
+            )
             builder.call(fn, [])
         return context.get_dummy_value()
 

@@ -45,7 +45,9 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
     draws = request.draws
     offsets = l1_offsets(regime.start_radius)
     start = start_cell(physics.start_index, draws.start_u[d], offsets, len(offsets), g)
-    state = start_state(np.asarray(request.base_state, dtype=np.float64), physics.centres_xy, physics.start_index, start)
+    state = start_state(
+        np.asarray(request.base_state, dtype=np.float64), physics.centres_xy, physics.start_index, start
+    )
     mujoco.mj_setState(physics.model, data, state, STATE_SPEC)
     mujoco.mj_forward(physics.model, data)
     closed = isinstance(policy, ClosedLoop)
@@ -65,11 +67,10 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
             mujoco.mj_step(physics.model, data)
             segment[s] = data.qpos[:2]
         positions.extend(segment)
-        for cell in cells_of(segment, g, size).tolist():
-            if cell != here:  # each cell change, once: the tasks are stutter-invariant
-                judges = [a.delta[q, cell] for a, q in zip(request.judges, judges)]
-                own = int(policy.automaton.delta[own, cell]) if closed else 0
-                here = cell
+        cells = cells_of(segment, g, size).tolist()  # run() reads each cell change once
+        judges = [a.run(cells, q, last=here) for a, q in zip(request.judges, judges)]
+        own = policy.automaton.run(cells, own, last=here) if closed else 0
+        here = cells[-1]
         t += 1
     accepted = np.array([a.accepting[q] for a, q in zip(request.judges, judges)], dtype=bool)
     return Trajectory(np.array(positions), np.array(targets, dtype=np.int64), accepted)

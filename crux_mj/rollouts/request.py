@@ -24,9 +24,17 @@ from ..world.physics import Physics
 
 @dataclass(frozen=True)
 class OpenLoop:
-    """The paper's policy: a fixed action sequence, each action one cell from the last target."""
+    """The paper's policy: a fixed action sequence, each action one cell from the last target.
+
+    Raises:
+        ConfigError: If an action is not one of the four moves (0 .. 3).
+    """
 
     actions: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if not all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) and 0 <= a < 4 for a in self.actions):
+            raise ConfigError(f"an open-loop plan's actions must be moves 0 .. 3, got {self.actions}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,7 +60,8 @@ class RolloutRequest:
         draws: The noise draws, one per rollout of each (policy, regime).
         horizon: Actions a closed-loop policy may take; open-loop plans must fit in it.
         keep: Keep the physics paths of the first ``keep`` draws of every (policy, regime).
-        early_stop: Stop each rollout once its verdicts are final (outcomes are unchanged).
+        early_stop: Stop each rollout once its verdicts are final (outcomes are unchanged). The
+            compiled world models do; the one-step reference always runs to the end.
     """
 
     physics: Physics
@@ -74,7 +83,9 @@ class RolloutRequest:
         if len({type(p) for p in self.policies}) != 1 or not isinstance(self.policies[0], (OpenLoop, ClosedLoop)):
             raise ConfigError("a rollout request's policies must be all OpenLoop or all ClosedLoop")
         if self.draws.horizon < self.horizon:
-            raise ConfigError(f"the noise draws cover {self.draws.horizon} actions, fewer than the horizon {self.horizon}")
+            raise ConfigError(
+                f"the noise draws cover {self.draws.horizon} actions, fewer than the horizon {self.horizon}"
+            )
         longest = max(len(p.actions) for p in self.policies) if not self.closed_loop else 0
         if longest > self.horizon:
             raise ConfigError(f"a plan of {longest} actions does not fit the horizon of {self.horizon}")
@@ -83,7 +94,9 @@ class RolloutRequest:
         if any(a.grid_size != g for a in automata):
             raise ConfigError(f"every task automaton must be compiled for the {g}x{g} grid of the arena")
         if np.shape(self.base_state) != (self.physics.state_size(),):
-            raise ConfigError(f"base_state must have shape ({self.physics.state_size()},), got {np.shape(self.base_state)}")
+            raise ConfigError(
+                f"base_state must have shape ({self.physics.state_size()},), got {np.shape(self.base_state)}"
+            )
 
     @property
     def closed_loop(self) -> bool:
@@ -99,7 +112,7 @@ class RolloutRequest:
 
     @property
     def path_length(self) -> int:
-        """Samples in a kept path: the start, then one per physics step of the longest policy."""
+        """Samples in a kept path of real physics: the start, then one per physics step of the longest policy."""
         return int(self.limits.max()) * self.physics.arena.steps_per_action + 1
 
     @property

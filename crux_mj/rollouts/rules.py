@@ -2,12 +2,15 @@
 
 Every world model applies these, and only these: the compiled kernel
 (:mod:`crux_mj.rollouts.kernel`) inlines them, the one-step MuJoCo reference and the live
-episode (:mod:`crux_mj.rollouts.reference`) call them from Python. They take and return
-scalars, so the kernel's hot loop calls them without the reference counting numba does
-for array arguments; what is task-specific comes from the task automata's tables
+episode (:mod:`crux_mj.rollouts.reference`) call them from Python. What is task-specific
+comes from the task automata's tables
 (:mod:`crux_mj.logic.automata`), looked up by the caller. Two more rules live with the grid
 they belong to: a clamped move (:func:`~crux_mj.world.grid.step_index`) and the cell under
 a position (:func:`~crux_mj.world.grid.cell_of`).
+
+They are compiled, and those the workers' loop calls take and return scalars, so it calls
+them without the reference counting numba does for array arguments (:func:`start_cell` and
+:func:`start_state` run before the loop).
 
 A rollout, per draw of the noise (:class:`~crux_mj.world.noise.NoiseBatch`) and regime:
 
@@ -33,6 +36,7 @@ import numba
 import numpy as np
 
 from ..world.grid import step_index
+from ..world.physics import STATE_X, STATE_Y
 
 #: An upper bound on ``TaskAutomaton.dist``, meaning "no judge left to wait for".
 NO_NEED = np.iinfo(np.int64).max
@@ -51,11 +55,11 @@ def start_cell(nominal: int, start_u: float, offsets: np.ndarray, n_offsets: int
 
 @numba.njit(cache=True)
 def start_state(base_state: np.ndarray, centres: np.ndarray, nominal: int, cell: int) -> np.ndarray:
-    """``base_state`` with the agent moved from cell ``nominal`` to ``cell``: qpos (state entries 1 and 2) shifted by
-    the difference of the two centres, velocities and any offset from the centre kept."""
+    """``base_state`` with the agent moved from cell ``nominal`` to ``cell``: its position shifted by the difference of
+    the two centres, velocities and any offset from the centre kept."""
     state = base_state.copy()
-    state[1] += centres[cell, 0] - centres[nominal, 0]
-    state[2] += centres[cell, 1] - centres[nominal, 1]
+    state[STATE_X] += centres[cell, 0] - centres[nominal, 0]
+    state[STATE_Y] += centres[cell, 1] - centres[nominal, 1]
     return state
 
 

@@ -16,7 +16,8 @@ from typing import NamedTuple
 import numpy as np
 
 from ..agents.decision import CandidateScore, crux_candidates, crux_request, decide_crux
-from ..config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig, noise_preset
+from ..config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig, check_int, noise_preset
+from ..language.tasks import sample_task
 from ..rollouts import native
 from ..rollouts.engine import MujocoEngine
 from ..rollouts.limit import CLoop
@@ -24,7 +25,6 @@ from ..rollouts.reference import ReferenceWorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import child, generator, root
-from ..language.tasks import sample_task
 
 
 @dataclass(frozen=True)
@@ -53,10 +53,25 @@ class BenchConfig:
     noise: str = "moderate"
     repeats: int = 9
 
+    def __post_init__(self) -> None:
+        for name in (
+            "tasks",
+            "candidates",
+            "rollouts",
+            "reference_rollouts",
+            "memory_candidates",
+            "memory_rollouts",
+            "repeats",
+        ):
+            check_int(name, getattr(self, name), 1)
+        noise_preset(self.noise)
+
     @classmethod
     def smoke(cls) -> BenchConfig:
         """A tiny workload for tests: correct keys and types, meaningless numbers."""
-        return cls(tasks=1, candidates=2, rollouts=10, reference_rollouts=2, memory_candidates=3, memory_rollouts=20, repeats=1)
+        return cls(
+            tasks=1, candidates=2, rollouts=10, reference_rollouts=2, memory_candidates=3, memory_rollouts=20, repeats=1
+        )
 
 
 class _Work(NamedTuple):
@@ -92,8 +107,15 @@ class _Pass(NamedTuple):
         return self.steps / self.seconds / self.limit
 
 
-def _pass(engine: MujocoEngine, work: list[_Work], noises: tuple[NoiseConfig, ...], rollouts: int, horizon: int,
-          closed_loop: bool = False, full_model: bool = False) -> _Pass:
+def _pass(
+    engine: MujocoEngine,
+    work: list[_Work],
+    noises: tuple[NoiseConfig, ...],
+    rollouts: int,
+    horizon: int,
+    closed_loop: bool = False,
+    full_model: bool = False,
+) -> _Pass:
     """One evaluation per task (noise drawn inside the timing), a piece of the C loop after each."""
     ph0 = work[0].physics
     loop = CLoop(ph0.rollout_model, ph0.get_state(), engine.nthread)
@@ -125,22 +147,38 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     nthread = min(2, os.cpu_count() or 1)
     work = _workload(cfg, arena, TaskConfig().n_objects, cfg.candidates, cfg.seed)
     t0 = time.perf_counter()
-    two, one, chunked = MujocoEngine(nthread=nthread), MujocoEngine(nthread=1), MujocoEngine(nthread=nthread, max_members=97)
+    two, one, chunked = (
+        MujocoEngine(nthread=nthread),
+        MujocoEngine(nthread=1),
+        MujocoEngine(nthread=nthread, max_members=97),
+    )
     for eng in (two, one, chunked):  # threads, buffers and compiled code ready before timing
         _pass(eng, work[:1], (noise,), min(cfg.rollouts, 20), horizon)
     warm_up_s = time.perf_counter() - t0
-    runs: dict[str, list[float]] = {k: [] for k in ("ratio", "ratio_cl", "scaling", "e2", "l2", "full", "l1", "lean", "decision")}
+    runs: dict[str, list[float]] = {
+        k: [] for k in ("ratio", "ratio_cl", "scaling", "e2", "l2", "full", "l1", "lean", "decision")
+    }
     for _ in range(cfg.repeats):
         p2 = _pass(two, work, (noise,), cfg.rollouts, horizon, full_model=True)
         p1 = _pass(one, work, (noise,), cfg.rollouts, horizon)
         pc = _pass(two, work, (noise,), cfg.rollouts, horizon, closed_loop=True)
-        for key, value in (("ratio", p2.ratio), ("ratio_cl", pc.ratio), ("scaling", p1.seconds / p2.seconds),
-                           ("e2", p2.steps / p2.seconds), ("l2", p2.limit), ("full", p2.limit_full), ("l1", p1.limit),
-                           ("lean", p2.limit / p2.limit_full), ("decision", _decisions_ms(two, work, noise, cfg, horizon))):
+        for key, value in (
+            ("ratio", p2.ratio),
+            ("ratio_cl", pc.ratio),
+            ("scaling", p1.seconds / p2.seconds),
+            ("e2", p2.steps / p2.seconds),
+            ("l2", p2.limit),
+            ("full", p2.limit_full),
+            ("l1", p1.limit),
+            ("lean", p2.limit / p2.limit_full),
+            ("decision", _decisions_ms(two, work, noise, cfg, horizon)),
+        ):
             runs[key].append(value)
     med = {k: float(np.median(v)) for k, v in runs.items()}
     identical = all(np.array_equal(a, b) for a, b in zip(p1.results, p2.results))
-    identical &= all(np.array_equal(a, b) for a, b in zip(_pass(chunked, work, (noise,), cfg.rollouts, horizon).results, p2.results))
+    identical &= all(
+        np.array_equal(a, b) for a, b in zip(_pass(chunked, work, (noise,), cfg.rollouts, horizon).results, p2.results)
+    )
     reference_rate, identical_to_reference = _reference(work, noise, cfg, horizon)
     rss_before, peak = _memory(cfg, arena, noise, nthread)
     for eng in (two, one, chunked):
@@ -148,10 +186,19 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
     engine_rate = len(work) * len(work[0].scores) * cfg.rollouts / (p2.steps / med["e2"])  # rollouts per second
     return {
         "workload": {
-            "grid_size": arena.grid_size, "tasks": cfg.tasks, "candidates": len(work[0].scores), "rollouts": cfg.rollouts,
-            "steps_per_action": arena.steps_per_action, "timestep_s": arena.timestep_s, "noise": cfg.noise, "threads": nthread,
-            "repeats": cfg.repeats, "threading_layer": native.threading_layer(), "mujoco_timers": native.mujoco_timers_on(),
-            "gomp_spincount": os.environ.get("GOMP_SPINCOUNT"), "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+            "grid_size": arena.grid_size,
+            "tasks": cfg.tasks,
+            "candidates": len(work[0].scores),
+            "rollouts": cfg.rollouts,
+            "steps_per_action": arena.steps_per_action,
+            "timestep_s": arena.timestep_s,
+            "noise": cfg.noise,
+            "threads": nthread,
+            "repeats": cfg.repeats,
+            "threading_layer": native.threading_layer(),
+            "mujoco_timers": native.mujoco_timers_on(),
+            "gomp_spincount": os.environ.get("GOMP_SPINCOUNT"),
+            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
         },
         "steps_per_s_engine": med["e2"],
         "steps_per_s_limit": med["l2"],
@@ -209,5 +256,14 @@ def _memory(cfg: BenchConfig, arena: ArenaConfig, noise: NoiseConfig, nthread: i
     big = _workload(BenchConfig(tasks=1), arena, objects, cfg.memory_candidates, cfg.seed + 1)[0]
     horizon = TaskConfig(n_objects=objects).horizon(arena)
     with MujocoEngine(nthread=nthread) as engine:
-        engine.evaluate(crux_request(big.physics, big.scores, False, (noise,), draw_noise_batch(big.stream, cfg.memory_rollouts, horizon), horizon))
+        engine.evaluate(
+            crux_request(
+                big.physics,
+                big.scores,
+                False,
+                (noise,),
+                draw_noise_batch(big.stream, cfg.memory_rollouts, horizon),
+                horizon,
+            )
+        )
     return before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -28,9 +28,18 @@ def figure1(path: Path, t1: list[dict], t2: list[dict]) -> bytes:
         x = [r["p_slip"] for r in rows]
         y = [r["robust_success"] for r in rows]
         ax_a.plot(x, y, "o-", color=colours[agent], label=f"{agent} (crux-mj)")
-        ax_a.fill_between(x, [r["ci95"][0] for r in rows], [r["ci95"][1] for r in rows], color=colours[agent], alpha=0.2)
+        ax_a.fill_between(
+            x, [r["ci95"][0] for r in rows], [r["ci95"][1] for r in rows], color=colours[agent], alpha=0.2
+        )
         px = sorted(PAPER_TABLE2)
-        ax_a.plot(px, [PAPER_TABLE2[p][AGENTS.index(agent)] for p in px], "x--", color=colours[agent], alpha=0.6, label=f"{agent} (paper)")
+        ax_a.plot(
+            px,
+            [PAPER_TABLE2[p][AGENTS.index(agent)] for p in px],
+            "x--",
+            color=colours[agent],
+            alpha=0.6,
+            label=f"{agent} (paper)",
+        )
     ax_a.set_xlabel("action slip probability p_slip")
     ax_a.set_ylabel("robust success")
     ax_a.set_title(f"(a) robust success vs p_slip (start radius {t2[0]['start_radius']})")

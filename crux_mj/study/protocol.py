@@ -18,14 +18,34 @@ from pathlib import Path
 
 from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
 from ..agents.episode import EpisodeResult, execute
-from ..config import MAX_ROLLOUTS, WORLD_MODELS, ROLLOUT_SAMPLE, AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, check_int, noise_preset
+from ..config import (
+    MAX_ROLLOUTS,
+    ROLLOUT_SAMPLE,
+    WORLD_MODELS,
+    AgentConfig,
+    ArenaConfig,
+    NoiseConfig,
+    RunConfig,
+    TaskConfig,
+    check_int,
+    noise_preset,
+)
 from ..errors import ConfigError
+from ..language.tasks import sample_task
+from ..logic.formulas import visit_order
 from ..rollouts.request import WorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
-from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
-from ..language.tasks import sample_task
-from ..logic.formulas import visit_order
+from ..world.seeding import (
+    STREAM_CANDIDATES,
+    STREAM_EVALUATION,
+    STREAM_EXECUTION,
+    STREAM_SELECTION,
+    STREAM_TASK,
+    child,
+    generator,
+    root,
+)
 
 SWEEP_P_SLIPS = (0.0, 0.1, 0.2, 0.3, 0.4)
 #: Largest task count of one run (a safeguard against typos; the default is 500).
@@ -177,9 +197,13 @@ class RegimeOutcome:
     def from_json(cls, data: dict) -> RegimeOutcome:
         """The outcome :meth:`to_json` wrote."""
         return cls(
-            baseline_clean=bool(data["baseline_clean"]), crux_clean=bool(data["crux_clean"]), chosen=int(data["chosen"]),
-            chosen_origin=data["chosen_origin"], selection_successes=tuple(data["selection_successes"]),
-            fresh_successes=tuple(data["fresh_successes"]), closed_loop_successes=data.get("closed_loop_successes"),
+            baseline_clean=bool(data["baseline_clean"]),
+            crux_clean=bool(data["crux_clean"]),
+            chosen=int(data["chosen"]),
+            chosen_origin=data["chosen_origin"],
+            selection_successes=tuple(data["selection_successes"]),
+            fresh_successes=tuple(data["fresh_successes"]),
+            closed_loop_successes=data.get("closed_loop_successes"),
         )
 
 
@@ -207,12 +231,17 @@ class TaskOutcome:
     def from_json(cls, data: dict) -> TaskOutcome:
         """The outcome :meth:`to_json` wrote."""
         return cls(
-            int(data["task"]), data["instruction"], tuple(data["true_goal"]), int(data["n_candidates"]),
+            int(data["task"]),
+            data["instruction"],
+            tuple(data["true_goal"]),
+            int(data["n_candidates"]),
             {name: RegimeOutcome.from_json(r) for name, r in data["regimes"].items()},
         )
 
 
-def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> tuple[TaskOutcome, list[tuple[str, EpisodeResult]], int]:
+def run_task(
+    cfg: ReproduceConfig, index: int, world_model: WorldModel
+) -> tuple[TaskOutcome, list[tuple[str, EpisodeResult]], int]:
     """Run task ``index`` under every regime.
 
     Returns:
@@ -237,7 +266,9 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> tuple
     selection = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.selection_rollouts, horizon)
     fresh = draw_noise_batch(child(streams, STREAM_EVALUATION), cfg.eval_rollouts, horizon)
     # All regimes at once: the engine simulates a draw's regimes together while their physics agrees.
-    chosen_on = world_model.evaluate(crux_request(physics, scores, False, noises, selection, horizon, ROLLOUT_SAMPLE * recorded))
+    chosen_on = world_model.evaluate(
+        crux_request(physics, scores, False, noises, selection, horizon, ROLLOUT_SAMPLE * recorded)
+    )
     fresh_run = world_model.evaluate(crux_request(physics, scores, False, noises, fresh, horizon))
     scored, closed, steps = fresh_run.successes(), None, chosen_on.steps + fresh_run.steps
     if cfg.closed_loop_extension:
@@ -270,7 +301,10 @@ def run_task(cfg: ReproduceConfig, index: int, world_model: WorldModel) -> tuple
         if recorded and name in RECORDED_REGIMES:
             run_cfg = cfg.run_config(noise)
             for decision in (baseline, crux):
-                episode = EpisodeResult(cfg.seed, run_cfg, world_model.name, task, decision, executed(decision.chosen, run_cfg))
+                execution = executed(decision.chosen, run_cfg)
+                episode = EpisodeResult(
+                    cfg.seed, run_cfg, world_model.name, task, decision, execution, task_index=index
+                )
                 episodes.append((name, episode))
     physics.set_state(base_state)
     return TaskOutcome(index, task.instruction, visit_order(task.true_goal), len(scores), regimes), episodes, steps

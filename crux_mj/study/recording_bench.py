@@ -79,7 +79,9 @@ def run_recording_bench(cfg: RecordingBenchConfig | None = None) -> dict:
         def loop(mode: str) -> float:
             t0 = time.perf_counter()
             for i in range(cfg.episodes):
-                result = run_episode(run_cfg, "crux", cfg.seed + i, eng, keep_paths=0 if mode == "plain" else ROLLOUT_SAMPLE)
+                result = run_episode(
+                    run_cfg, "crux", cfg.seed + i, eng, keep_paths=0 if mode == "plain" else ROLLOUT_SAMPLE
+                )
                 if mode == "recorded":
                     record_episode(result, Path(tmp) / f"loop{i}.rrd", rollout_sample=ROLLOUT_SAMPLE)
             return time.perf_counter() - t0
@@ -102,7 +104,13 @@ def run_recording_bench(cfg: RecordingBenchConfig | None = None) -> dict:
     loop_over = {m: [(t - p) / p for p, t in zip(loops["plain"], loops[m])] for m in ("keep", "recorded")}
     loop_ms = {m: float(np.median(v)) * 1e3 / cfg.episodes for m, v in loops.items()}
     return {
-        "workload": {"episodes": cfg.episodes, "agent": "crux", "noise": cfg.noise, "rollout_sample": ROLLOUT_SAMPLE, "threads": nthread},
+        "workload": {
+            "episodes": cfg.episodes,
+            "agent": "crux",
+            "noise": cfg.noise,
+            "rollout_sample": ROLLOUT_SAMPLE,
+            "threads": nthread,
+        },
         "episode_ms": med["plain"],
         "episode_keeping_paths_ms": med["keep"],
         "record_ms": med["rec"],

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from ..agents.decision import hoeffding_gap
+from ..config import AGENTS
 from ..io.files import dumps, write_atomic
 from ..io.sweep_recording import SweepPoint, record_sweep
-from ..config import AGENTS
 from .figure import PAPER_TABLE2, figure1
 from .protocol import TaskOutcome
 from .stats import MeanCI, mean_ci95
@@ -179,7 +179,11 @@ def extension_md(rows: list[dict]) -> str:
         "|---|---|---|---|---|",
     ]
     for regime in dict.fromkeys(r["regime"] for r in rows):
-        o, c, cl = by[(regime, "baseline (open loop)")], by[(regime, "crux (open loop)")], by[(regime, "baseline (closed loop)")]
+        o, c, cl = (
+            by[(regime, "baseline (open loop)")],
+            by[(regime, "crux (open loop)")],
+            by[(regime, "baseline (closed loop)")],
+        )
         lines.append(
             f"| {regime} | {o['p_slip']}, {o['start_radius']} | {o['robust_success']:.3f} {_ci(o['ci95'])} | "
             f"{c['robust_success']:.3f} {_ci(c['ci95'])} | {cl['robust_success']:.3f} {_ci(cl['ci95'])} |"
@@ -270,7 +274,11 @@ def write_reports(out: Path, cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSu
     out = Path(out)
     s = summarise(cfg, rows)
     t1, t2, pd = table1_rows(s), table2_rows(cfg, s), paired_rows(s)
-    for name, rows_, md in (("table1", t1, table1_md(t1, pd)), ("table2", t2, table2_md(t2, pd)), ("paired", pd, paired_md(pd))):
+    for name, rows_, md in (
+        ("table1", t1, table1_md(t1, pd)),
+        ("table2", t2, table2_md(t2, pd)),
+        ("paired", pd, paired_md(pd)),
+    ):
         write_atomic(out / f"{name}.json", dumps(rows_))
         write_atomic(out / f"{name}.csv", _csv(rows_))
         write_atomic(out / f"{name}.md", md)
@@ -280,5 +288,7 @@ def write_reports(out: Path, cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSu
         write_atomic(out / "extension.csv", _csv(ext))
         write_atomic(out / "extension.md", extension_md(ext))
     png = figure1(out / "figure1.png", t1, t2)
-    record_sweep(out / "sweep.rrd", [SweepPoint(r["p_slip"], r["agent"], r["robust_success"], *r["ci95"]) for r in t2], png)
+    record_sweep(
+        out / "sweep.rrd", [SweepPoint(r["p_slip"], r["agent"], r["robust_success"], *r["ci95"]) for r in t2], png
+    )
     return s

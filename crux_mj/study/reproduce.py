@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, OutputPathError, ResultsMismatchError
-from ..io.files import dumps, write_atomic
 from ..io.episode_recording import record_episode
+from ..io.files import dumps, write_atomic
 from ..rollouts.models import make_world_model
 from .protocol import ReproduceConfig, TaskOutcome, run_task
 from .report import write_reports
@@ -31,7 +31,9 @@ EPISODES_FOLDER = "episodes"
 # ---- the results folder -------------------------------------------------------------
 
 
-def prepare_output(out: Path, cfg: ReproduceConfig, resume: bool, force: bool, ignore: tuple[str, ...] = ()) -> list[TaskOutcome]:
+def prepare_output(
+    out: Path, cfg: ReproduceConfig, resume: bool, force: bool, ignore: tuple[str, ...] = ()
+) -> list[TaskOutcome]:
     """Check the folder and return the tasks already finished (when resuming).
 
     Files named in ``ignore`` do not count as results.
@@ -152,7 +154,9 @@ def run_reproduction(
         return _run_locked(cfg, out, done, workers, progress, stop_after)
 
 
-def _run_locked(cfg: ReproduceConfig, out: Path, done: list[TaskOutcome], workers: int, progress: bool, stop_after: int | None) -> dict:
+def _run_locked(
+    cfg: ReproduceConfig, out: Path, done: list[TaskOutcome], workers: int, progress: bool, stop_after: int | None
+) -> dict:
     write_atomic(out / CONFIG_FILE, dumps({"fingerprint": cfg.fingerprint(), "config": cfg.to_json()}))
     world_model = make_world_model(cfg.world_model, nthread=workers)
     (out / EPISODES_FOLDER).mkdir(exist_ok=True)
@@ -166,7 +170,9 @@ def _run_locked(cfg: ReproduceConfig, out: Path, done: list[TaskOutcome], worker
                     return {}
                 outcome, episodes, task_steps = run_task(cfg, index, world_model)
                 for regime, episode in episodes:  # before the task's line: a finished task has its recordings
-                    record_episode(episode, out / EPISODES_FOLDER / f"task{index:03d}_{regime}_{episode.decision.agent}.rrd")
+                    record_episode(
+                        episode, out / EPISODES_FOLDER / f"task{index:03d}_{regime}_{episode.decision.agent}.rrd"
+                    )
                 f.write(json.dumps(outcome.to_json(), separators=(",", ":")) + "\n")
                 f.flush()
                 os.fsync(f.fileno())
@@ -178,7 +184,12 @@ def _run_locked(cfg: ReproduceConfig, out: Path, done: list[TaskOutcome], worker
         bar.close()
         world_model.close()
     wall = time.perf_counter() - start
-    rollouts = new_tasks * len(cfg.regimes()) * (done[0].n_candidates if done else 0) * (cfg.selection_rollouts + cfg.eval_rollouts)
+    per_candidate = cfg.selection_rollouts + cfg.eval_rollouts  # and the closed-loop extension's M for the base plan
+    per_task = [
+        len(cfg.regimes()) * (o.n_candidates * per_candidate + cfg.eval_rollouts * cfg.closed_loop_extension)
+        for o in done[len(done) - new_tasks :]
+    ]
+    rollouts = sum(per_task)
     timing = {
         "wall_time_s": wall,
         "tasks_run_now": new_tasks,
@@ -190,7 +201,9 @@ def _run_locked(cfg: ReproduceConfig, out: Path, done: list[TaskOutcome], worker
     report_start = time.perf_counter()
     write_reports(out, cfg, done)
     timing["report_time_s"] = time.perf_counter() - report_start
-    write_atomic(out / CONFIG_FILE, dumps({"fingerprint": cfg.fingerprint(), "config": cfg.to_json(), "timing": timing}))
+    write_atomic(
+        out / CONFIG_FILE, dumps({"fingerprint": cfg.fingerprint(), "config": cfg.to_json(), "timing": timing})
+    )
     return timing
 
 
@@ -210,7 +223,9 @@ def _folder_lock(out: Path, cfg: ReproduceConfig, resume: bool, force: bool):
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise OutputPathError(f"another crux-mj run is writing into {out}; wait for it or choose another folder") from None
+            raise OutputPathError(
+                f"another crux-mj run is writing into {out}; wait for it or choose another folder"
+            ) from None
         try:
             yield prepare_output(out, cfg, resume, force, ignore=(LOCK_FILE,))
         finally:
@@ -231,5 +246,3 @@ def _progress_bar(total: int, initial: int, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, initial=initial, unit="task", desc="reproduce", dynamic_ncols=True, smoothing=0.1)
-
-

@@ -21,8 +21,8 @@ import numpy as np
 
 from ..config import ArenaConfig
 from .grid import cell_rowcol_to_xy
-from .meshes import AGENT_RGBA, object_mesh
 from .layout import Placement
+from .meshes import AGENT_RGBA, object_mesh
 
 _LINE_WIDTH_FRAC = 0.02
 
@@ -150,14 +150,7 @@ def _add_lines_and_walls(world: mujoco.MjsBody, arena: ArenaConfig) -> None:
             line.rgba = [0.35, 0.35, 0.35, 1.0]
             _visual(line)
 
-    thick = arena.wall_half_thickness_m
-    h = arena.wall_height_m
-    for name, pos, size in (
-        ("wall_north", [0.0, half + thick, h / 2], [half + 2 * thick, thick, h / 2]),
-        ("wall_south", [0.0, -half - thick, h / 2], [half + 2 * thick, thick, h / 2]),
-        ("wall_east", [half + thick, 0.0, h / 2], [thick, half, h / 2]),
-        ("wall_west", [-half - thick, 0.0, h / 2], [thick, half, h / 2]),
-    ):
+    for name, pos, size in wall_boxes(arena):
         wall = world.add_geom()
         wall.name = name
         wall.type = mujoco.mjtGeom.mjGEOM_BOX
@@ -165,6 +158,18 @@ def _add_lines_and_walls(world: mujoco.MjsBody, arena: ArenaConfig) -> None:
         wall.size = size
         wall.rgba = [0.45, 0.4, 0.35, 1.0]
         _visual(wall)
+
+
+def wall_boxes(arena: ArenaConfig) -> tuple[tuple[str, list[float], list[float]], ...]:
+    """The four boundary walls as (name, centre, half sizes), outside the grid's edges; the scene and recordings share them."""
+    half = arena.grid_size * arena.cell_size_m / 2.0
+    thick, h = arena.wall_half_thickness_m, arena.wall_height_m / 2
+    return (
+        ("wall_north", [0.0, half + thick, h], [half + 2 * thick, thick, h]),
+        ("wall_south", [0.0, -half - thick, h], [half + 2 * thick, thick, h]),
+        ("wall_east", [half + thick, 0.0, h], [thick, half, h]),
+        ("wall_west", [-half - thick, 0.0, h], [thick, half, h]),
+    )
 
 
 def build_model(arena: ArenaConfig, task: Placement) -> mujoco.MjModel:

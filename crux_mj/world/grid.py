@@ -92,11 +92,6 @@ def index_cell(index: int, grid_size: int) -> Cell:
     return Cell(int(index) // grid_size, int(index) % grid_size)
 
 
-def in_grid(cell: Cell, grid_size: int) -> bool:
-    """Whether ``cell`` lies on a ``grid_size`` x ``grid_size`` grid."""
-    return 0 <= cell.row < grid_size and 0 <= cell.col < grid_size
-
-
 def step_cell(cell: Cell, action: int, grid_size: int) -> Cell:
     """The cell reached by one action from ``cell``, clamped at the borders."""
     return index_cell(step_index(cell_index(cell, grid_size), int(action), grid_size), grid_size)
@@ -105,7 +100,9 @@ def step_cell(cell: Cell, action: int, grid_size: int) -> Cell:
 @lru_cache(maxsize=16)
 def neighbour_table(grid_size: int) -> np.ndarray:
     """``table[i, a]``: :func:`step_index` of every cell index and action, shape (cells, 4)."""
-    table = np.array([[step_index(i, a, grid_size) for a in Action] for i in range(grid_size * grid_size)], dtype=np.int64)
+    table = np.array(
+        [[step_index(i, a, grid_size) for a in Action] for i in range(grid_size * grid_size)], dtype=np.int64
+    )
     table.setflags(write=False)
     return table
 

@@ -8,7 +8,7 @@ from typing import Protocol
 import numpy as np
 
 from ..config import ArenaConfig, TaskConfig
-from .grid import Cell
+from .grid import Cell, index_cell
 
 
 class Placement(Protocol):
@@ -24,7 +24,9 @@ def object_labels(n: int) -> tuple[str, ...]:
     return tuple(string.ascii_uppercase[:n])
 
 
-def sample_layout(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generator) -> tuple[tuple[tuple[str, Cell], ...], Cell]:
+def sample_layout(
+    arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generator
+) -> tuple[tuple[tuple[str, Cell], ...], Cell]:
     """Objects A, B, ... at distinct random cells and an empty start cell, in one draw from ``rng``.
 
     Raises:
@@ -32,5 +34,5 @@ def sample_layout(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Gener
     """
     task_cfg.check_fits(arena)
     g, n = arena.grid_size, task_cfg.n_objects
-    cells = [Cell(int(i) // g, int(i) % g) for i in rng.choice(g * g, size=n + 1, replace=False)]
+    cells = [index_cell(i, g) for i in rng.choice(g * g, size=n + 1, replace=False)]
     return tuple(zip(object_labels(n), cells[:n])), cells[n]

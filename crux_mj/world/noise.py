@@ -21,7 +21,12 @@ from .streams import seeded_uniforms
 @lru_cache(maxsize=64)
 def l1_offsets(radius: int) -> np.ndarray:
     """All integer offsets (d_row, d_col) with L1 norm at most ``radius``, sorted, shape (n, 2)."""
-    pts = [(dr, dc) for dr in range(-radius, radius + 1) for dc in range(-radius, radius + 1) if abs(dr) + abs(dc) <= radius]
+    pts = [
+        (dr, dc)
+        for dr in range(-radius, radius + 1)
+        for dc in range(-radius, radius + 1)
+        if abs(dr) + abs(dc) <= radius
+    ]
     table = np.array(pts, dtype=np.int64)
     table.setflags(write=False)
     return table

@@ -15,9 +15,9 @@ from .layout import Placement
 #: rollouts copy exactly this from the live data.
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
-#: Where the agent's (x, y) sits inside a state vector: every state spec that holds
-#: time and qpos lays them out first, time then qpos.
-STATE_QPOS = slice(1, 3)
+#: Where the agent's x and y sit inside a state vector: every state spec that holds time
+#: and qpos lays them out first, time then qpos.
+STATE_X, STATE_Y = 1, 2
 
 
 class Physics:

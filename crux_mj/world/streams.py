@@ -77,8 +77,8 @@ def noise_uniforms(words, width):
     return u
 
 
-# ---- SeedSequence children in bulk (seeding.child_seed_words) -----------------------
-_U32 = np.uint64(0xFFFFFFFF)
+# ---- SeedSequence children in bulk (child_seed_words) ------------------------------
+_U32 = _M32
 _X16 = np.uint64(16)
 
 
@@ -100,7 +100,7 @@ def _mix(x, y):
 
 @numba.njit(cache=True)
 def _child_words_kernel(prefix, keys, pool_size, n_words):
-    """``seeding.child_seed_words`` for entropy rows ``prefix + [key]``; 32-bit arithmetic on uint64, masked."""
+    """:func:`child_seed_words` for entropy rows ``prefix + [key]``; 32-bit arithmetic on uint64, masked."""
     count = keys.shape[0]
     n_ent = prefix.shape[0] + 1
     out = np.empty((count, n_words), dtype=np.uint64)
@@ -144,7 +144,9 @@ def child_seed_words(parent: np.random.SeedSequence, first: int, count: int) -> 
     if not count or prefix is None:
         words = [seeding.child(parent, first + j).generate_state(4, np.uint64) for j in range(count)]
         return np.array(words, dtype=np.uint64).reshape(count, 4)
-    return _child_words_kernel(np.array(prefix, dtype=np.uint64), np.arange(first, first + count), int(parent.pool_size), 4)
+    return _child_words_kernel(
+        np.array(prefix, dtype=np.uint64), np.arange(first, first + count), int(parent.pool_size), 4
+    )
 
 
 @numba.njit(cache=True)
