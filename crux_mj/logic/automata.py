@@ -153,6 +153,30 @@ def _sinks(delta: np.ndarray, accepting: np.ndarray) -> np.ndarray:
         sink = keep
 
 
+def implies(a: TaskAutomaton, b: TaskAutomaton) -> bool:
+    """Whether every trace ``a`` accepts, ``b`` accepts too (both over the same grid and layout).
+
+    A search over the pairs of states the two reach on the same cells (read in any order,
+    not only along moves): ``a`` does not imply ``b`` where a pair accepted by ``a`` and not
+    by ``b`` can be reached.
+    """
+    if a.grid_size != b.grid_size:
+        raise ValueError("the two automata read different grids")
+    columns = {(tuple(a.delta[:, c]), tuple(b.delta[:, c])) for c in range(a.delta.shape[1])}
+    start = (a.initial, b.initial)
+    seen, stack = {start}, [start]
+    while stack:
+        qa, qb = stack.pop()
+        if a.accepting[qa] and not b.accepting[qb]:
+            return False
+        for col_a, col_b in columns:
+            nxt = (col_a[qa], col_b[qb])
+            if nxt not in seen:
+                seen.add(nxt)
+                stack.append(nxt)
+    return True
+
+
 def compile_task(formula: Formula, layout: Layout, grid_size: int) -> TaskAutomaton:
     """The minimal automaton over the cells of ``layout`` of the LTLf task ``formula``.
 
