@@ -66,6 +66,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="execute plans closed loop, re-planning from the physical cell (extension)",
     )
+    p.add_argument(
+        "--scoring", default="belief", choices=("belief", "oracle"),
+        help="how CRUX scores rollouts: belief over the instruction's readings (default), or oracle: the true task, as the paper",
+    )
 
 
 def run_config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -80,7 +84,8 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
         task=TaskConfig(n_objects=args.objects, horizon_actions=args.horizon),
         noise=noise,
         agent=AgentConfig(
-            max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta, closed_loop=args.closed_loop
+            max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta, closed_loop=args.closed_loop,
+            scoring=args.scoring,
         ),
     )
 
@@ -113,6 +118,7 @@ def _cmd_episode(args: argparse.Namespace) -> int:
             world_model,
             instruction=args.instruction,
             keep_paths=ROLLOUT_SAMPLE if args.record else 0,
+            goal=_formula(args.goal, args.instruction),
         )
     finally:
         world_model.close()
@@ -131,14 +137,72 @@ def _cmd_episode(args: argparse.Namespace) -> int:
     return 0
 
 
+def _formula(text: str | None, instruction: str | None):
+    """``--goal``: a formula in the text syntax, for ``--instruction`` only."""
+    if text is None:
+        return None
+    if instruction is None:
+        raise ConfigError("--goal sets the true goal of --instruction; give --instruction too")
+    from .logic.formulas import parse_formula
+
+    return parse_formula(text)
+
+
+def _cmd_interpret(args: argparse.Namespace) -> int:
+    from .errors import UnsatisfiableTaskError
+    from .language.reading import read_instruction
+    from .language.tasks import sample_task
+    from .logic.automata import compile_task
+    from .logic.planner import plan
+    from .world.seeding import STREAM_TASK, generator, root
+
+    arena = replace(ArenaConfig(), grid_size=args.grid_size)
+    task = sample_task(arena, TaskConfig(n_objects=args.objects), generator(root(args.seed), STREAM_TASK))  # episode's
+    objects = _layout(args.layout, arena) if args.layout else task.objects
+    candidates = []
+    for r in read_instruction(args.instruction, [label for label, _ in objects]):
+        try:
+            length = plan(compile_task(r.goal, objects, arena.grid_size), task.start).length
+        except UnsatisfiableTaskError:
+            length = None
+        candidates.append({"formula": str(r.goal), "weight": r.weight, "plan_length": length})
+    out = {"instruction": args.instruction, "objects": {label: list(cell) for label, cell in objects}, "candidates": candidates}
+    if args.json:
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        for c in candidates:
+            print(f"{c['weight']:.3f}  {c['formula']}   plan {c['plan_length']}")
+    return 0
+
+
+def _layout(text: str, arena: ArenaConfig):
+    """``--layout 'A=1,4 B=1,1'``: objects at (row, col) cells."""
+    from .world.grid import Cell
+
+    objects = []
+    for item in text.replace(";", " ").split():
+        label, _, where = item.partition("=")
+        try:
+            row, col = (int(v) for v in where.split(","))
+        except ValueError:
+            raise ConfigError(f"--layout item {item!r} is not LABEL=ROW,COL") from None
+        if len(label) != 1 or not label.isupper() or not (0 <= row < arena.grid_size and 0 <= col < arena.grid_size):
+            raise ConfigError(f"--layout item {item!r}: a letter A-Z at a cell of the {arena.grid_size}x{arena.grid_size} grid")
+        objects.append((label, Cell(row, col)))
+    if len({c for _, c in objects}) != len(objects) or len({lab for lab, _ in objects}) != len(objects):
+        raise ConfigError("--layout needs distinct labels at distinct cells")
+    return tuple(objects)
+
+
 def _print_episode(s: dict) -> None:
     print(f"instruction : {s['instruction']}")
-    print(f"true goal   : {' -> '.join(s['true_goal'])}   agent: {s['agent']}   seed: {s['seed']}")
+    print(f"true goal   : {s['true_goal']}   agent: {s['agent']}   seed: {s['seed']}   scoring: {s['scoring'] or '-'}")
     for k, c in enumerate(s["candidates"]):
-        est = "   -  " if c["robust_success_estimate"] is None else f"{c['robust_success_estimate']:.3f}"
+        est = "   -  " if c["score"] is None else f"{c['score']:.3f}"
         mark = "*" if k == s["chosen"] else " "
         print(
-            f" {mark} [{k}] {' -> '.join(c['goal']):<20} {c['origin']:<10} plan {c['plan_length']:>2}  p-hat {est}  N={c['rollouts']}"
+            f" {mark} [{k}] {c['goal']:<20} {c['origin']:<10} plan {c['plan_length']:>2}  score {est}  N={c['rollouts']}"
         )
     if s["hoeffding_gap"] is not None:
         print(f"Theorem 3 gap (delta={s['delta']}): {s['hoeffding_gap']:.3f}")
@@ -229,6 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--render", action="store_true", help="also log MuJoCo camera frames (offscreen, EGL on headless Linux)"
     )
     ep.add_argument("--json", action="store_true", help="print one JSON object")
+    ep.add_argument("--goal", default=None, help="the true goal of --instruction as a formula, e.g. 'F(A & F B) & G !C'")
     ep.add_argument(
         "--instruction",
         default=None,
@@ -236,6 +301,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
+
+    it = sub.add_parser("interpret", help="the formulas an instruction may mean, with their weights")
+    it.add_argument("instruction", help='e.g. "visit A after B"')
+    it.add_argument("--seed", type=int, default=0, help="the episode whose layout and start are used (default 0)")
+    it.add_argument("--layout", default=None, help="objects at cells instead, e.g. 'A=1,4 B=1,1 C=4,3'")
+    it.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side (default 6)")
+    it.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects (default 3)")
+    it.add_argument("--json", action="store_true", help="print one JSON object")
+    it.set_defaults(func=_cmd_interpret)
 
     rep = sub.add_parser("reproduce", help="reproduce the paper's Table 1, Table 2 and Figure 1")
     rep.add_argument("--out", default="results", help="results folder (default results/)")

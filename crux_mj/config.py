@@ -218,14 +218,20 @@ class AgentConfig:
         closed_loop: Execute (and roll out) plans closed loop, re-planning from the
             agent's physical cell before every action, instead of the paper's open-loop
             action sequences. An extension; off by default.
+        scoring: How CRUX scores a candidate's rollouts: ``belief``, its expected
+            satisfaction under the instruction's readings; or ``oracle``, the share that
+            satisfies the true task, as the paper does.
     """
 
     max_candidates: int = 8
     rollouts: int = 200
     delta: float = 0.05
     closed_loop: bool = False
+    scoring: str = "belief"
 
     def __post_init__(self) -> None:
+        if self.scoring not in ("belief", "oracle"):
+            raise ConfigError(f"unknown scoring {self.scoring!r}; choose belief or oracle")
         if not isinstance(self.closed_loop, bool):
             raise ConfigError(f"closed_loop must be true or false, got {self.closed_loop!r}")
         check_int("max_candidates (K)", self.max_candidates, 1, MAX_CANDIDATES)

@@ -80,4 +80,6 @@ def test_kept_rollout_paths_belong_to_the_decision(engine):
     cfg = RunConfig(noise=NoiseConfig(0.15, 1), agent=AgentConfig(rollouts=30))
     d = run_episode(cfg, "crux", 4, engine, keep_paths=30).decision
     assert d.rollout_paths.shape[:2] == (len(d.scores), 30)
-    assert d.rollout_ok.sum(axis=1).tolist() == [s.successes for s in d.scores]  # all draws kept: the same counts
+    (reading,) = d.readings  # a templated instruction: one reading, the true task
+    assert d.scoring == "belief" and reading.goal == run_episode(cfg, "crux", 4, engine).task.true_goal
+    assert d.rollout_ok.sum(axis=1).tolist() == [s.successes[0] for s in d.scores]  # all draws kept: the same counts

@@ -71,8 +71,8 @@ def test_episode_json_keys_and_recording(tmp_path):
         assert key in s
     assert s["agent"] == "crux" and s["seed"] == 7
     for c in s["candidates"]:
-        assert set(c) >= {"goal", "plan_length", "robust_success_estimate", "rollouts"}
-        assert c["rollouts"] == 40 and 0.0 <= c["robust_success_estimate"] <= 1.0
+        assert set(c) >= {"goal", "formula", "plan_length", "score", "rollouts"}
+        assert c["rollouts"] == 40 and 0.0 <= c["score"] <= 1.0
     assert s["candidates"][0]["formula"] == s["true_goal"]
     assert out.stat().st_size > 0
     # an existing recording is not overwritten silently

@@ -198,7 +198,7 @@ def test_rollout_strips_are_the_rollouts_crux_counted(episodes, tmp_path):
         ]
         assert sum(ok) == ROLLOUTS
         counts.append(ok[0])
-    assert counts == [s.successes for s in d.scores]
+    assert counts == [s.successes[0] for s in d.scores]  # one reading, the true task
     assert 0 < sum(counts) < ROLLOUTS * len(counts)  # the test would be weak otherwise
     k = next(k for k, c in enumerate(counts) if c)
     assert rrd.column(f"/rollouts/succeeded/{k}", "LineStrips3D:colors")[0] == [

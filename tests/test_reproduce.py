@@ -182,7 +182,7 @@ def test_recorded_episodes_are_the_decisions_the_task_made():
         if episode.decision.agent == "crux":
             r = outcome.regimes[regime]
             assert episode.decision.chosen_index == r.chosen
-            assert [s.successes for s in episode.decision.scores] == list(r.selection_successes)
+            assert [s.successes[0] for s in episode.decision.scores] == list(r.selection_successes)
             assert episode.decision.rollout_ok.sum(axis=1).tolist() == list(
                 r.selection_successes
             )  # every draw kept (N = 12)

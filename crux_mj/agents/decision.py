@@ -1,8 +1,17 @@
-"""The two agents of Section 4.2. They share planner, world model and noise, and differ only in goal interpretation.
+"""The two agents of Section 4.2: the single-interpretation baseline and CRUX, which chooses by counterfactual rollouts.
 
-Scoring follows the paper: a counterfactual rollout counts as a success when the *true*
-task phi* would have been satisfied. With the paper's templated instructions phi* is
-the base parse, so this is the oracle scoring the paper describes.
+CRUX's candidates are the paper's (the base parse first, then its reorderings), the readings
+of the instruction (:func:`~crux_mj.language.reading.read_instruction`, each with its prior
+weight) and *hedges*, conjunctions of two readings whose plans satisfy both (``B -> A -> B``
+satisfies both "A then B" and "B then A"). It scores them on the same rollouts in one of two ways:
+
+* ``belief`` (default): a plan's expected satisfaction under the belief over readings,
+  ``sum_j w_j p-hat(rollout satisfies reading j)``; every reading is judged on the same
+  rollouts. The agent never sees the true task.
+* ``oracle``: the paper's rule, the share of rollouts in which the *true* task phi* holds.
+
+Either score is an average of N bounded, i.i.d. per-rollout values, so Theorem 3's gap holds
+for both. Ties go to the earliest candidate, the base parse.
 """
 
 from __future__ import annotations
@@ -13,15 +22,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import AgentConfig, NoiseConfig
-from ..errors import ConfigError
+from ..errors import ConfigError, UnsatisfiableTaskError
 from ..language.interpret import Candidate, generate_candidates, parse_instruction
+from ..language.reading import Reading, read_instruction
 from ..language.tasks import Task
 from ..logic.automata import TaskAutomaton, compile_task
-from ..logic.formulas import ordered_visit
+from ..logic.formulas import And, ordered_visit
 from ..logic.planner import Plan, plan
 from ..rollouts.request import ClosedLoop, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
 from ..world.noise import NoiseBatch
 from ..world.physics import Physics
+
+SCORINGS = ("belief", "oracle")
+#: Most hedges: conjunctions of the heaviest pairs of readings.
+MAX_HEDGES = 3
 
 
 def hoeffding_gap(n_candidates: int, rollouts: int, delta: float) -> float:
@@ -37,9 +51,9 @@ def hoeffding_gap(n_candidates: int, rollouts: int, delta: float) -> float:
     return 2.0 * math.sqrt(math.log(2.0 * n_candidates / delta) / (2.0 * rollouts))
 
 
-def select_index(successes: np.ndarray) -> int:
-    """Argmax of the success counts; ties go to the earliest candidate (the base parse is first)."""
-    return int(np.argmax(successes))  # numpy's argmax returns the first maximum
+def select_index(scores: np.ndarray) -> int:
+    """Argmax of the scores; ties go to the earliest candidate (the base parse is first)."""
+    return int(np.argmax(scores))  # numpy's argmax returns the first maximum
 
 
 @dataclass(frozen=True)
@@ -48,22 +62,24 @@ class CandidateScore:
 
     Attributes:
         candidate: The interpretation.
-        plan: Its BFS plan from the nominal start, cut to the horizon.
+        plan: Its plan from the nominal start, cut to the horizon.
         automaton: Its task compiled over the arena's cells.
-        successes: Rollouts in which phi* held (0 when no rollouts ran).
+        successes: Rollouts satisfying each scored task: each reading (belief), or the true task (oracle).
         rollouts: Rollouts run for it (0 for the baseline, which runs none).
+        weights: The scored tasks' weights (the readings' priors; 1 for the true task).
     """
 
     candidate: Candidate
     plan: Plan
     automaton: TaskAutomaton
-    successes: int = 0
+    successes: tuple[int, ...] = ()
     rollouts: int = 0
+    weights: tuple[float, ...] = ()
 
     @property
     def estimate(self) -> float | None:
-        """The empirical robust success p-hat, or None if no rollouts ran."""
-        return self.successes / self.rollouts if self.rollouts else None
+        """The score: ``sum_j w_j successes_j / N`` (p-hat under oracle scoring), or None if no rollouts ran."""
+        return sum(w * s for w, s in zip(self.weights, self.successes)) / self.rollouts if self.rollouts else None
 
     def policy(self, closed_loop: bool) -> Policy:
         """How the candidate is executed: its plan open loop, or its automaton closed loop."""
@@ -78,6 +94,8 @@ class Decision:
         agent: ``baseline`` or ``crux``.
         scores: Every candidate considered, the base parse first.
         chosen_index: The one executed.
+        scoring: ``belief`` or ``oracle`` (None for the baseline).
+        readings: The instruction's readings CRUX weighed (belief), or none.
         hoeffding_gap: Theorem 3's gap for the candidates and rollouts (None for the baseline).
         delta: Theorem 3's delta (None for the baseline).
         rollout_paths: Physics paths (K, n, T, 2) of the first n counterfactual rollouts of
@@ -88,6 +106,8 @@ class Decision:
     agent: str
     scores: tuple[CandidateScore, ...]
     chosen_index: int
+    scoring: str | None = None
+    readings: tuple[Reading, ...] = ()
     hoeffding_gap: float | None = None
     delta: float | None = None
     rollout_paths: np.ndarray | None = None
@@ -105,60 +125,89 @@ def true_automaton(task: Task) -> TaskAutomaton:
 
 
 def candidate_scores(task: Task, candidates: list[Candidate], horizon: int) -> list[CandidateScore]:
-    """Each candidate with its automaton and its plan from the nominal start, cut to ``horizon``, not yet scored."""
+    """Each candidate with its automaton and its plan from the nominal start, cut to ``horizon``, not yet scored.
+
+    Candidates that no plan on this layout satisfies are left out.
+    """
     out = []
     for c in candidates:
-        automaton = compile_task(c.goal, task.objects, task.grid_size)
-        out.append(CandidateScore(c, plan(automaton, task.start).truncated(horizon), automaton))
+        try:
+            automaton = compile_task(c.goal, task.objects, task.grid_size)
+            out.append(CandidateScore(c, plan(automaton, task.start).truncated(horizon), automaton))
+        except UnsatisfiableTaskError:
+            continue
     return out
 
 
 def decide_baseline(task: Task, horizon: int) -> Decision:
-    """The baseline: parse once, plan with BFS, no robustness reasoning."""
+    """The baseline: parse once (labels by first mention), plan with BFS, no robustness reasoning."""
     base = Candidate(ordered_visit(parse_instruction(task.instruction, task.labels)), "base")
     return Decision("baseline", tuple(candidate_scores(task, [base], horizon)), 0)
 
 
 def crux_candidates(
-    task: Task, agent_cfg: AgentConfig, candidate_rng: np.random.Generator, horizon: int
+    task: Task, agent_cfg: AgentConfig, candidate_rng: np.random.Generator, horizon: int, readings: tuple[Reading, ...] = ()
 ) -> list[CandidateScore]:
-    """CRUX's candidates (base parse first), each with its automaton and plan."""
+    """CRUX's candidates, at most K: the base parse, the readings and their hedges, then the paper's reorderings.
+
+    A candidate whose task another one before it already states is left out, as is one that
+    cannot be met on the layout. The paper's reorderings are drawn from ``candidate_rng`` as
+    the paper draws them, so with one reading (a templated instruction) the candidates are the paper's.
+    """
     base = parse_instruction(task.instruction, task.labels)
-    return candidate_scores(task, generate_candidates(base, agent_cfg.max_candidates, candidate_rng), horizon)
+    paper = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
+    heaviest = sorted(readings, key=lambda r: -r.weight)
+    pairs = [(a, b) for i, a in enumerate(heaviest) for b in heaviest[i + 1 :]][:MAX_HEDGES]
+    wanted = [paper[0]] + [Candidate(r.goal, "reading") for r in heaviest]
+    wanted += [Candidate(And(a.goal, b.goal), "hedge") for a, b in pairs] + paper[1:]
+    seen, unique = set(), []
+    for c in wanted:  # the first of equal tasks
+        if c.goal not in seen:
+            seen.add(c.goal)
+            unique.append(c)
+    return candidate_scores(task, unique, horizon)[: agent_cfg.max_candidates]
+
+
+def judges(task: Task, readings: tuple[Reading, ...], scoring: str) -> tuple[TaskAutomaton, ...]:
+    """The tasks CRUX's rollouts are judged against: the readings, then the true task last (for the record)."""
+    if scoring not in SCORINGS:
+        raise ConfigError(f"unknown scoring {scoring!r}; choose one of: {', '.join(SCORINGS)}")
+    truth = (true_automaton(task),)
+    return truth if scoring == "oracle" else tuple(compile_task(r.goal, task.objects, task.grid_size) for r in readings) + truth
 
 
 def crux_request(
-    physics: Physics,
-    scores: list[CandidateScore],
-    closed_loop: bool,
-    noises: tuple[NoiseConfig, ...],
-    draws: NoiseBatch,
-    horizon: int,
-    keep: int = 0,
+    physics: Physics, scores: list[CandidateScore], closed_loop: bool, noises: tuple[NoiseConfig, ...], draws: NoiseBatch,
+    horizon: int, keep: int = 0, judged: tuple[TaskAutomaton, ...] | None = None,
 ) -> RolloutRequest:
-    """CRUX's counterfactual rollouts from the live state: every candidate on the same draws, judged by the true task."""
+    """CRUX's counterfactual rollouts from the live state: every candidate on the same draws, judged by ``judged``
+    (the true task unless given)."""
+    judged = (true_automaton(physics.task),) if judged is None else judged
     return RolloutRequest(
-        physics,
-        physics.get_state(),
-        tuple(s.policy(closed_loop) for s in scores),
-        (true_automaton(physics.task),),
-        noises,
-        draws,
-        horizon,
-        keep,
+        physics, physics.get_state(), tuple(s.policy(closed_loop) for s in scores), judged, noises, draws, horizon, keep
     )
 
 
-def crux_decision(scores: list[CandidateScore], result: RolloutResult, regime: int, agent_cfg: AgentConfig) -> Decision:
-    """CRUX's choice under regime ``regime`` of ``result``: the argmax of the successes against the true task."""
-    ok = result.success[:, 0, regime]
-    n = ok.shape[1]
-    scored = tuple(CandidateScore(s.candidate, s.plan, s.automaton, int(row.sum()), n) for s, row in zip(scores, ok))
-    chosen = select_index(np.array([s.successes for s in scored]))
+def crux_decision(
+    scores: list[CandidateScore], result: RolloutResult, regime: int, agent_cfg: AgentConfig, scoring: str = "oracle",
+    readings: tuple[Reading, ...] = (), allowed: np.ndarray | None = None,
+) -> Decision:
+    """CRUX's choice under regime ``regime`` of ``result``, whose judges are :func:`judges` ``(task, readings, scoring)``.
+
+    Args:
+        allowed: Candidates it may choose (all by default); the others are scored, not chosen.
+    """
+    ok = result.success[:, :, regime]  # (K, J, N): the readings' verdicts, then the true task's
+    judged, weights = ((-1,), (1.0,)) if scoring == "oracle" else (tuple(range(len(readings))), tuple(r.weight for r in readings))
+    counts = ok[:, list(judged)].sum(axis=2)
+    n = ok.shape[2]
+    scored = tuple(CandidateScore(s.candidate, s.plan, s.automaton, tuple(int(c) for c in row), n, weights) for s, row in zip(scores, counts))
+    estimates = np.array([s.estimate for s in scored])
+    chosen = select_index(np.where(np.ones(len(scored), bool) if allowed is None else allowed, estimates, -np.inf))
     gap = hoeffding_gap(len(scored), n, agent_cfg.delta)
     paths = None if result.paths is None else result.paths[:, regime]
-    kept = None if paths is None else ok[:, : paths.shape[1]].copy()
-    return Decision("crux", scored, chosen, gap, agent_cfg.delta, paths, kept)
+    kept = None if paths is None else ok[:, -1, : paths.shape[1]].copy()
+    return Decision("crux", scored, chosen, scoring, readings, gap, agent_cfg.delta, paths, kept)
 
 
 def decide_crux(
@@ -170,19 +219,24 @@ def decide_crux(
     rollouts: NoiseBatch,
     horizon: int,
     keep_paths: int = 0,
+    scoring: str | None = None,
 ) -> Decision:
-    """CRUX: K candidates, a BFS plan each, N counterfactual rollouts each, execute the argmax.
+    """CRUX: K candidates, a plan each, N counterfactual rollouts each, execute the best by ``scoring``.
 
     Args:
         physics: The live simulation (its current state is what rollouts start from).
         world_model: Where rollouts run.
         noise: The execution-noise model the rollouts use.
         agent_cfg: K, N, delta, and whether policies run closed loop.
-        candidate_rng: Source of the shuffled candidates.
+        candidate_rng: Source of the paper's shuffled candidates.
         rollouts: N noise draws, one per rollout.
         horizon: Episode horizon in actions; plans are cut to it.
         keep_paths: Keep the physics paths of this many rollouts per candidate (for a recording).
+        scoring: ``belief`` (the readings' weights) or ``oracle`` (the true task, as the paper);
+            ``agent_cfg.scoring`` unless given.
     """
-    scores = crux_candidates(physics.task, agent_cfg, candidate_rng, horizon)
-    request = crux_request(physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths)
-    return crux_decision(scores, world_model.evaluate(request), 0, agent_cfg)
+    task, scoring = physics.task, scoring or agent_cfg.scoring
+    readings = tuple(read_instruction(task.instruction, task.labels)) if scoring == "belief" else ()
+    scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings)
+    request = crux_request(physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judges(task, readings, scoring))
+    return crux_decision(scores, world_model.evaluate(request), 0, agent_cfg, scoring, readings)

@@ -10,7 +10,8 @@ from ..config import AGENTS, RunConfig
 from ..errors import ConfigError
 from ..language.interpret import parse_instruction
 from ..language.tasks import Task, sample_task
-from ..logic.formulas import describe, ordered_visit
+from ..language.reading import read_instruction
+from ..logic.formulas import Formula, describe
 from ..rollouts.reference import simulate
 from ..rollouts.request import RolloutRequest, WorldModel
 from ..world.grid import index_cell
@@ -79,13 +80,15 @@ class EpisodeResult:
             "objects": {label: list(cell) for label, cell in self.task.objects},
             "start": list(self.task.start),
             "noise": asdict(self.config.noise),
+            "scoring": d.scoring,
+            "readings": [{"formula": str(r.goal), "weight": r.weight} for r in d.readings],
             "candidates": [
                 {
                     "goal": describe(s.candidate.goal),
                     "formula": str(s.candidate.goal),
                     "origin": s.candidate.origin,
                     "plan_length": s.plan.length,
-                    "robust_success_estimate": s.estimate,
+                    "score": s.estimate,
                     "rollouts": s.rollouts,
                 }
                 for s in d.scores
@@ -157,13 +160,16 @@ def execute(physics: Physics, cfg: RunConfig, chosen: CandidateScore, rng: np.ra
     return Execution(targets, trajectory.positions, bool(trajectory.accepted[0]), settle)
 
 
-def with_instruction(task: Task, instruction: str) -> Task:
-    """The task with a user's instruction; its true goal becomes the instruction's parse.
+def with_instruction(task: Task, instruction: str, goal: Formula | None = None) -> Task:
+    """The task with a user's instruction; its true goal is ``goal``, or else the instruction's heaviest reading.
 
     Raises:
-        InstructionError: If the instruction is empty or names an object not in the arena.
+        InstructionError: If the instruction cannot be read, or names an object not in the arena.
     """
-    return replace(task, instruction=instruction, true_goal=ordered_visit(parse_instruction(instruction, task.labels)))
+    if goal is None:
+        goal = read_instruction(instruction, task.labels)[0].goal
+    parse_instruction(instruction, task.labels)  # the baseline must be able to read it too
+    return replace(task, instruction=instruction, true_goal=goal)
 
 
 def run_episode(
@@ -174,6 +180,7 @@ def run_episode(
     instruction: str | None = None,
     keep_paths: int = 0,
     streams: np.random.SeedSequence | None = None,
+    goal: Formula | None = None,
 ) -> EpisodeResult:
     """Sample the task for ``seed``, let ``agent`` decide, and execute its choice in MuJoCo.
 
@@ -183,6 +190,7 @@ def run_episode(
         seed: Fixes the task, the candidates and all noise.
         world_model: Where CRUX's counterfactual rollouts run.
         instruction: Replaces the sampled instruction (and so the true goal) when given.
+        goal: The true goal for ``instruction``; its heaviest reading when omitted.
         keep_paths: Keep the physics paths of this many rollouts per candidate, for a recording.
         streams: The root of the episode's streams; ``root(seed)`` unless given (task i of
             an experiment has its own).
@@ -190,7 +198,7 @@ def run_episode(
     streams = root(seed) if streams is None else streams
     task = sample_task(cfg.arena, cfg.task, generator(streams, STREAM_TASK))
     if instruction is not None:
-        task = with_instruction(task, instruction)
+        task = with_instruction(task, instruction, goal)
     physics = Physics(cfg.arena, task)
     decision = decide(agent, physics, cfg, world_model, streams, keep_paths)
     execution = execute(physics, cfg, decision.chosen, generator(streams, STREAM_EXECUTION))

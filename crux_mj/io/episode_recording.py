@@ -302,22 +302,26 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
         lines += ["", "The baseline executes the plan of its single parse; it runs no rollouts."]
         return "\n".join(lines)
     h = d.hoeffding_gap / 2.0
-    lines += [
-        "| k | goal | origin | plan | p-hat (of N) | Hoeffding interval | drawn |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    if d.scoring == "belief":
+        lines += ["**Scoring: belief.** Readings of the instruction, with their prior weights:", ""]
+        lines += [f"- {r.weight:.2f}: `{r.goal}`" for r in d.readings] + [""]
+        rule = "expected satisfaction of the readings under their weights"
+    else:
+        lines += ["**Scoring: oracle**: against the true task, as the paper does.", ""]
+        rule = "share of rollouts that met the true task"
+    lines += ["| k | task | origin | plan | score | Hoeffding interval | drawn: met the true task |", "|---|---|---|---|---|---|---|"]
     for k, s in enumerate(d.scores):
         mark = " **chosen**" if k == d.chosen_index else ""
         drawn = "" if sample is None else f"{int(sample[k][1].sum())} / {len(sample[k][1])}"
         lines.append(
             f"| {k}{mark} | {describe(s.candidate.goal)} | {s.candidate.origin} | {s.plan.length} | {s.estimate:.3f} "
-            f"({s.successes}) | [{max(s.estimate - h, 0.0):.3f}, {min(s.estimate + h, 1.0):.3f}] | {drawn} |"
+            f"| [{max(s.estimate - h, 0.0):.3f}, {min(s.estimate + h, 1.0):.3f}] | {drawn} |"
         )
     lines += [
         "",
-        f"CRUX executes the candidate whose plan met the true goal in the most of the N = {d.chosen.rollouts} counterfactual "
-        f"rollouts (ties go to the earliest). With probability at least {1 - d.delta:g}, every p-hat is within {h:.3f} of its "
-        f"candidate's robust success, so the chosen one's is within the Theorem 3 gap {d.hoeffding_gap:.3f} of the best.",
+        f"CRUX executes the candidate with the highest score, the {rule} over N = {d.chosen.rollouts} counterfactual "
+        f"rollouts (ties go to the earliest). With probability at least {1 - d.delta:g}, every score is within {h:.3f} of "
+        f"its expectation, so the chosen one's is within the Theorem 3 gap {d.hoeffding_gap:.3f} of the best.",
     ]
     return "\n".join(lines)
 

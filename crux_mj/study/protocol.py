@@ -134,7 +134,7 @@ class ReproduceConfig:
 
     def agent_config(self) -> AgentConfig:
         """CRUX's budget."""
-        return AgentConfig(max_candidates=self.candidates, rollouts=self.selection_rollouts, delta=self.delta)
+        return AgentConfig(max_candidates=self.candidates, rollouts=self.selection_rollouts, delta=self.delta, scoring="oracle")
 
     def run_config(self, noise: NoiseConfig) -> RunConfig:
         """The episode configuration of this run under ``noise``."""
@@ -294,7 +294,7 @@ def run_task(
             crux_clean=clean_success(crux.chosen),
             chosen=crux.chosen_index,
             chosen_origin=crux.chosen.candidate.origin,
-            selection_successes=tuple(s.successes for s in crux.scores),
+            selection_successes=tuple(s.successes[0] for s in crux.scores),
             fresh_successes=tuple(int(v) for v in scored[:, 0, i]),
             closed_loop_successes=None if closed is None else int(closed[0, 0, i]),
         )
