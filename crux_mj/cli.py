@@ -67,7 +67,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         help="execute plans closed loop, re-planning from the physical cell (extension)",
     )
     p.add_argument(
-        "--scoring", default="belief", choices=("belief", "oracle"),
+        "--scoring",
+        default="belief",
+        choices=("belief", "oracle"),
         help="how CRUX scores rollouts: belief over the instruction's readings (default), or oracle: the true task, as the paper",
     )
 
@@ -84,7 +86,10 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
         task=TaskConfig(n_objects=args.objects, horizon_actions=args.horizon),
         noise=noise,
         agent=AgentConfig(
-            max_candidates=args.candidates, rollouts=args.rollouts, delta=args.delta, closed_loop=args.closed_loop,
+            max_candidates=args.candidates,
+            rollouts=args.rollouts,
+            delta=args.delta,
+            closed_loop=args.closed_loop,
             scoring=args.scoring,
         ),
     )
@@ -166,7 +171,11 @@ def _cmd_interpret(args: argparse.Namespace) -> int:
         except UnsatisfiableTaskError:
             length = None
         candidates.append({"formula": str(r.goal), "weight": r.weight, "plan_length": length})
-    out = {"instruction": args.instruction, "objects": {label: list(cell) for label, cell in objects}, "candidates": candidates}
+    out = {
+        "instruction": args.instruction,
+        "objects": {label: list(cell) for label, cell in objects},
+        "candidates": candidates,
+    }
     if args.json:
         json.dump(out, sys.stdout)
         sys.stdout.write("\n")
@@ -188,7 +197,9 @@ def _layout(text: str, arena: ArenaConfig):
         except ValueError:
             raise ConfigError(f"--layout item {item!r} is not LABEL=ROW,COL") from None
         if len(label) != 1 or not label.isupper() or not (0 <= row < arena.grid_size and 0 <= col < arena.grid_size):
-            raise ConfigError(f"--layout item {item!r}: a letter A-Z at a cell of the {arena.grid_size}x{arena.grid_size} grid")
+            raise ConfigError(
+                f"--layout item {item!r}: a letter A-Z at a cell of the {arena.grid_size}x{arena.grid_size} grid"
+            )
         objects.append((label, Cell(row, col)))
     if len({c for _, c in objects}) != len(objects) or len({lab for lab, _ in objects}) != len(objects):
         raise ConfigError("--layout needs distinct labels at distinct cells")
@@ -270,6 +281,20 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ambiguity(args: argparse.Namespace) -> int:
+    from .study.ambiguity import AmbiguityConfig, run_ambiguity
+    from .study.protocol import load_config_file
+
+    _simulating()
+    overrides = {"tasks": args.tasks, "seed": args.seed, "world_model": args.world_model}
+    cfg = load_config_file(args.config, quick=args.quick, overrides=overrides, cls=AmbiguityConfig)
+    timing = run_ambiguity(
+        cfg, args.out, resume=args.resume, force=args.force, workers=args.workers, progress=not args.no_progress
+    )
+    sys.stderr.write(f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s\n")
+    return 0
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
     from .io.viewer import view
 
@@ -293,7 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--render", action="store_true", help="also log MuJoCo camera frames (offscreen, EGL on headless Linux)"
     )
     ep.add_argument("--json", action="store_true", help="print one JSON object")
-    ep.add_argument("--goal", default=None, help="the true goal of --instruction as a formula, e.g. 'F(A & F B) & G !C'")
+    ep.add_argument(
+        "--goal", default=None, help="the true goal of --instruction as a formula, e.g. 'F(A & F B) & G !C'"
+    )
     ep.add_argument(
         "--instruction",
         default=None,
@@ -328,6 +355,19 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)
+
+    amb = sub.add_parser("ambiguity", help="ambiguous instructions: the baseline against CRUX by oracle and by belief")
+    amb.add_argument("--out", default="ambiguity", help="results folder (default ambiguity/)")
+    amb.add_argument("--quick", action="store_true", help="a small budget (smoke test, seconds)")
+    amb.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    amb.add_argument("--force", action="store_true", help="replace results already in --out")
+    amb.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it")
+    amb.add_argument("--config", default=None, help="JSON file of AmbiguityConfig fields")
+    amb.add_argument("--tasks", type=int, default=None, help="tasks (default 400)")
+    amb.add_argument("--seed", type=int, default=None, help="root seed")
+    amb.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
+    amb.add_argument("--no-progress", action="store_true", help="no progress bar")
+    amb.set_defaults(func=_cmd_ambiguity)
 
     vw = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer (or say how to)")
     vw.add_argument("path", help="a .rrd file written by crux-mj")

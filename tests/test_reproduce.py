@@ -8,7 +8,8 @@ import pytest
 
 from crux_mj.errors import ConfigError, OutputPathError, ResultsMismatchError
 from crux_mj.study.protocol import RegimeOutcome, ReproduceConfig, TaskOutcome, load_config_file, run_task
-from crux_mj.study.reproduce import LOCK_FILE, TASKS_FILE, read_tasks, run_reproduction
+from crux_mj.study.reproduce import run_reproduction
+from crux_mj.study.runner import LOCK_FILE, TASKS_FILE, read_tasks
 
 DETERMINISTIC = [
     "tasks.jsonl",
@@ -173,7 +174,7 @@ def test_recorded_episodes_are_the_decisions_the_task_made():
 
     cfg = tiny(tasks=1, episodes_recorded=1)
     with MujocoEngine(nthread=1) as eng:
-        outcome, episodes, steps = run_task(cfg, 0, eng)
+        outcome, episodes, steps, _ = run_task(cfg, 0, eng)
     assert [(g, e.decision.agent) for g, e in episodes] == [
         (g, a) for g in ("moderate", "more") for a in ("baseline", "crux")
     ]

@@ -146,7 +146,11 @@ def decide_baseline(task: Task, horizon: int) -> Decision:
 
 
 def crux_candidates(
-    task: Task, agent_cfg: AgentConfig, candidate_rng: np.random.Generator, horizon: int, readings: tuple[Reading, ...] = ()
+    task: Task,
+    agent_cfg: AgentConfig,
+    candidate_rng: np.random.Generator,
+    horizon: int,
+    readings: tuple[Reading, ...] = (),
 ) -> list[CandidateScore]:
     """CRUX's candidates, at most K: the base parse, the readings and their hedges, then the paper's reorderings.
 
@@ -173,12 +177,22 @@ def judges(task: Task, readings: tuple[Reading, ...], scoring: str) -> tuple[Tas
     if scoring not in SCORINGS:
         raise ConfigError(f"unknown scoring {scoring!r}; choose one of: {', '.join(SCORINGS)}")
     truth = (true_automaton(task),)
-    return truth if scoring == "oracle" else tuple(compile_task(r.goal, task.objects, task.grid_size) for r in readings) + truth
+    return (
+        truth
+        if scoring == "oracle"
+        else tuple(compile_task(r.goal, task.objects, task.grid_size) for r in readings) + truth
+    )
 
 
 def crux_request(
-    physics: Physics, scores: list[CandidateScore], closed_loop: bool, noises: tuple[NoiseConfig, ...], draws: NoiseBatch,
-    horizon: int, keep: int = 0, judged: tuple[TaskAutomaton, ...] | None = None,
+    physics: Physics,
+    scores: list[CandidateScore],
+    closed_loop: bool,
+    noises: tuple[NoiseConfig, ...],
+    draws: NoiseBatch,
+    horizon: int,
+    keep: int = 0,
+    judged: tuple[TaskAutomaton, ...] | None = None,
 ) -> RolloutRequest:
     """CRUX's counterfactual rollouts from the live state: every candidate on the same draws, judged by ``judged``
     (the true task unless given)."""
@@ -189,8 +203,13 @@ def crux_request(
 
 
 def crux_decision(
-    scores: list[CandidateScore], result: RolloutResult, regime: int, agent_cfg: AgentConfig, scoring: str = "oracle",
-    readings: tuple[Reading, ...] = (), allowed: np.ndarray | None = None,
+    scores: list[CandidateScore],
+    result: RolloutResult,
+    regime: int,
+    agent_cfg: AgentConfig,
+    scoring: str = "oracle",
+    readings: tuple[Reading, ...] = (),
+    allowed: np.ndarray | None = None,
 ) -> Decision:
     """CRUX's choice under regime ``regime`` of ``result``, whose judges are :func:`judges` ``(task, readings, scoring)``.
 
@@ -198,10 +217,15 @@ def crux_decision(
         allowed: Candidates it may choose (all by default); the others are scored, not chosen.
     """
     ok = result.success[:, :, regime]  # (K, J, N): the readings' verdicts, then the true task's
-    judged, weights = ((-1,), (1.0,)) if scoring == "oracle" else (tuple(range(len(readings))), tuple(r.weight for r in readings))
+    judged, weights = (
+        ((-1,), (1.0,)) if scoring == "oracle" else (tuple(range(len(readings))), tuple(r.weight for r in readings))
+    )
     counts = ok[:, list(judged)].sum(axis=2)
     n = ok.shape[2]
-    scored = tuple(CandidateScore(s.candidate, s.plan, s.automaton, tuple(int(c) for c in row), n, weights) for s, row in zip(scores, counts))
+    scored = tuple(
+        CandidateScore(s.candidate, s.plan, s.automaton, tuple(int(c) for c in row), n, weights)
+        for s, row in zip(scores, counts)
+    )
     estimates = np.array([s.estimate for s in scored])
     chosen = select_index(np.where(np.ones(len(scored), bool) if allowed is None else allowed, estimates, -np.inf))
     gap = hoeffding_gap(len(scored), n, agent_cfg.delta)
@@ -238,5 +262,7 @@ def decide_crux(
     task, scoring = physics.task, scoring or agent_cfg.scoring
     readings = tuple(read_instruction(task.instruction, task.labels)) if scoring == "belief" else ()
     scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings)
-    request = crux_request(physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judges(task, readings, scoring))
+    request = crux_request(
+        physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judges(task, readings, scoring)
+    )
     return crux_decision(scores, world_model.evaluate(request), 0, agent_cfg, scoring, readings)

@@ -309,7 +309,10 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
     else:
         lines += ["**Scoring: oracle**: against the true task, as the paper does.", ""]
         rule = "share of rollouts that met the true task"
-    lines += ["| k | task | origin | plan | score | Hoeffding interval | drawn: met the true task |", "|---|---|---|---|---|---|---|"]
+    lines += [
+        "| k | task | origin | plan | score | Hoeffding interval | drawn: met the true task |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for k, s in enumerate(d.scores):
         mark = " **chosen**" if k == d.chosen_index else ""
         drawn = "" if sample is None else f"{int(sample[k][1].sum())} / {len(sample[k][1])}"

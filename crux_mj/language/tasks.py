@@ -7,9 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import ArenaConfig, TaskConfig
+from ..errors import ConfigError
 from ..logic.formulas import Formula, ordered_visit, parse_formula
 from ..world.grid import Cell
 from ..world.layout import object_labels, sample_layout
+from .speaker import Intent, phrase, sample_intent
 
 #: Instruction templates; ``{seq}`` is the visit order joined by the template's joiner.
 INSTRUCTION_TEMPLATES: tuple[tuple[str, str], ...] = (
@@ -93,3 +95,16 @@ def sample_task(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generat
     order = tuple(labels[i] for i in rng.permutation(task_cfg.n_objects))
     template_index = int(rng.integers(len(INSTRUCTION_TEMPLATES)))
     return Task(arena.grid_size, objects, start, render_instruction(order, template_index), ordered_visit(order))
+
+
+def sample_spoken_task(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generator) -> tuple[Task, Intent]:
+    """A task of the speaker model (:mod:`crux_mj.language.speaker`): the paper's layout, an intent, and its phrasing.
+
+    Raises:
+        ConfigError: If the objects and the agent do not fit, or there are fewer than three objects.
+    """
+    if task_cfg.n_objects < 3:
+        raise ConfigError(f"the speaker's intents need three objects, got {task_cfg.n_objects}")
+    objects, start = sample_layout(arena, task_cfg, rng)
+    intent = sample_intent(object_labels(task_cfg.n_objects), rng)
+    return Task(arena.grid_size, objects, start, phrase(intent, rng), intent.goal), intent

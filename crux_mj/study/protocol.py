@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
+from typing import Any, ClassVar, NamedTuple
 from pathlib import Path
 
 from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
@@ -54,9 +55,19 @@ MAX_TASKS = 1_000_000
 RECORDED_REGIMES = ("moderate", "more")
 
 
+class TaskRun(NamedTuple):
+    """What running one task gave: its line of ``tasks.jsonl`` (a record with ``to_json``), its episodes by regime
+    name (recorded before the line is written), the physics steps and the rollouts it simulated."""
+
+    outcome: Any
+    episodes: list[tuple[str, EpisodeResult]]
+    steps: int
+    rollouts: int
+
+
 @dataclass(frozen=True)
-class ReproduceConfig:
-    """Everything a reproduction run depends on.
+class StudyConfig:
+    """What every study of many tasks depends on (the reproduction, the ambiguity benchmark).
 
     Attributes:
         tasks: Independently sampled tasks (shared by all regimes: common random numbers).
@@ -68,13 +79,10 @@ class ReproduceConfig:
         n_objects: Objects per task.
         grid_size: Cells per side.
         moderate: The "moderate" regime of Table 1.
-        more: The "more noise" regime of Table 1.
         sweep_start_radius: Start radius held fixed in the Table 2 sweep.
         sweep_p_slips: The p_slip values of Table 2.
         world_model: Where all rollouts run (``mujoco`` unless asked otherwise).
-        episodes_recorded: Tasks whose episodes are written as ``.rrd`` (per agent and Table 1 regime).
-        closed_loop_extension: Also score the baseline's plan executed closed loop
-            (re-planned from the physical cell before every action) on the same fresh draws.
+        episodes_recorded: Tasks whose episodes are written as ``.rrd``.
     """
 
     tasks: int = 500
@@ -86,30 +94,30 @@ class ReproduceConfig:
     n_objects: int = 3
     grid_size: int = 6
     moderate: NoiseConfig = field(default_factory=lambda: noise_preset("moderate"))
-    more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
     sweep_start_radius: int = 2
     sweep_p_slips: tuple[float, ...] = SWEEP_P_SLIPS
     world_model: str = "mujoco"
     episodes_recorded: int = 2
-    closed_loop_extension: bool = True
+
+    #: How CRUX scores when it decides in this study.
+    scoring = "oracle"
+    #: The fields that are noise regimes (a config file gives them as objects).
+    noise_fields: ClassVar[tuple[str, ...]] = ("moderate",)
 
     def __post_init__(self) -> None:
         check_int("tasks", self.tasks, 1, MAX_TASKS)
         check_int("eval_rollouts (M)", self.eval_rollouts, 1, MAX_ROLLOUTS)
         check_int("episodes_recorded", self.episodes_recorded, 0)
         check_int("seed", self.seed, 0)
-        if not isinstance(self.closed_loop_extension, bool):
-            raise ConfigError(f"closed_loop_extension must be true or false, got {self.closed_loop_extension!r}")
         if self.world_model not in WORLD_MODELS:
             raise ConfigError(f"unknown world model {self.world_model!r}; choose one of: {', '.join(WORLD_MODELS)}")
-        for name in ("moderate", "more"):
+        for name in self.noise_fields:
             if not isinstance(getattr(self, name), NoiseConfig):
                 raise ConfigError(f"{name} must be a noise regime with p_slip and start_radius")
-        NoiseConfig(0.0, self.sweep_start_radius)  # validates the radius
         if not isinstance(self.sweep_p_slips, tuple) or not self.sweep_p_slips:
             raise ConfigError("sweep_p_slips must be a non-empty list of probabilities")
         for p in self.sweep_p_slips:
-            NoiseConfig(p, self.sweep_start_radius)
+            NoiseConfig(p, self.sweep_start_radius)  # validates the probability and the radius
             if abs(p * 100 - round(p * 100)) > 1e-9:
                 raise ConfigError(f"sweep_p_slips must be whole percentages (0.05, 0.1, ...), got {p}")
         if len({round(p * 100) for p in self.sweep_p_slips}) != len(self.sweep_p_slips):
@@ -118,7 +126,7 @@ class ReproduceConfig:
         self.task_config().check_fits(self.arena_config())
 
     @classmethod
-    def quick(cls, **overrides) -> "ReproduceConfig":
+    def quick(cls, **overrides):
         """A small budget for smoke tests (well under a minute)."""
         base = dict(tasks=16, selection_rollouts=40, eval_rollouts=40, episodes_recorded=1)
         base.update(overrides)
@@ -134,18 +142,21 @@ class ReproduceConfig:
 
     def agent_config(self) -> AgentConfig:
         """CRUX's budget."""
-        return AgentConfig(max_candidates=self.candidates, rollouts=self.selection_rollouts, delta=self.delta, scoring="oracle")
+        return AgentConfig(
+            max_candidates=self.candidates, rollouts=self.selection_rollouts, delta=self.delta, scoring=self.scoring
+        )
+
+    def sweep(self) -> dict[str, NoiseConfig]:
+        """The sweep's regimes by name, ``sweep_<p>``."""
+        return {f"sweep_{p:.2f}": NoiseConfig(p, self.sweep_start_radius) for p in self.sweep_p_slips}
+
+    def regimes(self) -> dict[str, NoiseConfig]:
+        """Every regime by name."""
+        raise NotImplementedError
 
     def run_config(self, noise: NoiseConfig) -> RunConfig:
         """The episode configuration of this run under ``noise``."""
         return RunConfig(arena=self.arena_config(), task=self.task_config(), noise=noise, agent=self.agent_config())
-
-    def regimes(self) -> dict[str, NoiseConfig]:
-        """Every regime by name: Table 1's two, then the sweep points ``sweep_<p>``."""
-        out = {"moderate": self.moderate, "more": self.more}
-        for p in self.sweep_p_slips:
-            out[f"sweep_{p:.2f}"] = NoiseConfig(p, self.sweep_start_radius)
-        return out
 
     def to_json(self) -> dict:
         """All parameters as plain data."""
@@ -157,6 +168,31 @@ class ReproduceConfig:
         """A hash of the parameters; a resumed run must match it."""
         blob = json.dumps(self.to_json(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class ReproduceConfig(StudyConfig):
+    """Everything a reproduction run depends on: the paper's protocol (:class:`StudyConfig`), and
+
+    Attributes:
+        more: The "more noise" regime of Table 1.
+        closed_loop_extension: Also score the baseline's plan executed closed loop
+            (re-planned from the physical cell before every action) on the same fresh draws.
+    """
+
+    more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
+    closed_loop_extension: bool = True
+
+    noise_fields: ClassVar[tuple[str, ...]] = ("moderate", "more")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.closed_loop_extension, bool):
+            raise ConfigError(f"closed_loop_extension must be true or false, got {self.closed_loop_extension!r}")
+
+    def regimes(self) -> dict[str, NoiseConfig]:
+        """Every regime by name: Table 1's two, then the sweep points ``sweep_<p>``."""
+        return {"moderate": self.moderate, "more": self.more, **self.sweep()}
 
 
 @dataclass(frozen=True)
@@ -248,7 +284,7 @@ def run_task(
         Its outcome; its episodes by regime name (per recorded regime and agent, executed
         under the regime's noise) when ``index < cfg.episodes_recorded``, else none, their
         decisions the ones made here and their rollout paths those the engine ran; and the
-        physics steps the rollouts simulated.
+        physics steps and the rollouts simulated.
     """
     arena, task_cfg, agent_cfg = cfg.arena_config(), cfg.task_config(), cfg.agent_config()
     horizon = task_cfg.horizon(arena)
@@ -307,11 +343,19 @@ def run_task(
                 )
                 episodes.append((name, episode))
     physics.set_state(base_state)
-    return TaskOutcome(index, task.instruction, visit_order(task.true_goal), len(scores), regimes), episodes, steps
+    rollouts = len(noises) * (len(scores) * (selection.size + fresh.size) + (fresh.size if closed is not None else 0))
+    outcome = TaskOutcome(index, task.instruction, visit_order(task.true_goal), len(scores), regimes)
+    return TaskRun(outcome, episodes, steps, rollouts)
 
 
-def load_config_file(path: str | Path | None, quick: bool = False, overrides: dict | None = None) -> ReproduceConfig:
-    """Build a :class:`ReproduceConfig` from an optional JSON file, the quick preset and overrides.
+def load_config_file(
+    path: str | Path | None,
+    quick: bool = False,
+    overrides: dict | None = None,
+    cls: type[StudyConfig] = ReproduceConfig,
+) -> StudyConfig:
+    """Build a study's config (a :class:`ReproduceConfig` unless ``cls``) from an optional JSON file, the quick preset
+    and overrides.
 
     Precedence: defaults (or the quick budget) < file < overrides that are not None.
 
@@ -329,13 +373,13 @@ def load_config_file(path: str | Path | None, quick: bool = False, overrides: di
         except json.JSONDecodeError as exc:
             raise ConfigError(f"config file {path} is not valid JSON (line {exc.lineno}: {exc.msg})") from None
         if not isinstance(values, dict):
-            raise ConfigError(f"config file {path} must hold a JSON object of ReproduceConfig fields")
+            raise ConfigError(f"config file {path} must hold a JSON object of {cls.__name__} fields")
     values.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    known = set(ReproduceConfig.__dataclass_fields__)
+    known = set(cls.__dataclass_fields__)
     unknown = sorted(set(values) - known)
     if unknown:
         raise ConfigError(f"unknown config field(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-    for key in ("moderate", "more"):
+    for key in cls.noise_fields:
         if key in values:
             v = values[key]
             if not isinstance(v, dict) or set(v) != {"p_slip", "start_radius"}:
@@ -346,6 +390,6 @@ def load_config_file(path: str | Path | None, quick: bool = False, overrides: di
             raise ConfigError("sweep_p_slips must be a list of probabilities, e.g. [0.0, 0.1, 0.2]")
         values["sweep_p_slips"] = tuple(values["sweep_p_slips"])
     try:
-        return ReproduceConfig.quick(**values) if quick else ReproduceConfig(**values)
+        return cls.quick(**values) if quick else cls(**values)
     except TypeError as exc:
         raise ConfigError(f"invalid config: {exc}") from None

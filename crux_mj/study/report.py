@@ -191,7 +191,8 @@ def extension_md(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _csv(rows: list[dict]) -> str:
+def csv_text(rows: list[dict]) -> str:
+    """Rows as CSV, a list value as ``a;b``."""
     buf = io.StringIO()
     flat = [{k: (f"{v[0]};{v[1]}" if isinstance(v, list) else v) for k, v in row.items()} for row in rows]
     writer = csv.DictWriter(buf, fieldnames=list(flat[0]), lineterminator="\n")
@@ -280,12 +281,12 @@ def write_reports(out: Path, cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSu
         ("paired", pd, paired_md(pd)),
     ):
         write_atomic(out / f"{name}.json", dumps(rows_))
-        write_atomic(out / f"{name}.csv", _csv(rows_))
+        write_atomic(out / f"{name}.csv", csv_text(rows_))
         write_atomic(out / f"{name}.md", md)
     ext = extension_rows(s)
     if ext:
         write_atomic(out / "extension.json", dumps(ext))
-        write_atomic(out / "extension.csv", _csv(ext))
+        write_atomic(out / "extension.csv", csv_text(ext))
         write_atomic(out / "extension.md", extension_md(ext))
     png = figure1(out / "figure1.png", t1, t2)
     record_sweep(
