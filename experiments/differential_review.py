@@ -3,7 +3,8 @@
 Each case draws a random arena (grids of 2-8 cells, short actions that may not settle), a
 random live state (sometimes off the cell centre and moving), random policies (CRUX's
 candidates, truncated plans, random action sequences, empty plans, duplicates; open or
-closed loop), one to three judged task automata, up to five noise regimes (duplicates, p_slip
+closed loop), one to three judged task automata (ordered visits, or random LTLf formulas with
+avoidance, alternatives, until and negation), up to five noise regimes (duplicates, p_slip
 0 and 1) and up to 40 draws with uniforms placed on the slip and choice thresholds. It then
 checks that the kernel gives the reference's verdicts, with 1 to 3 threads, chunk sizes from
 1 to the whole request and early stopping on and off, and the reference's trajectories for
@@ -11,7 +12,8 @@ the kept paths when early stopping is off.
 
 Usage: python experiments/differential_review.py START COUNT [--verbose]
 
-Case i is fully determined by ``np.random.default_rng(1000 + i)``. Prints one summary line:
+Case i is fully determined by ``np.random.default_rng(1000 + i)`` (and its formulas by
+``np.random.default_rng(1_000_000 + i)``). Prints one summary line:
 cases run, mismatches (their numbers), and how many were closed loop. Exits 1 on a mismatch.
 """
 
@@ -28,7 +30,8 @@ from crux_mj.agents.decision import crux_candidates
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.language.tasks import sample_task
 from crux_mj.logic.automata import compile_task
-from crux_mj.logic.formulas import ordered_visit
+from crux_mj.errors import UnsatisfiableTaskError
+from crux_mj.logic.formulas import Always, And, Eventually, Not, Or, Prop, Until, ordered_visit
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.reference import ReferenceWorldModel
 from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
@@ -44,9 +47,36 @@ def _random_order(rng, labels):
     return tuple(labels[j] for j in rng.permutation(len(labels))[: int(rng.integers(1, len(labels) + 1))])
 
 
+def _random_formula(rng, labels, depth=3):
+    """A random LTLf formula over ``labels``: visits, avoidance, alternatives, until, negation."""
+    if depth == 0 or rng.random() < 0.25:
+        return Prop(labels[int(rng.integers(len(labels)))])
+    kind = int(rng.integers(7))
+    a = _random_formula(rng, labels, depth - 1)
+    if kind == 0:
+        return Eventually(a)
+    if kind == 1:
+        return Always(Not(a))
+    if kind == 2:
+        return Not(a)
+    b = _random_formula(rng, labels, depth - 1)
+    return (And(Eventually(a), Eventually(b)), Or(a, b), Until(Not(a), b), Eventually(And(a, Eventually(b))))[kind - 3]
+
+
+def _task_automaton(rng, frng, task, g):
+    """An ordered visit drawn from ``rng`` (as ever), or half the time a satisfiable random formula from ``frng``."""
+    order = _random_order(rng, task.labels)
+    while frng.random() < 0.5:
+        try:
+            return compile_task(_random_formula(frng, task.labels), task.objects, g)
+        except UnsatisfiableTaskError:
+            continue
+    return compile_task(ordered_visit(order), task.objects, g)
+
+
 def make_case(i: int) -> tuple[RolloutRequest, dict]:
     """Case ``i``: a request, and the engine settings to run it with."""
-    rng = np.random.default_rng(1000 + i)
+    rng, frng = np.random.default_rng(1000 + i), np.random.default_rng(1_000_000 + i)
     g = int(rng.choice([2, 3, 4, 5, 6, 6, 8]))
     arena = ArenaConfig(
         grid_size=g, action_duration_s=float(rng.choice([0.24, 0.24, 0.1, 0.06]))
@@ -65,7 +95,7 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
     policies = []
     for _ in range(int(rng.choice([1, 1, 2, 3, 5, 8, 13]))):
         if closed:
-            policies.append(ClosedLoop(compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g)))
+            policies.append(ClosedLoop(_task_automaton(rng, frng, task, g)))
         elif rng.random() < 0.5:
             actions = scores[int(rng.integers(len(scores)))].plan.actions
             policies.append(
@@ -75,10 +105,7 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             policies.append(OpenLoop(tuple(int(a) for a in rng.integers(0, 4, int(rng.integers(0, horizon + 1))))))
     if rng.random() < 0.15:
         policies += policies[: max(1, len(policies) // 2)]  # duplicates
-    judges = tuple(
-        compile_task(ordered_visit(_random_order(rng, task.labels)), task.objects, g)
-        for _ in range(int(rng.integers(1, 4)))
-    )
+    judges = tuple(_task_automaton(rng, frng, task, g) for _ in range(int(rng.integers(1, 4))))
     regimes = []
     for _ in range(int(rng.integers(1, 6))):
         if regimes and rng.random() < 0.2:

@@ -355,9 +355,11 @@ def _ambiguity(choices: list[dict[str, float]], construction: str) -> int:
 # ---- steps to a formula ---------------------------------------------------------------------------
 def _formula(sentences: list[list[_Step]], combo: list[str], avoided: list[str]) -> Formula:
     """The formula of one combination of choices (module docstring)."""
-    places: list[list[tuple[tuple[str, ...], bool]]] = []
+    groups: list[list[list[tuple[tuple[str, ...], bool]]]] = [[], [], []]  # first, unmarked, last
     for steps in sentences:
-        places += _places(steps, combo)
+        for group, unit in _units(steps, combo):
+            groups[group] += _unit_places(unit, combo)
+    places = groups[0] + groups[1] + groups[2]
     chains = [_ordered(chain) for chain in itertools.product(*places)]
     exclusive = [
         Not(And(Eventually(Prop(a)), Eventually(Prop(b))))
@@ -370,36 +372,34 @@ def _formula(sentences: list[list[_Step]], combo: list[str], avoided: list[str])
     return conjunction(list(dict.fromkeys(chains + exclusive + forbidden)))
 
 
-def _places(steps: list[_Step], combo: list[str]) -> list[list[tuple[tuple[str, ...], bool]]]:
-    """A sentence's places in order: first and last steps moved, relations inserted, groups expanded."""
-    order = (
-        [s for s in steps if s.first]
-        + [s for s in steps if not s.first and not s.last]
-        + [s for s in steps if s.last and not s.first]
-    )
-    units: list[_Step] = list(order)
-    for step in order:
+def _units(steps: list[_Step], combo: list[str]) -> list[tuple[int, _Step]]:
+    """A sentence's steps in order, each with its group (0 first, 1 unmarked, 2 last): the steps marked first
+    and last go to the front and the back of the whole instruction, and the relations become steps of
+    their own, in the group of the step they are placed against."""
+    group = [0 if s.first else 2 if s.last else 1 for s in steps]
+    units = [(g, s) for g in range(3) for s, gs in zip(steps, group) if gs == g]
+    for _, step in list(units):
         for kind, objects, choice in step.relations:
             whole = choice is not None and combo[choice] == "whole"  # None: the nearest step
-            new = [_Step(objects, combine="and" if len(objects) > 1 else "one", ordered=True)]
-            at = units.index(step)
+            new = _Step(objects, combine="and" if len(objects) > 1 else "one", ordered=True)
+            at = next(i for i, (_, s) in enumerate(units) if s is step)
             if kind == "after":
-                units[0 if whole else at : 0 if whole else at] = new
+                where = 0 if whole else at
             else:
-                end = len(units) if whole else at + 1
-                units[end:end] = new
-    places = []
-    for unit in units:
-        if unit.combine == "or":
-            exclusive = unit.exclusive if unit.or_choice is None else combo[unit.or_choice] == "exclusive"
-            places.append([(unit.objects, exclusive)])
-        elif unit.combine == "and" and not (
-            unit.ordered if unit.and_choice is None else combo[unit.and_choice] == "ordered"
-        ):
-            places.append([((o,), False) for o in unit.objects])
-        else:
-            places += [[((o,), False)] for o in unit.objects]
-    return places
+                where = len(units) if whole else at + 1
+            anchor = units[0 if whole else at] if kind == "after" else units[-1 if whole else at]
+            units.insert(where, (anchor[0], new))
+    return units
+
+
+def _unit_places(unit: _Step, combo: list[str]) -> list[list[tuple[tuple[str, ...], bool]]]:
+    """A unit's places: an *or* one place of alternatives, an unordered *and* one place, else one per object."""
+    if unit.combine == "or":
+        exclusive = unit.exclusive if unit.or_choice is None else combo[unit.or_choice] == "exclusive"
+        return [[(unit.objects, exclusive)]]
+    if unit.combine == "and" and not (unit.ordered if unit.and_choice is None else combo[unit.and_choice] == "ordered"):
+        return [[((o,), False) for o in unit.objects]]
+    return [[((o,), False)] for o in unit.objects]
 
 
 def _ordered(chain: Sequence[tuple[tuple[str, ...], bool]]) -> Formula:

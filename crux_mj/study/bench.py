@@ -225,8 +225,9 @@ def run_bench(cfg: BenchConfig | None = None) -> dict:
 
 
 def _decisions_ms(engine: MujocoEngine, work: list[_Work], noise: NoiseConfig, cfg: BenchConfig, horizon: int) -> float:
-    """A whole CRUX decision per task (candidates, plans, noise, rollouts, selection), in ms, as an episode makes it."""
-    agent_cfg = AgentConfig(max_candidates=cfg.candidates, rollouts=cfg.rollouts)
+    """A whole CRUX decision per task (candidates, plans, noise, rollouts, selection), in ms, as an episode makes it
+    with the paper's (oracle) scoring."""
+    agent_cfg = AgentConfig(max_candidates=cfg.candidates, rollouts=cfg.rollouts, scoring="oracle")
     t0 = time.perf_counter()
     for w in work:
         draws = draw_noise_batch(w.stream, cfg.rollouts, horizon)
