@@ -28,9 +28,9 @@ import numpy as np
 import crux_mj
 from crux_mj.agents.decision import crux_candidates
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.errors import UnsatisfiableTaskError
 from crux_mj.language.tasks import sample_task
 from crux_mj.logic.automata import compile_task
-from crux_mj.errors import UnsatisfiableTaskError
 from crux_mj.logic.formulas import Always, And, Eventually, Not, Or, Prop, Until, ordered_visit
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.reference import ReferenceWorldModel

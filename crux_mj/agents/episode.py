@@ -9,8 +9,8 @@ import numpy as np
 from ..config import AGENTS, RunConfig
 from ..errors import ConfigError
 from ..language.interpret import parse_instruction
-from ..language.tasks import Task, sample_task
 from ..language.reading import read_instruction
+from ..language.tasks import Task, sample_task
 from ..logic.formulas import Formula, describe
 from ..rollouts.reference import simulate
 from ..rollouts.request import RolloutRequest, WorldModel

@@ -33,8 +33,16 @@ from ..logic.automata import implies
 from ..rollouts.request import WorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
-from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK
-from ..world.seeding import child, generator, root
+from ..world.seeding import (
+    STREAM_CANDIDATES,
+    STREAM_EVALUATION,
+    STREAM_EXECUTION,
+    STREAM_SELECTION,
+    STREAM_TASK,
+    child,
+    generator,
+    root,
+)
 from .protocol import StudyConfig, TaskRun
 from .report import csv_text
 from .runner import Study, run_study
@@ -208,7 +216,8 @@ def _r(x: float) -> float:
 
 
 def summary_md(cfg: AmbiguityConfig, table: list[dict], rows: list[AmbiguityOutcome]) -> str:
-    """The benchmark's tables: clean and moderate regimes, the sweep, and the moderate regime per intent."""
+    """The benchmark's tables: clean and moderate regimes, the sweep, the moderate regime per intent, and the tasks
+    where a hedge was chosen."""
     lines = [
         "# Ambiguous instructions: the baseline against CRUX (oracle and belief scoring)",
         "",
@@ -239,6 +248,22 @@ def summary_md(cfg: AmbiguityConfig, table: list[dict], rows: list[AmbiguityOutc
             picks = [0 if agent == "baseline" else r.chosen["moderate"][agent] for r in mine]
             cells.append(f"{np.mean([r.fresh['moderate'][k] for r, k in zip(mine, picks)]) / cfg.eval_rollouts:.4f}")
         lines.append(f"| {kind} | {len(mine)} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Where `crux_belief` chose a hedge: its robust success against that of `crux_belief_no_hedge`'s choice on the "
+        "same tasks (a hedge is longer, so meets more slips; this shows whether it paid):",
+        "",
+        "| Regime | tasks | hedge | no-hedge choice |",
+        "|---|---|---|---|",
+    ]
+    for name in cfg.regimes():
+        hedged = [r for r in rows if r.candidates[r.chosen[name]["crux_belief"]][1] == "hedge"]
+        if hedged:
+            cells = [
+                np.mean([r.fresh[name][r.chosen[name][agent]] for r in hedged]) / cfg.eval_rollouts
+                for agent in ("crux_belief", "crux_belief_no_hedge")
+            ]
+            lines.append(f"| {name} | {len(hedged)} | {cells[0]:.4f} | {cells[1]:.4f} |")
     return "\n".join(lines) + "\n"
 
 

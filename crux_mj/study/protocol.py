@@ -14,8 +14,8 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar, NamedTuple
 from pathlib import Path
+from typing import Any, ClassVar, NamedTuple
 
 from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
 from ..agents.episode import EpisodeResult, execute
