@@ -17,7 +17,6 @@ often a hedge was chosen.
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from ..world.seeding import (
     generator,
     root,
 )
+from .figure import save_png, two_panels
 from .protocol import StudyConfig, TaskRun
 from .report import csv_text
 from .runner import Study, run_study
@@ -269,13 +269,8 @@ def summary_md(cfg: AmbiguityConfig, table: list[dict], rows: list[AmbiguityOutc
 
 def figure(path: Path, table: list[dict]) -> None:
     """(a) robust success against p_slip per agent, (b) clean success and eps_goal in the moderate regime."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt, fig, (ax_a, ax_b) = two_panels()
     colours = dict(zip(STUDY_AGENTS, ("#1f77b4", "#7f7f7f", "#ff7f0e", "#2ca02c")))
-    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(11, 4.2))
     for agent in STUDY_AGENTS:
         pts = sorted(
             (r for r in table if r["agent"] == agent and r["regime"].startswith("sweep_")), key=lambda r: r["p_slip"]
@@ -294,11 +289,7 @@ def figure(path: Path, table: list[dict]) -> None:
     ax_b.set_xticks(xs, ["clean success", "eps_goal (reading not the true one)"])
     ax_b.set(ylim=(0, 1.1), title="(b) moderate regime")
     ax_b.legend(fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
+    save_png(plt, fig, path)
 
 
 def write_ambiguity_reports(out: Path, cfg: AmbiguityConfig, rows: list[AmbiguityOutcome]) -> list[dict]:

@@ -14,14 +14,31 @@ from ..io.files import write_atomic
 PAPER_TABLE2 = {0.0: (0.340, 0.412), 0.1: (0.150, 0.160), 0.2: (0.074, 0.076), 0.3: (0.040, 0.056), 0.4: (0.022, 0.024)}
 
 
-def figure1(path: Path, t1: list[dict], t2: list[dict]) -> bytes:
-    """Figure 1: (a) robust success against p_slip with CI bands, (b) moderate regime bars; written to ``path``, returned as PNG bytes."""
+def two_panels():
+    """A figure of two panels side by side, drawn off screen: ``(plt, fig, (ax_a, ax_b))``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    return plt, fig, axes
+
+
+def save_png(plt, fig, path: Path) -> bytes:
+    """Write ``fig`` to ``path`` as a PNG without a timestamp or version (the same figure, the same bytes)."""
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def figure1(path: Path, t1: list[dict], t2: list[dict]) -> bytes:
+    """Figure 1: (a) robust success against p_slip with CI bands, (b) moderate regime bars; written to ``path``,
+    returned as PNG bytes."""
+    plt, fig, (ax_a, ax_b) = two_panels()
     colours = {"baseline": "#1f77b4", "crux": "#ff7f0e"}
     for agent in AGENTS:
         rows = sorted((r for r in t2 if r["agent"] == agent), key=lambda r: r["p_slip"])
@@ -60,9 +77,4 @@ def figure1(path: Path, t1: list[dict], t2: list[dict]) -> bytes:
     ax_b.set_ylim(0, 1.12)
     ax_b.set_title(f"(b) moderate regime (p_slip {mod['baseline']['p_slip']}, r {mod['baseline']['start_radius']})")
     ax_b.legend(fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
-    write_atomic(path, buf.getvalue())
-    return buf.getvalue()
+    return save_png(plt, fig, path)
