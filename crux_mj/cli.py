@@ -67,6 +67,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         help="execute plans closed loop, re-planning from the physical cell (extension)",
     )
     p.add_argument(
+        "--decompose",
+        action="store_true",
+        help="CRUX also weighs decompositions: other plans for the same task, e.g. localising in a corner first",
+    )
+    p.add_argument(
         "--scoring",
         default="belief",
         choices=("belief", "oracle"),
@@ -91,6 +96,7 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
             delta=args.delta,
             closed_loop=args.closed_loop,
             scoring=args.scoring,
+            decompose=args.decompose,
         ),
     )
 

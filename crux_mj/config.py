@@ -221,6 +221,8 @@ class AgentConfig:
         scoring: How CRUX scores a candidate's rollouts: ``belief``, its expected
             satisfaction under the instruction's readings; or ``oracle``, the share that
             satisfies the true task, as the paper does.
+        decompose: Add decomposition candidates (other plans for the same meanings, such
+            as localising in a corner first; open loop only). An extension; off by default.
     """
 
     max_candidates: int = 8
@@ -228,12 +230,14 @@ class AgentConfig:
     delta: float = 0.05
     closed_loop: bool = False
     scoring: str = "belief"
+    decompose: bool = False
 
     def __post_init__(self) -> None:
         if self.scoring not in ("belief", "oracle"):
             raise ConfigError(f"unknown scoring {self.scoring!r}; choose belief or oracle")
-        if not isinstance(self.closed_loop, bool):
-            raise ConfigError(f"closed_loop must be true or false, got {self.closed_loop!r}")
+        for name in ("closed_loop", "decompose"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         check_int("max_candidates (K)", self.max_candidates, 1, MAX_CANDIDATES)
         check_int("rollouts (N)", self.rollouts, 1, MAX_ROLLOUTS)
         d = self.delta

@@ -3,7 +3,11 @@
 CRUX's candidates are the paper's (the base parse first, then its reorderings), the readings
 of the instruction (:func:`~crux_mj.language.reading.read_instruction`, each with its prior
 weight) and *hedges*, conjunctions of two readings whose plans satisfy both (``B -> A -> B``
-satisfies both "A then B" and "B then A"). It scores them on the same rollouts in one of two ways:
+satisfies both "A then B" and "B then A"). With ``decompose`` on, each meaning of the
+instruction (the base parse and each reading) also brings its *decompositions*
+(:mod:`crux_mj.logic.decompose`): other plans for the same task, localising in a corner
+first, with other tie-breaks or re-entering the goals, which differ in robustness, not in
+meaning. It scores them all on the same rollouts in one of two ways:
 
 * ``belief`` (default): a plan's expected satisfaction under the belief over readings,
   ``sum_j w_j p-hat(rollout satisfies reading j)``; every reading is judged on the same
@@ -27,6 +31,7 @@ from ..language.interpret import Candidate, generate_candidates, parse_instructi
 from ..language.reading import Reading, read_instruction
 from ..language.tasks import Task
 from ..logic.automata import TaskAutomaton, compile_task
+from ..logic.decompose import decompositions
 from ..logic.formulas import And, ordered_visit
 from ..logic.planner import Plan, plan
 from ..rollouts.request import ClosedLoop, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
@@ -151,12 +156,19 @@ def crux_candidates(
     candidate_rng: np.random.Generator,
     horizon: int,
     readings: tuple[Reading, ...] = (),
+    radius: int = 0,
 ) -> list[CandidateScore]:
-    """CRUX's candidates, at most K: the base parse, the readings and their hedges, then the paper's reorderings.
+    """CRUX's candidates: at most K interpretations (the base parse, the readings and their hedges, then the
+    paper's reorderings), then, with ``agent_cfg.decompose``, the decompositions of the base parse and of each
+    reading (open loop only).
 
-    A candidate whose task another one before it already states is left out, as is one that
-    cannot be met on the layout. The paper's reorderings are drawn from ``candidate_rng`` as
-    the paper draws them, so with one reading (a templated instruction) the candidates are the paper's.
+    An interpretation whose task another one before it already states is left out, as is one
+    that cannot be met on the layout, and a decomposition whose plan another candidate has.
+    The paper's reorderings are drawn from ``candidate_rng`` as the paper draws them, so with
+    one reading (a templated instruction) and no decompositions the candidates are the paper's.
+
+    Args:
+        radius: The start perturbation's radius that localising decompositions absorb.
     """
     base = parse_instruction(task.instruction, task.labels)
     paper = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
@@ -169,7 +181,18 @@ def crux_candidates(
         if c.goal not in seen:
             seen.add(c.goal)
             unique.append(c)
-    return candidate_scores(task, unique, horizon)[: agent_cfg.max_candidates]
+    scores = candidate_scores(task, unique, horizon)[: agent_cfg.max_candidates]
+    if not agent_cfg.decompose or agent_cfg.closed_loop:
+        return scores
+    seen = {s.plan.actions for s in scores}
+    for s in [s for s in scores if s.candidate.origin in ("base", "reading")]:
+        for d in decompositions(s.automaton, task.start, radius, horizon):
+            if d.plan.actions not in seen:
+                seen.add(d.plan.actions)
+                scores.append(
+                    CandidateScore(Candidate(s.candidate.goal, f"{s.candidate.origin}+{d.name}"), d.plan, s.automaton)
+                )
+    return scores
 
 
 def judges(task: Task, readings: tuple[Reading, ...], scoring: str) -> tuple[TaskAutomaton, ...]:
@@ -261,7 +284,7 @@ def decide_crux(
     """
     task, scoring = physics.task, scoring or agent_cfg.scoring
     readings = tuple(read_instruction(task.instruction, task.labels)) if scoring == "belief" else ()
-    scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings)
+    scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings, noise.start_radius)
     request = crux_request(
         physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judges(task, readings, scoring)
     )
