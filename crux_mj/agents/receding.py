@@ -1,0 +1,156 @@
+"""Closed-loop CRUX: a receding-horizon agent that chooses again before every action.
+
+Its candidates are closed-loop policies: each meaning of the instruction (the base parse,
+and each reading when scoring by belief) with each tie-break of
+:data:`~crux_mj.logic.planner.TIE_BREAKS`, i.e. which of the equally short moves towards
+acceptance it commands from the agent's physical cell. Before every action it reads the
+agent's cell from the live MuJoCo state, carries every candidate and judge on from the
+automaton state the executed path has reached, and, where the candidates would command
+different moves, runs counterfactual rollouts of each from a copy of the live state for
+the rest of the horizon (slip only: the start is behind it) and executes the first move of
+the best. Where they agree there is nothing to choose, and no rollout runs.
+
+The rollouts are N per candidate (``uniform``) or as many as successive elimination needs
+for ``epsilon`` and ``delta`` (``adaptive``, :mod:`crux_mj.agents.allocation`). With a
+single candidate the agent is the closed-loop baseline, bit for bit (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..config import NoiseConfig
+from ..language.interpret import Candidate
+from ..logic.automata import TaskAutomaton
+from ..logic.planner import TIE_BREAKS, tie_broken
+from ..rollouts.reference import simulate
+from ..rollouts.request import ClosedLoop, RolloutRequest, WorldModel
+from ..rollouts.rules import start_cell, start_state
+from ..world.grid import cells_of
+from ..world.noise import NoiseBatch, draw_noise_batch, l1_offsets
+from ..world.physics import Physics
+from ..world.seeding import child
+from .allocation import successive_elimination
+from .decision import select_index
+
+
+@dataclass(frozen=True)
+class RecedingResult:
+    """One closed-loop CRUX episode.
+
+    Attributes:
+        success: Whether the true task held at the end.
+        actions: Actions executed.
+        decisions: Actions before which the candidates disagreed, so rollouts ran.
+        rollouts: Rollouts run in all.
+        chosen: The candidate executed at each action.
+    """
+
+    success: bool
+    actions: int
+    decisions: int
+    rollouts: int
+    chosen: tuple[int, ...]
+
+
+def closed_loop_candidates(meanings: list[tuple[Candidate, TaskAutomaton]]) -> list[tuple[Candidate, TaskAutomaton]]:
+    """Each meaning with each tie-break, the meaning's own (``vertical``) first."""
+    return [
+        (replace(c, origin=f"{c.origin}+tie:{rule}"), tie_broken(a, rule)) for c, a in meanings for rule in TIE_BREAKS
+    ]
+
+
+def run_receding(
+    physics: Physics,
+    candidates: list[TaskAutomaton],
+    judges: tuple[TaskAutomaton, ...],
+    weights: tuple[float, ...],
+    truth: TaskAutomaton,
+    world_model: WorldModel,
+    noise: NoiseConfig,
+    episode_draw: NoiseBatch,
+    streams: np.random.SeedSequence,
+    horizon: int,
+    rollouts: int = 50,
+    adaptive: tuple[float, float] | None = None,
+) -> RecedingResult:
+    """One episode of closed-loop CRUX in the live simulation, from the task's nominal start.
+
+    Args:
+        candidates: The closed-loop policies' automata (:func:`closed_loop_candidates`).
+        judges: What a rollout is scored against, with ``weights`` (the readings, or the truth alone).
+        truth: The true task, for the verdict only.
+        noise: The execution noise, of the episode and of the rollouts.
+        episode_draw: The episode's own draw (a batch of one).
+        streams: The rollouts' draws: step t draws from child t.
+        rollouts: N per candidate, when not ``adaptive``.
+        adaptive: ``(epsilon, delta)`` for successive elimination instead.
+    """
+    arena = physics.arena
+    g, size = arena.grid_size, arena.cell_size_m
+    _perturb_start(physics, noise, float(episode_draw.start_u[0]))
+    here = _cell(physics)
+    own = [a.start(here) for a in candidates]
+    judged = [a.start(here) for a in judges]
+    q_truth = truth.start(here)
+    step_noise = NoiseConfig(noise.p_slip, 0)
+    chosen, decisions, used = [], 0, 0
+    for t in range(horizon):
+        moves = {int(a.first_move[q, here]) for a, q in zip(candidates, own) if not a.accepting[q]}
+        done = [bool(a.accepting[q]) for a, q in zip(candidates, own)]
+        if len(moves) > 1 or (moves and any(done)):
+            decisions += 1
+            k, n = _choose(
+                physics, candidates, own, judges, judged, weights, world_model, step_noise, child(streams, t),
+                horizon - t, rollouts, adaptive,
+            )  # fmt: skip
+            used += n
+        else:
+            k = next((i for i, d in enumerate(done) if not d), 0)
+        if done[k]:
+            break
+        chosen.append(k)
+        policy = ClosedLoop(replace(candidates[k], initial=own[k]))
+        one = NoiseBatch(np.zeros(1), episode_draw.slip_u[:, t : t + 1], episode_draw.choice_u[:, t : t + 1])
+        request = RolloutRequest(physics, physics.get_state(), (policy,), (truth,), (step_noise,), one, 1)
+        positions = simulate(request, 0, 0, 0, physics.data).positions
+        cells = cells_of(positions[1:], g, size).tolist()
+        own = [a.run(cells, q, last=here) for a, q in zip(candidates, own)]
+        judged = [a.run(cells, q, last=here) for a, q in zip(judges, judged)]
+        q_truth = truth.run(cells, q_truth, last=here)
+        here = cells[-1]
+    return RecedingResult(bool(truth.accepting[q_truth]), len(chosen), decisions, used, tuple(chosen))
+
+
+def _choose(physics, candidates, own, judges, judged, weights, world_model, noise, stream, horizon, rollouts, adaptive):
+    """The candidate to execute now, and the rollouts run to choose it."""
+    policies = tuple(ClosedLoop(replace(a, initial=q)) for a, q in zip(candidates, own))
+    residual = tuple(replace(a, initial=q) for a, q in zip(judges, judged))
+    state = physics.get_state()
+    w = np.asarray(weights)
+
+    def scores(active, first, count):
+        draws = draw_noise_batch(stream, count, horizon, first)
+        request = RolloutRequest(physics, state, tuple(policies[i] for i in active), residual, (noise,), draws, horizon)
+        ok = world_model.evaluate(request).success[:, :, 0, :]  # (active, judges, draws)
+        return np.tensordot(w, ok, axes=([0], [1]))
+
+    if adaptive is None:
+        values = scores(np.arange(len(policies)), 0, rollouts)
+        return select_index(values.sum(axis=1)), values.size
+    allocation = successive_elimination(scores, len(policies), *adaptive)
+    return allocation.chosen, allocation.rollouts
+
+
+def _perturb_start(physics: Physics, noise: NoiseConfig, start_u: float) -> None:
+    """Move the agent to the perturbed start the draw picks, as every rollout's start is picked (rules.start_cell)."""
+    offsets = l1_offsets(noise.start_radius)
+    cell = start_cell(physics.start_index, start_u, offsets, len(offsets), physics.arena.grid_size)
+    physics.set_state(start_state(physics.get_state(), physics.centres_xy, physics.start_index, cell))
+
+
+def _cell(physics: Physics) -> int:
+    arena = physics.arena
+    return int(cells_of(physics.data.qpos[None, :2], arena.grid_size, arena.cell_size_m)[0])
