@@ -287,14 +287,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_ambiguity(args: argparse.Namespace) -> int:
-    from .study.ambiguity import AmbiguityConfig, run_ambiguity
+def _cmd_study(args: argparse.Namespace) -> int:
+    """``ambiguity`` and ``robustness``: a study of many tasks with its config class and runner."""
+    import importlib
+
     from .study.protocol import load_config_file
 
     _simulating()
+    module = importlib.import_module(f".study.{args.command}", __package__)
+    cls, run = {
+        "ambiguity": ("AmbiguityConfig", "run_ambiguity"),
+        "robustness": ("RobustnessConfig", "run_robustness"),
+    }[args.command]
     overrides = {"tasks": args.tasks, "seed": args.seed, "world_model": args.world_model}
-    cfg = load_config_file(args.config, quick=args.quick, overrides=overrides, cls=AmbiguityConfig)
-    timing = run_ambiguity(
+    if args.command == "robustness":
+        overrides["closed_draws"] = args.draws
+    cfg = load_config_file(args.config, quick=args.quick, overrides=overrides, cls=getattr(module, cls))
+    timing = getattr(module, run)(
         cfg, args.out, resume=args.resume, force=args.force, workers=args.workers, progress=not args.no_progress
     )
     sys.stderr.write(f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s\n")
@@ -362,18 +371,24 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)
 
-    amb = sub.add_parser("ambiguity", help="ambiguous instructions: the baseline against CRUX by oracle and by belief")
-    amb.add_argument("--out", default="ambiguity", help="results folder (default ambiguity/)")
-    amb.add_argument("--quick", action="store_true", help="a small budget (smoke test, seconds)")
-    amb.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    amb.add_argument("--force", action="store_true", help="replace results already in --out")
-    amb.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it")
-    amb.add_argument("--config", default=None, help="JSON file of AmbiguityConfig fields")
-    amb.add_argument("--tasks", type=int, default=None, help="tasks (default 400)")
-    amb.add_argument("--seed", type=int, default=None, help="root seed")
-    amb.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
-    amb.add_argument("--no-progress", action="store_true", help="no progress bar")
-    amb.set_defaults(func=_cmd_ambiguity)
+    for name, text, default in (
+        ("ambiguity", "ambiguous instructions: the baseline against CRUX by oracle and by belief", "400"),
+        ("robustness", "decompositions, closed-loop CRUX and adaptive budgets against the baselines", "60"),
+    ):
+        st = sub.add_parser(name, help=text)
+        st.add_argument("--out", default=name, help=f"results folder (default {name}/)")
+        st.add_argument("--quick", action="store_true", help="a small budget (smoke test)")
+        st.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+        st.add_argument("--force", action="store_true", help="replace results already in --out")
+        st.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it")
+        st.add_argument("--config", default=None, help="JSON file of the study's config fields")
+        st.add_argument("--tasks", type=int, default=None, help=f"tasks (default {default})")
+        if name == "robustness":
+            st.add_argument("--draws", type=int, default=None, help="closed-loop CRUX episodes per task and regime")
+        st.add_argument("--seed", type=int, default=None, help="root seed")
+        st.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
+        st.add_argument("--no-progress", action="store_true", help="no progress bar")
+        st.set_defaults(func=_cmd_study)
 
     vw = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer (or say how to)")
     vw.add_argument("path", help="a .rrd file written by crux-mj")

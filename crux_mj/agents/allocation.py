@@ -6,17 +6,21 @@ chosen candidate's expected score is within ε of the best one's.
 * **Uniform** (Theorem 3): N rollouts each; the chosen one is within
   ``2 sqrt(log(2K/δ) / (2N))`` of the best, so ε needs ``N = ceil(2 log(2K/δ) / ε²)``
   (:func:`uniform_rollouts`).
-* **Successive elimination** (Even-Dar, Mannor and Mansour, 2006): all surviving candidates
-  get the same batch of draws, round after round; after n draws each, every score is within
-  ``c(n) = sqrt(log(4 K n² / δ) / (2n))`` of its expectation, for every candidate and every
-  round at once, with probability at least 1 − δ (a union bound over candidates and over
-  n, since Σ 1/n² < 2). A candidate whose upper bound falls below the best lower bound is
-  dropped; the rule stops when one is left or when the best empirical score's lower bound is
-  within ε of every other's upper bound, and then chooses that best (ties to the earliest).
-  On that event the best candidate is never dropped, and the chosen one's expectation is at
-  least its lower bound, so within ε of every upper bound, the best's included. When the
-  candidates are all alike it needs a little more than the uniform N (``log 4Kn²`` against
-  ``log 2K``); when most are clearly worse, far fewer.
+* **Successive elimination** (Even-Dar, Mannor and Mansour, 2006) with Chernoff bounds
+  (the Bernoulli KL, valid for any score in [0, 1]; Garivier and Cappé, 2011): all
+  surviving candidates get the same batch of draws, round after round. After round r, a
+  candidate's expectation lies in ``[lower, upper]``, the scores q with
+  ``n kl(mean, q) ≤ log(2 K r (r + 1) / δ)`` (:func:`bounds`); by a union bound over the
+  candidates, both sides and the rounds (Σ 1/(r(r+1)) = 1) that holds for all of them at
+  once with probability at least 1 − δ. A candidate whose upper bound falls below the best
+  lower bound is dropped; the rule stops when one is left or when the best empirical
+  score's lower bound is within ε of every other upper bound, and chooses that best (ties
+  to the earliest). On that event the best candidate is never dropped, and the chosen one's
+  expectation, at least its lower bound, is within ε of the best's.
+
+Scores near 0 or 1 (plans that nearly always fail, or always succeed) have tight Chernoff
+bounds, so clearly worse and clearly equal candidates cost few rounds; candidates that are
+close in the middle cost more than the uniform N (``log 2Kr²`` against ``log 2K``).
 
 Each round is one rollout request for the surviving candidates on the same draws, so the
 engine shares their physics as it shares that of a uniform request.
@@ -42,9 +46,30 @@ def uniform_rollouts(n_candidates: int, epsilon: float, delta: float) -> int:
     return math.ceil(2.0 * math.log(2.0 * n_candidates / delta) / epsilon**2)
 
 
-def radius(n_candidates: int, n: int, delta: float) -> float:
-    """``c(n)``: the anytime confidence radius of every score after n draws (module docstring)."""
-    return math.sqrt(math.log(4.0 * n_candidates * n * n / delta) / (2.0 * n))
+def bounds(means: np.ndarray, n: int, log_inverse: float) -> tuple[np.ndarray, np.ndarray]:
+    """The lower and upper Chernoff bounds of scores in [0, 1] with empirical ``means`` after ``n`` draws:
+    the q with ``n kl(mean, q) ≤ log_inverse``, by bisection (exact to 1e-9)."""
+    level = log_inverse / n
+    p = np.clip(means, 0.0, 1.0)
+    lo_a, lo_b = np.zeros_like(p), p.copy()  # lower bound in [0, p]
+    up_a, up_b = p.copy(), np.ones_like(p)  # upper bound in [p, 1]
+    for _ in range(40):
+        mid = (lo_a + lo_b) / 2
+        inside = _kl(p, mid) <= level
+        lo_a, lo_b = np.where(inside, lo_a, mid), np.where(inside, mid, lo_b)
+        mid = (up_a + up_b) / 2
+        inside = _kl(p, mid) <= level
+        up_a, up_b = np.where(inside, mid, up_a), np.where(inside, up_b, mid)
+    return lo_a, up_b
+
+
+def _kl(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Bernoulli KL(p || q), with 0 log 0 = 0."""
+    q = np.clip(q, 1e-15, 1 - 1e-15)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(p > 0, p * np.log(p / q), 0.0)
+        b = np.where(p < 1, (1 - p) * np.log((1 - p) / (1 - q)), 0.0)
+    return a + b
 
 
 @dataclass(frozen=True)
@@ -93,18 +118,17 @@ def successive_elimination(
     sums = np.zeros(n_candidates)
     n = rounds = 0
     while True:
-        if len(active) > 1:
-            values = np.asarray(scores(active, n, batch), dtype=np.float64)
-            sums[active] += values.sum(axis=1)
-            draws[active] += batch
-            n += batch
-            rounds += 1
-            c = radius(n_candidates, n, delta)
-            means = sums[active] / n
-            active = active[means + c >= (means - c).max()]
-        means = sums[active] / max(n, 1)
+        values = np.asarray(scores(active, n, batch), dtype=np.float64)
+        sums[active] += values.sum(axis=1)
+        draws[active] += batch
+        n += batch
+        rounds += 1
+        lower, upper = bounds(sums[active] / n, n, math.log(2.0 * n_candidates * rounds * (rounds + 1) / delta))
+        keep = upper >= lower.max()
+        active, lower, upper = active[keep], lower[keep], upper[keep]
+        means = sums[active] / n
         best = int(np.argmax(means))
-        if len(active) == 1 or means[best] - c >= np.delete(means, best).max() + c - epsilon:
+        if len(active) == 1 or lower[best] >= np.delete(upper, best).max() - epsilon:
             return Allocation(int(active[best]), draws, sums, rounds)
 
 
