@@ -60,19 +60,21 @@ class RobustnessConfig(StudyConfig):
     Attributes:
         more: The "more noise" regime of Table 1.
         closed_draws: Evaluation episodes of closed-loop CRUX per task and regime.
+        adaptive_draws: The first of them that adaptive closed-loop CRUX also runs (it costs more).
         closed_rollouts: Closed-loop CRUX's rollouts per candidate per decision (uniform).
         epsilon: Open-loop adaptive allocation's tolerance (with ``delta``).
         closed_epsilon: Closed-loop CRUX's adaptive tolerance (its candidates are often alike).
         slack: ``baseline_closed_slack`` runs ``slack`` times the base plan's length beyond the horizon.
     """
 
-    tasks: int = 60
+    tasks: int = 45
     episodes_recorded: int = 0
     more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
     closed_draws: int = 10
+    adaptive_draws: int = 2
     closed_rollouts: int = 20
-    epsilon: float = 0.1
-    closed_epsilon: float = 0.2
+    epsilon: float = 0.2
+    closed_epsilon: float = 0.3
     slack: float = 1.0
     scoring = "oracle"
     noise_fields: ClassVar[tuple[str, ...]] = ("moderate", "more")
@@ -81,6 +83,7 @@ class RobustnessConfig(StudyConfig):
         super().__post_init__()
         check_int("closed_draws", self.closed_draws, 1, self.eval_rollouts)
         check_int("closed_rollouts", self.closed_rollouts, 1)
+        check_int("adaptive_draws", self.adaptive_draws, 1, self.closed_draws)
         for name, value in (("epsilon", self.epsilon), ("closed_epsilon", self.closed_epsilon)):
             if not (0.0 < value <= 1.0):
                 raise ConfigError(f"{name} must lie in (0, 1], got {value!r}")
@@ -91,7 +94,15 @@ class RobustnessConfig(StudyConfig):
     def quick(cls, **overrides):
         """A small budget for smoke tests."""
         return super().quick(
-            **{"tasks": 3, "closed_draws": 2, "closed_rollouts": 8, "epsilon": 0.3, "closed_epsilon": 0.4, **overrides}
+            **{
+                "tasks": 3,
+                "closed_draws": 2,
+                "adaptive_draws": 1,
+                "closed_rollouts": 8,
+                "epsilon": 0.3,
+                "closed_epsilon": 0.4,
+                **overrides,
+            }
         )
 
     def regimes(self) -> dict[str, NoiseConfig]:
@@ -200,10 +211,13 @@ def run_robustness_task(cfg: RobustnessConfig, index: int, world_model: WorldMod
         out[name]["baseline_closed"]["closed_draws"] = [bool(v) for v in verdicts[:d_c]]
         out[name]["baseline_closed_slack"] = _row(int(slacked.sum()), m, 0, 0, wall)
     for name, noise in regimes.items():
-        for agent, adaptive in (("crux_closed", None), ("crux_closed_adaptive", (cfg.closed_epsilon, cfg.delta))):
+        for agent, adaptive, draws in (
+            ("crux_closed", None, d_c),
+            ("crux_closed_adaptive", (cfg.closed_epsilon, cfg.delta), cfg.adaptive_draws),
+        ):
             t0 = time.perf_counter()
             wins, used, decided = [], 0, 0
-            for d in range(1 if name == "clean" else d_c):  # with no noise every draw is the same episode
+            for d in range(1 if name == "clean" else draws):  # with no noise every draw is the same episode
                 physics.set_state(base_state)
                 r = run_receding(
                     physics, policies, (truth,), (1.0,), truth, world_model, noise, fresh.subset([d]),
@@ -323,7 +337,7 @@ def summary_md(cfg: RobustnessConfig, table: list[dict], allocation: list[dict])
         f"{table[0]['tasks']} tasks of the reproduction; K = {cfg.candidates} interpretations, N = {cfg.selection_rollouts} "
         f"selection and M = {cfg.eval_rollouts} fresh rollouts per candidate; closed-loop CRUX on {cfg.closed_draws} "
         f"episodes per task and regime with {cfg.closed_rollouts} rollouts per candidate per decision "
-        f"(adaptive: epsilon {cfg.closed_epsilon:g}, delta {cfg.delta:g}); 95 % CIs over tasks. CRUX scores by the "
+        f"(adaptive: {cfg.adaptive_draws} episodes, epsilon {cfg.closed_epsilon:g}, delta {cfg.delta:g}); 95 % CIs over tasks. CRUX scores by the "
         "true task (oracle): the paper's instructions have one reading. Closed-loop CRUX is paired with "
         "`baseline_closed` on the same draws, the other agents with `baseline`.",
         "",
