@@ -116,6 +116,11 @@ class ArenaConfig:
         return self.grid_size * self.grid_size
 
     @property
+    def push_steps(self) -> int:
+        """Physics steps a push lasts (:data:`PUSH_S`); it is cut at the end of its action."""
+        return max(1, round(PUSH_S / self.timestep_s))
+
+    @property
     def servo_kp(self) -> float:
         """Position-actuator gain in N/m."""
         return self.agent_mass_kg * self.natural_frequency_rad_s**2
@@ -128,16 +133,23 @@ class ArenaConfig:
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    """Execution noise of the paper's Section 4.1.
+    """Execution noise of the paper's Section 4.1, and a disturbance only physics can express.
 
     Attributes:
         p_slip: Probability that a commanded action is replaced by a uniformly drawn
             different cardinal move.
         start_radius: Largest L1 length, in cells, of the uniformly drawn start offset.
+        push_rate: Probability that an action has a push: an external force on the agent
+            (MuJoCo's ``xfrc_applied``) in a uniformly drawn direction, held for
+            :data:`PUSH_S` seconds from a uniformly drawn step of the action (cut at its end).
+            An extension; 0 (none) by default.
+        push_newtons: The push's magnitude.
     """
 
     p_slip: float = 0.0
     start_radius: int = 0
+    push_rate: float = 0.0
+    push_newtons: float = 0.0
 
     def __post_init__(self) -> None:
         p = self.p_slip
@@ -147,7 +159,29 @@ class NoiseConfig:
             raise ConfigError(f"start_radius must be a whole number of cells, got {self.start_radius!r}")
         if self.start_radius < 0:
             raise ConfigError(f"start_radius must not be negative, got {self.start_radius}")
+        r, f = self.push_rate, self.push_newtons
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (0.0 <= r <= 1.0):
+            raise ConfigError(f"push_rate must be a probability in [0, 1], got {r!r}")
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.0 <= f <= MAX_PUSH_NEWTONS):
+            raise ConfigError(f"push_newtons must lie in [0, {MAX_PUSH_NEWTONS:g}], got {f!r}")
 
+    @property
+    def pushes(self) -> bool:
+        """Whether this regime pushes the agent at all."""
+        return self.push_rate > 0.0 and self.push_newtons > 0.0
+
+    def to_json(self) -> dict:
+        """Plain data; the push fields only where the regime pushes (so regimes without keep their old form)."""
+        d = {"p_slip": self.p_slip, "start_radius": self.start_radius}
+        if self.pushes:
+            d.update(push_rate=self.push_rate, push_newtons=self.push_newtons)
+        return d
+
+
+#: How long a push lasts.
+PUSH_S = 0.06
+#: Strongest push accepted, in newtons (the agent's servo pulls with about 900 N per metre).
+MAX_PUSH_NEWTONS = 5000.0
 
 #: Named noise regimes. ``moderate`` and ``more`` were chosen so that the *baseline*
 #: lands near the paper's Table 1 column (see README, "Presets"); CRUX was not consulted.

@@ -3,7 +3,7 @@
 Each case draws a random arena (grids of 2-8 cells, short actions that may not settle), a
 random live state (sometimes off the cell centre and moving), random policies (CRUX's
 candidates, truncated plans, random action sequences, empty plans, duplicates; open or
-closed loop), one to three judged task automata (ordered visits, or random LTLf formulas with
+closed loop), regimes that push the agent (``xfrc_applied``) as well as slip, one to three judged task automata (ordered visits, or random LTLf formulas with
 avoidance, alternatives, until and negation), up to five noise regimes (duplicates, p_slip
 0 and 1) and up to 40 draws with uniforms placed on the slip and choice thresholds. It then
 checks that the kernel gives the reference's verdicts, with 1 to 3 threads, chunk sizes from
@@ -41,6 +41,9 @@ from crux_mj.world.physics import Physics
 P_POOL = [0.0, 0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
 R_POOL = [0, 0, 1, 2, 3, 5]
 TIES = np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.999999])
+PUSH_RATES = [0.1, 0.3, 1.0]
+PUSH_NEWTONS = [150.0, 600.0, 2000.0]
+PUSH_TIES = np.array([0.0, 0.1, 0.0999999, 0.3, 0.2999, 0.9999999])  # on the rates and the step boundaries
 
 
 def _random_order(rng, labels):
@@ -112,7 +115,8 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             regimes.append(regimes[int(rng.integers(len(regimes)))])
         else:
             p = float(rng.random()) if rng.random() < 0.2 else float(rng.choice(P_POOL))
-            regimes.append(NoiseConfig(p, int(rng.choice(R_POOL))))
+            push = (float(frng.choice(PUSH_RATES)), float(frng.choice(PUSH_NEWTONS))) if frng.random() < 0.4 else (0, 0)
+            regimes.append(NoiseConfig(p, int(rng.choice(R_POOL)), *push))
     size = int(min(rng.choice([0, 1, 2, 5, 13, 40]), max(1, 400 // (len(policies) * len(regimes)))))
     draws = draw_noise_batch(
         np.random.SeedSequence(int(rng.integers(1 << 30))), size, horizon + int(rng.choice([0, 0, 2]))
@@ -123,6 +127,8 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             np.where(rng.random(size) < 0.5, rng.integers(0, 13, size) / 13.0, draws.start_u),
             np.where(rng.random(shape) < 0.6, rng.choice(TIES, shape), draws.slip_u),
             np.where(rng.random(shape) < 0.5, rng.choice([0.0, 1 / 3, 2 / 3, 0.9999999], shape), draws.choice_u),
+            np.where(frng.random(shape) < 0.3, frng.choice(PUSH_TIES, shape), draws.push_u),
+            draws.angle_u,
         )
     request = RolloutRequest(
         physics,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class EpisodeResult:
             "true_goal": str(self.task.true_goal),
             "objects": {label: list(cell) for label, cell in self.task.objects},
             "start": list(self.task.start),
-            "noise": asdict(self.config.noise),
+            "noise": self.config.noise.to_json(),
             "scoring": d.scoring,
             "readings": [{"formula": str(r.goal), "weight": r.weight} for r in d.readings],
             "candidates": [

@@ -7,7 +7,7 @@ acceptance it commands from the agent's physical cell. Before every action it re
 agent's cell from the live MuJoCo state, carries every candidate and judge on from the
 automaton state the executed path has reached, and, where the candidates would command
 different moves, runs counterfactual rollouts of each from a copy of the live state for
-the rest of the horizon (slip only: the start is behind it) and executes the first move of
+the rest of the horizon (slips and pushes: the start is behind it) and executes the first move of
 the best. Where they agree there is nothing to choose, and no rollout runs.
 
 The rollouts are N per candidate (``uniform``) or as many as successive elimination needs
@@ -95,7 +95,7 @@ def run_receding(
     own = [a.start(here) for a in candidates]
     judged = [a.start(here) for a in judges]
     q_truth = truth.start(here)
-    step_noise = NoiseConfig(noise.p_slip, 0)
+    step_noise = replace(noise, start_radius=0)
     chosen, decisions, used = [], 0, 0
     for t in range(horizon):
         moves = {int(a.first_move[q, here]) for a, q in zip(candidates, own) if not a.accepting[q]}
@@ -113,7 +113,7 @@ def run_receding(
             break
         chosen.append(k)
         policy = ClosedLoop(replace(candidates[k], initial=own[k]))
-        one = NoiseBatch(np.zeros(1), episode_draw.slip_u[:, t : t + 1], episode_draw.choice_u[:, t : t + 1])
+        one = episode_draw.steps(t, 1)
         request = RolloutRequest(physics, physics.get_state(), (policy,), (truth,), (step_noise,), one, 1)
         positions = simulate(request, 0, 0, 0, physics.data).positions
         cells = cells_of(positions[1:], g, size).tolist()

@@ -52,9 +52,15 @@ class _KernelModel:
         raise NotImplementedError
 
     def evaluate(self, request: RolloutRequest) -> RolloutResult:
-        """Run every rollout of ``request`` (see :class:`~crux_mj.rollouts.request.RolloutRequest`)."""
+        """Run every rollout of ``request`` (see :class:`~crux_mj.rollouts.request.RolloutRequest`).
+
+        Raises:
+            ConfigError: If a regime pushes the agent and this model has no physics to push.
+        """
         if self._closed:
             raise RuntimeError(f"the {self.name} world model was closed")
+        if self.abstract and any(nz.pushes for nz in request.regimes):
+            raise ConfigError(f"the {self.name} world model has no physics to push; use mujoco for push regimes")
         k, j, r, d = request.shape
         samples = int(request.limits.max()) + 1 if self.abstract else request.path_length
         keep = min(request.keep, d)
@@ -73,6 +79,8 @@ class _KernelModel:
                 start_u=np.ascontiguousarray(draws.start_u),
                 slip_u=np.ascontiguousarray(draws.slip_u),
                 choice_u=np.ascontiguousarray(draws.choice_u),
+                push_u=np.ascontiguousarray(draws.push_u),
+                angle_u=np.ascontiguousarray(draws.angle_u),
                 success=np.zeros((k, j, r, hi - lo), dtype=np.bool_),
                 paths=np.full((k, r, kept, samples, 2), np.nan),
             )
@@ -137,6 +145,9 @@ class MujocoEngine(_KernelModel):
                 "datas": np.array([d._address for d in datas], dtype=np.int64),
                 "qpos": np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
                 "ctrl": np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
+                "xfrc": np.array(
+                    [d.xfrc_applied.ctypes.data + request.physics.agent_body * 6 * 8 for d in datas], dtype=np.int64
+                ),
             }
             self._datas = (model, datas, fields)
         return self._datas[2]
@@ -164,6 +175,7 @@ class GridWorldModel(_KernelModel):
             "datas": np.zeros(self.nthread, dtype=np.int64),
             "qpos": rows,
             "ctrl": rows + 16,
+            "xfrc": rows + 16,
         }
 
 
@@ -188,6 +200,9 @@ def _tables(request: RolloutRequest) -> dict:
         "offsets": offsets,
         "n_offsets": n_offsets,
         "p_slip": np.array([nz.p_slip for nz in request.regimes], dtype=np.float64),
+        "push_rate": np.array([nz.push_rate for nz in request.regimes], dtype=np.float64),
+        "push_newtons": np.array([nz.push_newtons for nz in request.regimes], dtype=np.float64),
+        "push_steps": arena.push_steps,
         "closed": request.closed_loop,
         "limits": request.limits,
         "actions": actions,

@@ -45,6 +45,8 @@ from .rules import (
     executed_move,
     next_target,
     policy_over,
+    push_force,
+    push_start,
     settled,
     start_cell,
     start_state,
@@ -61,6 +63,7 @@ KernelInputs = namedtuple(
         "datas",
         "qpos",
         "ctrl",  # int64 (W,): each worker's mjData and the addresses of its qpos and ctrl
+        "xfrc",  # int64 (W,): the address of the force applied to the agent's body in each mjData
         "spec",  # the mjtState spec of the copied states
         "base_state",  # float64 (S,): the live state rollouts start from
         "abstract",  # no physics: the agent jumps to its target cell
@@ -68,9 +71,13 @@ KernelInputs = namedtuple(
         "offsets",
         "n_offsets",
         "p_slip",  # per regime: start offsets (R, n, 2) and their count (R,), p_slip (R,)
+        "push_rate",
+        "push_newtons",  # per regime (R,): the pushes' probability per action and magnitude
         "start_u",
         "slip_u",
         "choice_u",  # the draws' uniforms (D,), (D, H), (D, H)
+        "push_u",
+        "angle_u",  # the draws' push uniforms (D, H), (D, H)
         "closed",  # closed-loop policies (else open loop)
         "limits",  # int64 (K,): plan length, or the horizon closed loop
         "actions",  # int64 (K, L): open-loop plans
@@ -87,7 +94,8 @@ KernelInputs = namedtuple(
         "grid_size",
         "cell_size",
         "steps",
-        "tolerance",  # the arena
+        "tolerance",
+        "push_steps",  # the arena
         "early_stop",  # stop members whose verdicts are final
         "keep",  # keep the paths of draws < keep
         "success",  # out: bool (K, J, R, D)
@@ -102,16 +110,26 @@ _LOCK, _TOP, _OPEN, _ROWS = 0, 1, 2, 3
 _M_POLICY, _M_RHO, _M_DRAW, _M_LIMIT, _M_OWN = 0, 1, 2, 3, 4
 # columns of a node (a simulation waiting on the stack): members perm[lo:hi], actions done,
 # its state row, target cell, agent's cell, executed move at action t or -1 (still to be
-# decided and split), then the judges' states
-_N_LO, _N_HI, _N_T, _N_ROW, _N_TARGET, _N_HERE, _N_MOVE, _N_JUDGES = 0, 1, 2, 3, 4, 5, 6, 7
+# decided and split), the member whose push action t begins with or -1, then the judges' states
+_N_LO, _N_HI, _N_T, _N_ROW, _N_TARGET, _N_HERE, _N_MOVE, _N_PUSH, _N_JUDGES = 0, 1, 2, 3, 4, 5, 6, 7, 8
+# the bucket of the members that are pushed at an action: each is a simulation of its own
+_PUSHED = 4
 
 
 @numba.njit(cache=True, nogil=True)
-def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_run):
+def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, actions_run):
     """One worker: takes nodes from the shared stack until no work is left anywhere."""
     fns, mp, dp, spec = inp.fns, inp.model, inp.datas[w], inp.spec
     qpos = numba.carray(f64ptr(inp.qpos[w]), 2)
     ctrl = numba.carray(f64ptr(inp.ctrl[w]), 2)
+    xfrc = numba.carray(f64ptr(inp.xfrc[w]), 2)
+    push_u, angle_u, push_rate, push_newtons, push_steps = (
+        inp.push_u,
+        inp.angle_u,
+        inp.push_rate,
+        inp.push_newtons,
+        inp.push_steps,
+    )
     abstract, closed, early_stop, keep = inp.abstract, inp.closed, inp.early_stop, inp.keep
     g, cell_size, steps, tol = inp.grid_size, inp.cell_size, inp.steps, inp.tolerance
     actions, own_delta, own_accepting, own_first = inp.actions, inp.own_delta, inp.own_accepting, inp.own_first
@@ -121,8 +139,8 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
     rec = 1 if abstract else steps  # samples one action adds to a kept path
     rows_at, row_bytes = states.ctypes.data, states.shape[1] * 8  # row addresses, without array views
     qs = np.empty(n_judges, dtype=np.int64)  # the judges' states of the simulation in hand
-    counts = np.zeros(4, dtype=np.int64)
-    at = np.empty(4, dtype=np.int64)
+    counts = np.zeros(5, dtype=np.int64)  # running members per executed move, then the pushed ones
+    at = np.empty(5, dtype=np.int64)
     path = np.empty(steps + 1, dtype=np.int64)  # the cells an action passed through, each once in a row
     seg = np.empty((rec, 2), dtype=np.float64)  # the positions of the last action, for kept paths
     n_run = 0
@@ -142,6 +160,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
         top -= 1
         lo, hi, t, row = nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW]
         target, here, move = nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE]
+        push_m = nodes[top, _N_PUSH]
         for j in range(n_judges):
             qs[j] = nodes[top, _N_JUDGES + j]
         store_at(ctl, _TOP, top)
@@ -162,7 +181,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
                         all_sink = False
                         min_need = min(min_need, jdist[j, qs[j], here])
                 kept = lo
-                for mv in range(4):
+                for mv in range(5):
                     counts[mv] = 0
                 for i in range(lo, hi):
                     m = perm[i]
@@ -196,29 +215,35 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
                     c = executed_move(c, slip_u[d, t], choice_u[d, t], m_pslip[m])
                     perm[kept] = m
                     cmd[kept] = c
-                    counts[c] += 1
+                    rho_m = mem[m, _M_RHO]
+                    if push_u[d, t] < push_rate[rho_m] and push_newtons[rho_m] > 0.0:
+                        cmd[kept] = _PUSHED + c  # its own simulation: no other member is pushed alike
+                        counts[_PUSHED] += 1
+                    else:
+                        counts[c] += 1
                     kept += 1
                 hi = kept
                 if hi == lo:
                     break
-                move, groups = -1, 0
+                groups = counts[_PUSHED]
                 for mv in range(4):
                     if counts[mv] > 0:
                         groups += 1
-                        if move < 0:
-                            move = mv
                 if groups > 1:
-                    # split by move: the first move's group stays on this worker's MjData, the
-                    # others go onto the stack with a copy of its state
+                    # split by move, and each pushed member alone: the first group stays on this
+                    # worker's MjData, the others go onto the stack with a copy of its state
                     pos = lo
-                    for mv in range(4):
-                        at[mv] = pos
-                        pos += counts[mv]
+                    for b in range(5):
+                        at[b] = pos
+                        pos += counts[b]
                     for i in range(lo, hi):
-                        tmp[at[cmd[i]]] = perm[i]
-                        at[cmd[i]] += 1
+                        b = min(cmd[i], _PUSHED)
+                        tmp[at[b]] = perm[i]
+                        tmp_cmd[at[b]] = cmd[i]
+                        at[b] += 1
                     for i in range(lo, hi):
                         perm[i] = tmp[i]
+                        cmd[i] = tmp_cmd[i]
                     new_row = add_at(ctl, _ROWS, 1)
                     if not abstract:
                         call_mdsi(fns[2], mp, dp, rows_at + new_row * row_bytes, spec)
@@ -226,24 +251,30 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
                     while cas(ctl, _LOCK, 0, 1) != 0:
                         spin_pause()
                     top = load_at(ctl, _TOP)
-                    pos = lo + counts[move]
-                    for mv in range(move + 1, 4):
-                        if counts[mv] == 0:
-                            continue
-                        nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = (
-                            pos,
-                            pos + counts[mv],
-                            t,
-                            new_row,
-                        )
-                        nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE] = target, here, mv
-                        for j in range(n_judges):
-                            nodes[top, _N_JUDGES + j] = qs[j]
-                        top += 1
-                        pos += counts[mv]
+                    first_hi, pos = -1, lo
+                    for b in range(5):
+                        size = counts[b]
+                        while size > 0:
+                            n_g = size if b < _PUSHED else 1
+                            g_mv = b if b < _PUSHED else cmd[pos] - _PUSHED
+                            g_push = -1 if b < _PUSHED else perm[pos]
+                            if first_hi < 0:  # the group this worker keeps
+                                first_hi, move, push_m = pos + n_g, g_mv, g_push
+                            else:
+                                nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T] = pos, pos + n_g, t
+                                nodes[top, _N_ROW], nodes[top, _N_TARGET], nodes[top, _N_HERE] = new_row, target, here
+                                nodes[top, _N_MOVE], nodes[top, _N_PUSH] = g_mv, g_push
+                                for j in range(n_judges):
+                                    nodes[top, _N_JUDGES + j] = qs[j]
+                                top += 1
+                            pos += n_g
+                            size -= n_g
                     store_at(ctl, _TOP, top)
                     store_at(ctl, _LOCK, 0)
-                    hi = lo + counts[move]
+                    hi = first_hi
+                else:
+                    move = cmd[lo] if cmd[lo] < _PUSHED else cmd[lo] - _PUSHED
+                    push_m = perm[lo] if cmd[lo] >= _PUSHED else -1
             # action t, its cells judged as the agent enters them
             keeping = False
             if keep > 0:
@@ -266,8 +297,19 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
             else:
                 ctrl[0] = centres[target, 0]
                 ctrl[1] = centres[target, 1]
+                pushing = push_m >= 0
+                fx, fy, p_on, p_off = 0.0, 0.0, steps, steps
+                if pushing:
+                    d, rho_m = mem[push_m, _M_DRAW], mem[push_m, _M_RHO]
+                    fx, fy = push_force(push_u[d, t], angle_u[d, t], push_rate[rho_m], push_newtons[rho_m])
+                    p_on = push_start(push_u[d, t], push_rate[rho_m], steps)
+                    p_off = p_on + push_steps
                 c = here
                 for s in range(steps):
+                    if s == p_on:
+                        xfrc[0], xfrc[1] = fx, fy
+                    elif s == p_off:
+                        xfrc[0], xfrc[1] = 0.0, 0.0
                     call_md(fns[0], mp, dp)
                     if keeping:
                         seg[s, 0] = qpos[0]
@@ -279,8 +321,11 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
                         path[n_path] = cell
                         n_path += 1
                         c = cell
+                if pushing:
+                    xfrc[0], xfrc[1] = 0.0, 0.0
                 here = c
                 is_settled = settled(qpos[0] - ctrl[0], qpos[1] - ctrl[1], tol)
+            push_m = -1
             n_run += 1
             t += 1
         add_at(ctl, _OPEN, -1)
@@ -288,13 +333,13 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_ru
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _workers(inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_run):
+def _workers(inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, actions_run):
     """The kernel's one parallel region: one :func:`_worker` per ``inp.datas`` entry.
 
     With fewer threads than workers a thread runs workers one after another; that still
     finishes, since a worker only stops when no work is left anywhere."""
     for w in numba.prange(inp.datas.shape[0]):
-        _worker(w, inp, ctl, nodes, perm, cmd, tmp, mem, m_pslip, states, actions_run)
+        _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, actions_run)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -346,7 +391,7 @@ def run(inp):
             0,
             top,
         )
-        nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE] = c, here, -1
+        nodes[top, _N_TARGET], nodes[top, _N_HERE], nodes[top, _N_MOVE], nodes[top, _N_PUSH] = c, here, -1, -1
         for j in range(n_judges):
             nodes[top, _N_JUDGES + j] = inp.judge_delta[j, inp.judge_initial[j], here]
         top += 1
@@ -358,6 +403,7 @@ def run(inp):
         ctl,
         nodes,
         perm,
+        np.empty(cap, dtype=np.int64),
         np.empty(cap, dtype=np.int64),
         np.empty(cap, dtype=np.int64),
         mem,

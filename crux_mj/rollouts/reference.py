@@ -19,7 +19,7 @@ from ..world.grid import cells_of
 from ..world.noise import l1_offsets
 from ..world.physics import STATE_SPEC
 from .request import ClosedLoop, RolloutRequest, RolloutResult
-from .rules import command, executed_move, next_target, policy_over, start_cell, start_state
+from .rules import command, executed_move, next_target, policy_over, push_force, push_start, start_cell, start_state
 
 
 @dataclass(frozen=True)
@@ -62,10 +62,14 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
         move = executed_move(commanded, draws.slip_u[d, t], draws.choice_u[d, t], regime.p_slip)
         targets.append(next_target(closed, targets[-1], here, move, g))
         data.ctrl[:2] = physics.centres_xy[targets[-1]]
+        push = push_force(draws.push_u[d, t], draws.angle_u[d, t], regime.push_rate, regime.push_newtons)
+        on = push_start(draws.push_u[d, t], regime.push_rate, arena.steps_per_action)
         segment = np.empty((arena.steps_per_action, 2))
         for s in range(arena.steps_per_action):
+            data.xfrc_applied[physics.agent_body, :2] = push if on <= s < on + arena.push_steps else (0.0, 0.0)
             mujoco.mj_step(physics.model, data)
             segment[s] = data.qpos[:2]
+        data.xfrc_applied[physics.agent_body, :2] = 0.0
         positions.extend(segment)
         cells = cells_of(segment, g, size).tolist()  # run() reads each cell change once
         judges = [a.run(cells, q, last=here) for a, q in zip(request.judges, judges)]

@@ -19,7 +19,9 @@ A rollout, per draw of the noise (:class:`~crux_mj.world.noise.NoiseBatch`) and 
 2. before action t the policy commands a move (:func:`command`): open loop, the plan's
    action t; closed loop, the first move towards acceptance of its own task automaton from
    the agent's cell;
-3. with probability p_slip the executed move is another one (:func:`executed_move`);
+3. with probability p_slip the executed move is another one (:func:`executed_move`), and
+   with probability push_rate a push acts on the agent for ``push_steps`` physics steps from
+   a uniformly drawn step of the action, cut at its end (:func:`push_force`, :func:`push_start`);
 4. the position target becomes one cell from the last target (open loop) or from the
    agent's cell (closed loop) by that move (:func:`next_target`), held for the action;
 5. the judges read the cell under the agent after every physics step, once per change
@@ -81,6 +83,24 @@ def executed_move(commanded: int, slip_u: float, choice_u: float, p_slip: float)
             choice = 2
         return choice + 1 if choice >= commanded else choice
     return commanded
+
+
+@numba.njit(cache=True, inline="always")
+def push_force(push_u: float, angle_u: float, push_rate: float, push_newtons: float) -> tuple[float, float]:
+    """The external force (x, y) in newtons of an action's push: where ``push_u < push_rate``, ``push_newtons``
+    in the direction ``angle_u`` of a turn; else none."""
+    if push_u < push_rate and push_newtons > 0.0:
+        angle = 2.0 * np.pi * angle_u
+        return push_newtons * np.cos(angle), push_newtons * np.sin(angle)
+    return 0.0, 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def push_start(push_u: float, push_rate: float, steps: int) -> int:
+    """The physics step of its action at which a push begins: given that it happens (``push_u < push_rate``),
+    ``push_u / push_rate`` is uniform in [0, 1), and picks one of the action's ``steps`` steps."""
+    s = np.int64(push_u / push_rate * steps) if push_rate > 0.0 else 0
+    return min(s, steps - 1)
 
 
 @numba.njit(cache=True, inline="always")

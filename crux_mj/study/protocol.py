@@ -161,6 +161,8 @@ class StudyConfig:
     def to_json(self) -> dict:
         """All parameters as plain data."""
         d = asdict(self)
+        for name in self.noise_fields:
+            d[name] = getattr(self, name).to_json()
         d["sweep_p_slips"] = list(self.sweep_p_slips)
         return d
 

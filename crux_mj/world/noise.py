@@ -1,7 +1,8 @@
 """Execution noise draws: each rollout's uniforms, drawn from its own explicit stream.
 
 Each rollout draws only uniforms in [0, 1): one for the start offset, and per action
-one for "does it slip" and one for "which other move". A noise regime
+one for "does it slip", one for "which other move", one for "is it pushed" and one for
+the push's direction. A noise regime
 (:class:`~crux_mj.config.NoiseConfig`) turns them into events, by the rules of
 :mod:`crux_mj.rollouts.rules`. So the same draw gives coupled rollouts across noise
 regimes and candidates (common random numbers), which sharpens every comparison.
@@ -50,11 +51,22 @@ class NoiseBatch:
         start_u: Shape (B,), picks the start offset.
         slip_u: Shape (B, H), an action slips when its entry is below ``p_slip``.
         choice_u: Shape (B, H), picks which of the three other moves a slip takes.
+        push_u: Shape (B, H), an action begins with a push when its entry is below
+            ``push_rate`` (no push anywhere when not given).
+        angle_u: Shape (B, H), the push's direction as a fraction of a turn.
     """
 
     start_u: np.ndarray
     slip_u: np.ndarray
     choice_u: np.ndarray
+    push_u: np.ndarray | None = None
+    angle_u: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.push_u is None:
+            object.__setattr__(self, "push_u", np.ones_like(self.slip_u))
+        if self.angle_u is None:
+            object.__setattr__(self, "angle_u", np.zeros_like(self.slip_u))
 
     @property
     def size(self) -> int:
@@ -68,17 +80,31 @@ class NoiseBatch:
 
     def subset(self, index: slice | np.ndarray | Sequence[int]) -> NoiseBatch:
         """The draws selected by ``index``."""
-        return NoiseBatch(self.start_u[index], self.slip_u[index], self.choice_u[index])
+        return NoiseBatch(
+            self.start_u[index], self.slip_u[index], self.choice_u[index], self.push_u[index], self.angle_u[index]
+        )
+
+    def steps(self, first: int, count: int) -> NoiseBatch:
+        """The uniforms of actions ``first .. first + count - 1`` (the start's too, unused after it)."""
+        cut = slice(first, first + count)
+        return NoiseBatch(
+            self.start_u, self.slip_u[:, cut], self.choice_u[:, cut], self.push_u[:, cut], self.angle_u[:, cut]
+        )
 
     @classmethod
     def from_uniforms(cls, u: np.ndarray, horizon: int) -> NoiseBatch:
-        """Split rows of ``1 + 2 * horizon`` uniforms: the start, the slips, the choices."""
-        return cls(np.ascontiguousarray(u[:, 0]), u[:, 1 : 1 + horizon], u[:, 1 + horizon :])
+        """Split rows of ``1 + 4 * horizon`` uniforms: the start, the slips, the choices, the pushes, their angles.
+
+        The pushes' uniforms come after the others in each rollout's stream, so the start,
+        slips and choices are those a stream drawing none of them gives.
+        """
+        h = horizon
+        return cls(np.ascontiguousarray(u[:, 0]), *(u[:, 1 + i * h : 1 + (i + 1) * h] for i in range(4)))
 
 
 def draw_noise(rng: np.random.Generator, horizon: int) -> NoiseBatch:
     """Draw the uniforms of one rollout (a batch of size 1), in one call to ``rng``."""
-    return NoiseBatch.from_uniforms(rng.random((1, 1 + 2 * horizon)), horizon)
+    return NoiseBatch.from_uniforms(rng.random((1, 1 + 4 * horizon)), horizon)
 
 
 def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:
@@ -88,4 +114,4 @@ def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, f
     ``seeding.generator(parent, first + j)``, bit for bit, computed in bulk
     (:func:`crux_mj.world.streams.seeded_uniforms`).
     """
-    return NoiseBatch.from_uniforms(seeded_uniforms(parent, first, count, 1 + 2 * horizon), horizon)
+    return NoiseBatch.from_uniforms(seeded_uniforms(parent, first, count, 1 + 4 * horizon), horizon)

@@ -37,6 +37,10 @@ class Physics:
         self.rollout_model = rollout_model(arena)
         if mujoco.mj_stateSize(self.rollout_model, STATE_SPEC) != self.state_size():
             raise RuntimeError("the rollout model's state does not match the scene's; the two specs have drifted apart")
+        #: The agent's body, the same in both models (pushes are applied to it).
+        self.agent_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "agent")
+        if self.agent_body != mujoco.mj_name2id(self.rollout_model, mujoco.mjtObj.mjOBJ_BODY, "agent"):
+            raise RuntimeError("the agent's body differs between the scene and the rollout model")
         self.place_agent(task.start)
 
     @property
