@@ -31,6 +31,7 @@ def tiny(**kw):
         "closed_rollouts": 4,
         "epsilon": 0.5,
         "closed_epsilon": 0.5,
+        "sweep_p_slips": (0.3,),
     }
     return RobustnessConfig.quick(**{**base, **kw})
 

@@ -59,6 +59,10 @@ class RobustnessConfig(StudyConfig):
 
     Attributes:
         more: The "more noise" regime of Table 1.
+        push: A force-disturbance regime: slips and start offsets of the sweep's second point, and a
+            push in a quarter of the actions that moves the agent about a cell.
+        shove: The same with pushes three times as strong (several cells; a late one leaves the
+            agent off its target at the end of the action).
         closed_draws: Evaluation episodes of closed-loop CRUX per task and regime.
         adaptive_draws: The first of them that adaptive closed-loop CRUX also runs (it costs more).
         closed_rollouts: Closed-loop CRUX's rollouts per candidate per decision (uniform).
@@ -70,14 +74,16 @@ class RobustnessConfig(StudyConfig):
     tasks: int = 45
     episodes_recorded: int = 0
     more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
+    push: NoiseConfig = field(default_factory=lambda: NoiseConfig(0.1, 2, push_rate=0.25, push_newtons=500.0))
+    shove: NoiseConfig = field(default_factory=lambda: NoiseConfig(0.1, 2, push_rate=0.25, push_newtons=1500.0))
     closed_draws: int = 10
     adaptive_draws: int = 2
-    closed_rollouts: int = 20
+    closed_rollouts: int = 30
     epsilon: float = 0.2
     closed_epsilon: float = 0.3
     slack: float = 1.0
     scoring = "oracle"
-    noise_fields: ClassVar[tuple[str, ...]] = ("moderate", "more")
+    noise_fields: ClassVar[tuple[str, ...]] = ("moderate", "more", "push", "shove")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -106,8 +112,15 @@ class RobustnessConfig(StudyConfig):
         )
 
     def regimes(self) -> dict[str, NoiseConfig]:
-        """Every regime by name: clean, Table 1's two, then the sweep points ``sweep_<p>``."""
-        return {"clean": NoiseConfig(), "moderate": self.moderate, "more": self.more, **self.sweep()}
+        """Every regime by name: clean, Table 1's two, the sweep points ``sweep_<p>``, then the two push regimes."""
+        return {
+            "clean": NoiseConfig(),
+            "moderate": self.moderate,
+            "more": self.more,
+            **self.sweep(),
+            "push": self.push,
+            "shove": self.shove,
+        }
 
 
 @dataclass(frozen=True)
@@ -287,6 +300,8 @@ def summary_rows(cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[d
                     "regime": name,
                     "p_slip": noise.p_slip,
                     "start_radius": noise.start_radius,
+                    "push_rate": noise.push_rate,
+                    "push_newtons": noise.push_newtons,
                     "clean_success": _r(np.mean([bool(c["clean"]) for c in cells])),
                     "robust_success": _r(ci.mean),
                     "ci95": [_r(ci.lo), _r(ci.hi)],
