@@ -34,7 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import NoiseConfig
 from ..errors import ConfigError
+from ..rollouts.request import Policy, RolloutRequest, WorldModel
+from ..world.noise import draw_noise_batch
+from ..world.physics import Physics
 
 #: Draws per round of successive elimination.
 ROUND = 25
@@ -130,6 +134,29 @@ def successive_elimination(
         best = int(np.argmax(means))
         if len(active) == 1 or lower[best] >= np.delete(upper, best).max() - epsilon:
             return Allocation(int(active[best]), draws, sums, rounds)
+
+
+def rollout_scores(
+    world_model: WorldModel,
+    physics: Physics,
+    policies: tuple[Policy, ...],
+    judges: tuple,
+    weights: tuple[float, ...],
+    noise: NoiseConfig,
+    stream: np.random.SeedSequence,
+    horizon: int,
+) -> Callable[[np.ndarray, int, int], np.ndarray]:
+    """``scores(active, first, count)`` for :func:`successive_elimination`: each policy in ``active`` rolled out
+    from the live state on draws ``first ..`` of ``stream``, its per-draw score the ``weights``' sum of the
+    judges' verdicts."""
+    state, w = physics.get_state(), np.asarray(weights, dtype=np.float64)
+
+    def scores(active: np.ndarray, first: int, count: int) -> np.ndarray:
+        draws = draw_noise_batch(stream, count, horizon, first)
+        request = RolloutRequest(physics, state, tuple(policies[i] for i in active), judges, (noise,), draws, horizon)
+        return np.tensordot(w, world_model.evaluate(request).success[:, :, 0, :], axes=([0], [1]))
+
+    return scores
 
 
 def _check(epsilon: float, delta: float) -> None:

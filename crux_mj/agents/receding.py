@@ -29,10 +29,10 @@ from ..rollouts.reference import simulate
 from ..rollouts.request import ClosedLoop, RolloutRequest, WorldModel
 from ..rollouts.rules import start_cell, start_state
 from ..world.grid import cells_of
-from ..world.noise import NoiseBatch, draw_noise_batch, l1_offsets
+from ..world.noise import NoiseBatch, l1_offsets
 from ..world.physics import Physics
 from ..world.seeding import child
-from .allocation import successive_elimination
+from .allocation import rollout_scores, successive_elimination
 from .decision import select_index
 
 
@@ -128,15 +128,7 @@ def _choose(physics, candidates, own, judges, judged, weights, world_model, nois
     """The candidate to execute now, and the rollouts run to choose it."""
     policies = tuple(ClosedLoop(replace(a, initial=q)) for a, q in zip(candidates, own))
     residual = tuple(replace(a, initial=q) for a, q in zip(judges, judged))
-    state = physics.get_state()
-    w = np.asarray(weights)
-
-    def scores(active, first, count):
-        draws = draw_noise_batch(stream, count, horizon, first)
-        request = RolloutRequest(physics, state, tuple(policies[i] for i in active), residual, (noise,), draws, horizon)
-        ok = world_model.evaluate(request).success[:, :, 0, :]  # (active, judges, draws)
-        return np.tensordot(w, ok, axes=([0], [1]))
-
+    scores = rollout_scores(world_model, physics, policies, residual, weights, noise, stream, horizon)
     if adaptive is None:
         values = scores(np.arange(len(policies)), 0, rollouts)
         return select_index(values.sum(axis=1)), values.size

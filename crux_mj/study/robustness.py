@@ -29,7 +29,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from ..agents.allocation import successive_elimination, uniform_rollouts
+from ..agents.allocation import rollout_scores, successive_elimination, uniform_rollouts
 from ..agents.decision import crux_candidates, crux_decision, crux_request, true_automaton
 from ..agents.receding import closed_loop_candidates, run_receding
 from ..config import NoiseConfig, check_int, noise_preset
@@ -263,14 +263,8 @@ def _row(successes, draws, rollouts, decisions, wall) -> dict:
 
 def _adaptive(physics, scores, truth, noise, stream, horizon, world_model, cfg):
     """Successive elimination over every candidate, on the selection stream's draws, judged by the truth."""
-    state = physics.get_state()
     policies = tuple(OpenLoop(s.plan.actions) for s in scores)
-
-    def values(active, first, count):
-        draws = draw_noise_batch(stream, count, horizon, first)
-        request = RolloutRequest(physics, state, tuple(policies[i] for i in active), (truth,), (noise,), draws, horizon)
-        return world_model.evaluate(request).success[:, 0, 0, :]
-
+    values = rollout_scores(world_model, physics, policies, (truth,), (1.0,), noise, stream, horizon)
     return successive_elimination(values, len(scores), cfg.epsilon, cfg.delta)
 
 
