@@ -373,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, text, default in (
         ("ambiguity", "ambiguous instructions: the baseline against CRUX by oracle and by belief", "400"),
-        ("robustness", "decompositions, closed-loop CRUX and adaptive budgets against the baselines", "45"),
+        ("robustness", "decompositions, closed-loop CRUX and adaptive budgets against the baselines", "30"),
     ):
         st = sub.add_parser(name, help=text)
         st.add_argument("--out", default=name, help=f"results folder (default {name}/)")

@@ -71,7 +71,7 @@ class RobustnessConfig(StudyConfig):
         slack: ``baseline_closed_slack`` runs ``slack`` times the base plan's length beyond the horizon.
     """
 
-    tasks: int = 45
+    tasks: int = 30
     episodes_recorded: int = 0
     more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
     push: NoiseConfig = field(default_factory=lambda: NoiseConfig(0.1, 2, push_rate=0.25, push_newtons=500.0))
