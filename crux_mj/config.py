@@ -144,12 +144,20 @@ class NoiseConfig:
             :data:`PUSH_S` seconds from a uniformly drawn step of the action (cut at its end).
             An extension; 0 (none) by default.
         push_newtons: The push's magnitude.
+        gain_spread: Actuator gain noise: each rollout (and each episode) draws one factor
+            uniformly in [1 - spread, 1 + spread) that scales both servos' stiffness kp.
+            An extension, like the two below; 0 (none) by default.
+        mass_spread: The same for the agent's mass.
+        damping_spread: The same for the damping of the agent's joints.
     """
 
     p_slip: float = 0.0
     start_radius: int = 0
     push_rate: float = 0.0
     push_newtons: float = 0.0
+    gain_spread: float = 0.0
+    mass_spread: float = 0.0
+    damping_spread: float = 0.0
 
     def __post_init__(self) -> None:
         p = self.p_slip
@@ -164,22 +172,44 @@ class NoiseConfig:
             raise ConfigError(f"push_rate must be a probability in [0, 1], got {r!r}")
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0.0 <= f <= MAX_PUSH_NEWTONS):
             raise ConfigError(f"push_newtons must lie in [0, {MAX_PUSH_NEWTONS:g}], got {f!r}")
+        for name in DYNAMICS_FIELDS:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0.0 <= v <= MAX_SPREAD):
+                raise ConfigError(f"{name} must lie in [0, {MAX_SPREAD:g}], got {v!r}")
 
     @property
     def pushes(self) -> bool:
         """Whether this regime pushes the agent at all."""
         return self.push_rate > 0.0 and self.push_newtons > 0.0
 
+    @property
+    def varies_dynamics(self) -> bool:
+        """Whether each rollout draws its own servo gain, mass or damping."""
+        return any(getattr(self, name) > 0.0 for name in DYNAMICS_FIELDS)
+
+    @property
+    def needs_physics(self) -> bool:
+        """Whether this regime disturbs what only a physics simulation has: forces, gains, masses."""
+        return self.pushes or self.varies_dynamics
+
     def to_json(self) -> dict:
-        """Plain data; the push fields only where the regime pushes (so regimes without keep their old form)."""
+        """Plain data; the push and dynamics fields only where they act (so regimes without keep their old form)."""
         d = {"p_slip": self.p_slip, "start_radius": self.start_radius}
         if self.pushes:
             d.update(push_rate=self.push_rate, push_newtons=self.push_newtons)
+        d.update({name: getattr(self, name) for name in DYNAMICS_FIELDS if getattr(self, name) > 0.0})
         return d
 
 
 #: How long a push lasts.
 PUSH_S = 0.06
+#: The fields of :class:`NoiseConfig` that scale a model parameter per rollout, in the order of their uniforms.
+DYNAMICS_FIELDS = ("gain_spread", "mass_spread", "damping_spread")
+#: Widest dynamics spread accepted: at 0.3 the servo's damping ratio, (1 - s) / (1 + s) at
+#: worst, stays above 0.53, so a move overshoots its target by under 14 % of a cell and a
+#: settled agent still cannot enter a cell more moves away than it has actions (early
+#: stopping relies on it).
+MAX_SPREAD = 0.3
 #: Strongest push accepted, in newtons (the agent's servo pulls with about 900 N per metre).
 MAX_PUSH_NEWTONS = 5000.0
 

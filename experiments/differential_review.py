@@ -3,7 +3,8 @@
 Each case draws a random arena (grids of 2-8 cells, short actions that may not settle), a
 random live state (sometimes off the cell centre and moving), random policies (CRUX's
 candidates, truncated plans, random action sequences, empty plans, duplicates; open or
-closed loop), regimes that push the agent (``xfrc_applied``) as well as slip, one to three judged task automata (ordered visits, or random LTLf formulas with
+closed loop), regimes that push the agent (``xfrc_applied``) and draw its servo gain, mass and
+damping as well as slip, one to three judged task automata (ordered visits, or random LTLf formulas with
 avoidance, alternatives, until and negation), up to five noise regimes (duplicates, p_slip
 0 and 1) and up to 40 draws with uniforms placed on the slip and choice thresholds. It then
 checks that the kernel gives the reference's verdicts, with 1 to 3 threads, chunk sizes from
@@ -27,7 +28,7 @@ import numpy as np
 
 import crux_mj
 from crux_mj.agents.decision import crux_candidates
-from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
+from crux_mj.config import DYNAMICS_FIELDS, AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.errors import UnsatisfiableTaskError
 from crux_mj.language.tasks import sample_task
 from crux_mj.logic.automata import compile_task
@@ -43,6 +44,7 @@ R_POOL = [0, 0, 1, 2, 3, 5]
 TIES = np.array([0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 0.999999])
 PUSH_RATES = [0.1, 0.3, 1.0]
 PUSH_NEWTONS = [150.0, 600.0, 2000.0]
+SPREADS = (0.1, 0.3)  # gain, mass and damping spreads, the widest accepted among them
 PUSH_TIES = np.array([0.0, 0.1, 0.0999999, 0.3, 0.2999, 0.9999999])  # on the rates and the step boundaries
 
 
@@ -116,7 +118,8 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
         else:
             p = float(rng.random()) if rng.random() < 0.2 else float(rng.choice(P_POOL))
             push = (float(frng.choice(PUSH_RATES)), float(frng.choice(PUSH_NEWTONS))) if frng.random() < 0.4 else (0, 0)
-            regimes.append(NoiseConfig(p, int(rng.choice(R_POOL)), *push))
+            dynamics = {f: float(frng.choice(SPREADS)) for f in DYNAMICS_FIELDS if frng.random() < 0.25}
+            regimes.append(NoiseConfig(p, int(rng.choice(R_POOL)), *push, **dynamics))
     size = int(min(rng.choice([0, 1, 2, 5, 13, 40]), max(1, 400 // (len(policies) * len(regimes)))))
     draws = draw_noise_batch(
         np.random.SeedSequence(int(rng.integers(1 << 30))), size, horizon + int(rng.choice([0, 0, 2]))
@@ -129,6 +132,7 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
             np.where(rng.random(shape) < 0.5, rng.choice([0.0, 1 / 3, 2 / 3, 0.9999999], shape), draws.choice_u),
             np.where(frng.random(shape) < 0.3, frng.choice(PUSH_TIES, shape), draws.push_u),
             draws.angle_u,
+            draws.dynamics_u,
         )
     request = RolloutRequest(
         physics,

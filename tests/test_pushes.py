@@ -26,6 +26,15 @@ def test_the_kernel_pushes_as_the_reference_does(arena, engine, closed_loop):
     assert not np.array_equal(fast.paths[:, 0], fast.paths[:, 1], equal_nan=True)
 
 
+def test_early_stopping_waits_for_pushes_that_can_carry_a_settled_agent_cells_away(arena, engine):
+    physics, scores = candidates(arena, 3, k=3)
+    strong = NoiseConfig(0.0, 1, push_rate=1.0, push_newtons=2000.0)
+    req = request(physics, scores, (strong, PUSHED), draws(7, 40), early_stop=False)
+    full = engine.evaluate(req).success
+    assert np.array_equal(engine.evaluate(dataclasses.replace(req, early_stop=True)).success, full)
+    assert full.any() and not full.all()
+
+
 def test_a_regime_without_pushes_is_the_unpushed_physics_bit_for_bit(arena, engine):
     physics, scores = candidates(arena, 2, k=2)
     plain = request(physics, scores, (NoiseConfig(0.2, 2),), draws(1, 12), keep=12, early_stop=False)

@@ -73,3 +73,4 @@ def test_noise_batch_is_one_generator_call_per_rollout_stream():
         one = draw_noise(generator(parent, 3 + j), 9)
         assert one.start_u[0] == batch.start_u[j]
         assert np.array_equal(one.slip_u[0], batch.slip_u[j]) and np.array_equal(one.choice_u[0], batch.choice_u[j])
+        assert np.array_equal(one.dynamics_u[0], batch.dynamics_u[j])

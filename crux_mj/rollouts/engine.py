@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 import os
 
@@ -19,10 +20,11 @@ import mujoco
 import numba
 import numpy as np
 
+from ..config import DYNAMICS_FIELDS
 from ..errors import ConfigError
 from ..logic.automata import TaskAutomaton
 from ..world.noise import offset_tables
-from ..world.physics import STATE_SPEC
+from ..world.physics import STATE_SPEC, dynamics_slots
 from . import native
 from .kernel import KernelInputs, run
 from .request import RolloutRequest, RolloutResult, stack_tables
@@ -55,12 +57,15 @@ class _KernelModel:
         """Run every rollout of ``request`` (see :class:`~crux_mj.rollouts.request.RolloutRequest`).
 
         Raises:
-            ConfigError: If a regime pushes the agent and this model has no physics to push.
+            ConfigError: If a regime pushes the agent or varies its dynamics and this model has no physics.
         """
         if self._closed:
             raise RuntimeError(f"the {self.name} world model was closed")
-        if self.abstract and any(nz.pushes for nz in request.regimes):
-            raise ConfigError(f"the {self.name} world model has no physics to push; use mujoco for push regimes")
+        if self.abstract and any(nz.needs_physics for nz in request.regimes):
+            raise ConfigError(
+                f"the {self.name} world model has no physics to push or to vary; use mujoco for regimes with pushes "
+                "or gain, mass or damping spreads"
+            )
         k, j, r, d = request.shape
         samples = int(request.limits.max()) + 1 if self.abstract else request.path_length
         keep = min(request.keep, d)
@@ -81,6 +86,7 @@ class _KernelModel:
                 choice_u=np.ascontiguousarray(draws.choice_u),
                 push_u=np.ascontiguousarray(draws.push_u),
                 angle_u=np.ascontiguousarray(draws.angle_u),
+                dynamics_u=np.ascontiguousarray(draws.dynamics_u),
                 success=np.zeros((k, j, r, hi - lo), dtype=np.bool_),
                 paths=np.full((k, r, kept, samples, 2), np.nan),
             )
@@ -135,21 +141,28 @@ class MujocoEngine(_KernelModel):
         self._datas: tuple[mujoco.MjModel, list[mujoco.MjData], dict] | None = None
 
     def _workers(self, request: RolloutRequest) -> dict:
-        model = request.physics.rollout_model
+        physics = request.physics
+        model = physics.rollout_model
         if self._datas is None or self._datas[0] is not model:
             fns = native.mujoco_functions()
-            datas = [mujoco.MjData(model) for _ in range(self.nthread)]  # about 0.7 ms each: made once per model
+            # each worker steps its own copy of the model, whose dynamics it sets per simulation
+            models = [copy.copy(model) for _ in range(self.nthread)]
+            datas = [mujoco.MjData(m) for m in models]  # about 0.7 ms each: made once per model
+            slots = dynamics_slots(model, physics.agent_body)
             fields = {
                 "fns": fns,
-                "model": model._address,
+                "models": np.array([m._address for m in models], dtype=np.int64),
                 "datas": np.array([d._address for d in datas], dtype=np.int64),
                 "qpos": np.array([d.qpos.ctypes.data for d in datas], dtype=np.int64),
                 "ctrl": np.array([d.ctrl.ctypes.data for d in datas], dtype=np.int64),
                 "xfrc": np.array(
-                    [d.xfrc_applied.ctypes.data + request.physics.agent_body * 6 * 8 for d in datas], dtype=np.int64
+                    [d.xfrc_applied.ctypes.data + physics.agent_body * 6 * 8 for d in datas], dtype=np.int64
                 ),
+                "dyn_at": np.array([[_address(m, name, index) for name, index, _ in slots] for m in models]),
+                "dyn_nominal": np.array([getattr(model, name)[index] for name, index, _ in slots], dtype=np.float64),
+                "dyn_which": np.array([which for _, _, which in slots], dtype=np.int64),
             }
-            self._datas = (model, datas, fields)
+            self._datas = (model, (models, datas), fields)
         return self._datas[2]
 
     def close(self) -> None:  # noqa: D102
@@ -171,12 +184,21 @@ class GridWorldModel(_KernelModel):
         rows = np.array([row.ctypes.data for row in self._scratch], dtype=np.int64)
         return {
             "fns": np.zeros(3, dtype=np.int64),
-            "model": 0,
+            "models": np.zeros(self.nthread, dtype=np.int64),
             "datas": np.zeros(self.nthread, dtype=np.int64),
             "qpos": rows,
             "ctrl": rows + 16,
             "xfrc": rows + 16,
+            "dyn_at": np.zeros((self.nthread, 0), dtype=np.int64),
+            "dyn_nominal": np.zeros(0),
+            "dyn_which": np.zeros(0, dtype=np.int64),
         }
+
+
+def _address(model: mujoco.MjModel, name: str, index: tuple[int, ...]) -> int:
+    """The address of ``getattr(model, name)[index]`` (a float64 entry)."""
+    array = getattr(model, name)
+    return array.ctypes.data + int(np.ravel_multi_index(index, array.shape)) * array.itemsize
 
 
 def _tables(request: RolloutRequest) -> dict:
@@ -202,6 +224,7 @@ def _tables(request: RolloutRequest) -> dict:
         "p_slip": np.array([nz.p_slip for nz in request.regimes], dtype=np.float64),
         "push_rate": np.array([nz.push_rate for nz in request.regimes], dtype=np.float64),
         "push_newtons": np.array([nz.push_newtons for nz in request.regimes], dtype=np.float64),
+        "spreads": np.array([[getattr(nz, f) for f in DYNAMICS_FIELDS] for nz in request.regimes], dtype=np.float64),
         "push_steps": arena.push_steps,
         "closed": request.closed_loop,
         "limits": request.limits,

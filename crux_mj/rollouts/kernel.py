@@ -42,6 +42,7 @@ from .native import add_at, call_md, call_mdsi, cas, f64ptr, load_at, spin_pause
 from .rules import (
     NO_NEED,
     command,
+    dynamics_factor,
     executed_move,
     next_target,
     policy_over,
@@ -59,11 +60,14 @@ KernelInputs = namedtuple(
     "KernelInputs",
     [
         "fns",  # int64 (3,): addresses of mj_step, mj_setState, mj_getState
-        "model",  # address of the rollout mjModel
+        "models",  # int64 (W,): each worker's copy of the rollout mjModel (its dynamics are set per simulation)
         "datas",
         "qpos",
         "ctrl",  # int64 (W,): each worker's mjData and the addresses of its qpos and ctrl
         "xfrc",  # int64 (W,): the address of the force applied to the agent's body in each mjData
+        "dyn_at",  # int64 (W, P): the addresses, in each worker's model, of the P parameters the dynamics scale
+        "dyn_nominal",
+        "dyn_which",  # their nominal values (P,) and which factor scales each (P,): 0 gain, 1 mass, 2 damping
         "spec",  # the mjtState spec of the copied states
         "base_state",  # float64 (S,): the live state rollouts start from
         "abstract",  # no physics: the agent jumps to its target cell
@@ -73,11 +77,13 @@ KernelInputs = namedtuple(
         "p_slip",  # per regime: start offsets (R, n, 2) and their count (R,), p_slip (R,)
         "push_rate",
         "push_newtons",  # per regime (R,): the pushes' probability per action and magnitude
+        "spreads",  # per regime (R, 3): the gain, mass and damping spreads
         "start_u",
         "slip_u",
         "choice_u",  # the draws' uniforms (D,), (D, H), (D, H)
         "push_u",
         "angle_u",  # the draws' push uniforms (D, H), (D, H)
+        "dynamics_u",  # the draws' dynamics uniforms (D, 3)
         "closed",  # closed-loop policies (else open loop)
         "limits",  # int64 (K,): plan length, or the horizon closed loop
         "actions",  # int64 (K, L): open-loop plans
@@ -119,7 +125,7 @@ _PUSHED = 4
 @numba.njit(cache=True, nogil=True)
 def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, actions_run):
     """One worker: takes nodes from the shared stack until no work is left anywhere."""
-    fns, mp, dp, spec = inp.fns, inp.model, inp.datas[w], inp.spec
+    fns, mp, dp, spec = inp.fns, inp.models[w], inp.datas[w], inp.spec
     qpos = numba.carray(f64ptr(inp.qpos[w]), 2)
     ctrl = numba.carray(f64ptr(inp.ctrl[w]), 2)
     xfrc = numba.carray(f64ptr(inp.xfrc[w]), 2)
@@ -136,6 +142,17 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
     jdelta, jaccepting, jsink, jdist = inp.judge_delta, inp.judge_accepting, inp.judge_sink, inp.judge_dist
     slip_u, choice_u, centres, success, paths = inp.slip_u, inp.choice_u, inp.centres, inp.success, inp.paths
     n_judges = jdelta.shape[0]
+    dyn_at, dyn_nominal, dyn_which, spreads, dynamics_u = (
+        inp.dyn_at,
+        inp.dyn_nominal,
+        inp.dyn_which,
+        inp.spreads,
+        inp.dynamics_u,
+    )
+    n_dyn = dyn_nominal.shape[0]
+    dyn_varies = np.zeros(spreads.shape[0], dtype=np.bool_)
+    for rho in range(spreads.shape[0]):
+        dyn_varies[rho] = spreads[rho, 0] > 0.0 or spreads[rho, 1] > 0.0 or spreads[rho, 2] > 0.0
     rec = 1 if abstract else steps  # samples one action adds to a kept path
     rows_at, row_bytes = states.ctypes.data, states.shape[1] * 8  # row addresses, without array views
     qs = np.empty(n_judges, dtype=np.int64)  # the judges' states of the simulation in hand
@@ -144,6 +161,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
     path = np.empty(steps + 1, dtype=np.int64)  # the cells an action passed through, each once in a row
     seg = np.empty((rec, 2), dtype=np.float64)  # the positions of the last action, for kept paths
     n_run = 0
+    dyn_member = -1  # whose dynamics this worker's model holds; -1 the nominal ones
     while True:
         if load_at(ctl, _TOP) == 0:  # no node waiting: wait for one, or for the end of all work
             while load_at(ctl, _TOP) == 0 and load_at(ctl, _OPEN) != 0:
@@ -166,6 +184,17 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
         store_at(ctl, _TOP, top)
         store_at(ctl, _LOCK, 0)
         if not abstract:
+            # a simulation whose regime draws dynamics has one member: its model parameters, then its state
+            m0 = perm[lo]
+            own_dyn = m0 if dyn_varies[mem[m0, _M_RHO]] else -1
+            if own_dyn != dyn_member:
+                d0, rho0 = mem[m0, _M_DRAW], mem[m0, _M_RHO]
+                for p in range(n_dyn):
+                    f = 1.0
+                    if own_dyn >= 0:
+                        f = dynamics_factor(dynamics_u[d0, dyn_which[p]], spreads[rho0, dyn_which[p]])
+                    numba.carray(f64ptr(dyn_at[w, p]), 1)[0] = dyn_nominal[p] * f
+                dyn_member = own_dyn
             call_mdsi(fns[1], mp, dp, rows_at + row * row_bytes, spec)
         is_settled = False  # nothing has settled before the first action
         path[0] = here
@@ -202,7 +231,10 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
                         mem[m, _M_OWN] = q
                         own_accepts = own_accepting[k, q]
                     if policy_over(t, limit, closed, own_accepts) or (
-                        early_stop and verdicts_final(all_sink, is_settled, limit - t, min_need)
+                        early_stop
+                        and verdicts_final(
+                            all_sink, is_settled, limit - t, min_need, push_rate[rho] > 0.0 and push_newtons[rho] > 0.0
+                        )
                     ):
                         for j in range(n_judges):
                             success[k, j, rho, d] = jaccepting[j, qs[j]]
@@ -329,6 +361,9 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
             n_run += 1
             t += 1
         add_at(ctl, _OPEN, -1)
+    if dyn_member >= 0:  # the model back to its nominal dynamics for the next call
+        for p in range(n_dyn):
+            numba.carray(f64ptr(dyn_at[w, p]), 1)[0] = dyn_nominal[p]
     actions_run[w] = n_run
 
 
@@ -348,7 +383,8 @@ def run(inp):
 
     Members are policy-major, then regime, then draw: member m is policy ``m // (R * D)``
     under regime ``(m // D) % R`` on draw ``m % D``. Members that start in a cell start in
-    one simulation, a root of the tree, in ascending cell order.
+    one simulation, a root of the tree, in ascending cell order; a member whose regime
+    draws its dynamics is a simulation of its own from the start (after those).
 
     Returns:
         Actions simulated (each ``inp.steps`` physics steps unless ``abstract``).
@@ -360,34 +396,43 @@ def run(inp):
     m_pslip = np.empty(cap, dtype=np.float64)
     m_start = np.empty(cap, dtype=np.int64)
     n_cells = g * g
-    per_cell = np.zeros(n_cells + 1, dtype=np.int64)
+    m_root = np.empty(cap, dtype=np.int64)  # the root a member starts in: its start cell, or its own
+    n_roots = n_cells
     for m in range(cap):
         k, rho, j = m // (r * d), (m // d) % r, m % d
         m_start[m] = start_cell(inp.nominal, inp.start_u[j], inp.offsets[rho], inp.n_offsets[rho], g)
         mem[m, _M_POLICY], mem[m, _M_RHO], mem[m, _M_DRAW] = k, rho, j
         mem[m, _M_LIMIT], mem[m, _M_OWN] = inp.limits[k], inp.own_initial[k]
         m_pslip[m] = inp.p_slip[rho]
-        per_cell[m_start[m] + 1] += 1
-    for c in range(n_cells):  # members grouped by start cell, in member order
-        per_cell[c + 1] += per_cell[c]
-    perm = np.empty(cap, dtype=np.int64)
-    at = per_cell[:n_cells].copy()
+        if inp.spreads[rho, 0] > 0.0 or inp.spreads[rho, 1] > 0.0 or inp.spreads[rho, 2] > 0.0:
+            m_root[m] = n_roots
+            n_roots += 1
+        else:
+            m_root[m] = m_start[m]
+    per_root = np.zeros(n_roots + 1, dtype=np.int64)
     for m in range(cap):
-        perm[at[m_start[m]]] = m
-        at[m_start[m]] += 1
+        per_root[m_root[m] + 1] += 1
+    for c in range(n_roots):  # members grouped by root, in member order
+        per_root[c + 1] += per_root[c]
+    perm = np.empty(cap, dtype=np.int64)
+    at = per_root[:n_roots].copy()
+    for m in range(cap):
+        perm[at[m_root[m]]] = m
+        at[m_root[m]] += 1
     # a state row per start cell and per split (a split makes at least one more simulation,
     # and there are at most as many simulations as members); a node per simulation
     states = np.empty((cap, inp.base_state.shape[0]), dtype=np.float64)
     nodes = np.zeros((cap, _N_JUDGES + n_judges), dtype=np.int64)
     top = 0
-    for c in range(n_cells):
-        if per_cell[c] == per_cell[c + 1]:
+    for root in range(n_roots):
+        if per_root[root] == per_root[root + 1]:
             continue
+        c = m_start[perm[per_root[root]]]
         states[top, :] = start_state(inp.base_state, inp.centres, inp.nominal, c)
         here = c if inp.abstract else cell_of(states[top, STATE_X], states[top, STATE_Y], g, inp.cell_size)
         nodes[top, _N_LO], nodes[top, _N_HI], nodes[top, _N_T], nodes[top, _N_ROW] = (
-            per_cell[c],
-            per_cell[c + 1],
+            per_root[root],
+            per_root[root + 1],
             0,
             top,
         )

@@ -15,11 +15,22 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..config import DYNAMICS_FIELDS
 from ..world.grid import cells_of
 from ..world.noise import l1_offsets
-from ..world.physics import STATE_SPEC
+from ..world.physics import STATE_SPEC, with_dynamics
 from .request import ClosedLoop, RolloutRequest, RolloutResult
-from .rules import command, executed_move, next_target, policy_over, push_force, push_start, start_cell, start_state
+from .rules import (
+    command,
+    dynamics_factor,
+    executed_move,
+    next_target,
+    policy_over,
+    push_force,
+    push_start,
+    start_cell,
+    start_state,
+)
 
 
 @dataclass(frozen=True)
@@ -38,18 +49,26 @@ class Trajectory:
 
 
 def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjData) -> Trajectory:
-    """Rollout (policy ``k``, regime ``rho``, draw ``d``) of ``request``, stepped on ``data`` (of the full scene)."""
+    """Rollout (policy ``k``, regime ``rho``, draw ``d``) of ``request``, stepped on ``data`` (of the full scene).
+
+    A regime that varies the dynamics steps a copy of the scene's model with the draw's (:func:`dynamics_factor`).
+    """
     physics, policy, regime = request.physics, request.policies[k], request.regimes[rho]
     arena = physics.arena
     g, size = arena.grid_size, arena.cell_size_m
     draws = request.draws
+    model = physics.model
+    if regime.varies_dynamics:
+        spreads = [getattr(regime, name) for name in DYNAMICS_FIELDS]
+        factors = tuple(dynamics_factor(u, s) for u, s in zip(draws.dynamics_u[d], spreads))
+        model = with_dynamics(model, physics.agent_body, factors)
     offsets = l1_offsets(regime.start_radius)
     start = start_cell(physics.start_index, draws.start_u[d], offsets, len(offsets), g)
     state = start_state(
         np.asarray(request.base_state, dtype=np.float64), physics.centres_xy, physics.start_index, start
     )
-    mujoco.mj_setState(physics.model, data, state, STATE_SPEC)
-    mujoco.mj_forward(physics.model, data)
+    mujoco.mj_setState(model, data, state, STATE_SPEC)
+    mujoco.mj_forward(model, data)
     closed = isinstance(policy, ClosedLoop)
     here = int(cells_of(data.qpos[None, :2], g, size)[0])
     judges = [a.start(here) for a in request.judges]
@@ -67,7 +86,7 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
         segment = np.empty((arena.steps_per_action, 2))
         for s in range(arena.steps_per_action):
             data.xfrc_applied[physics.agent_body, :2] = push if on <= s < on + arena.push_steps else (0.0, 0.0)
-            mujoco.mj_step(physics.model, data)
+            mujoco.mj_step(model, data)
             segment[s] = data.qpos[:2]
         data.xfrc_applied[physics.agent_body, :2] = 0.0
         positions.extend(segment)

@@ -22,6 +22,8 @@ A rollout, per draw of the noise (:class:`~crux_mj.world.noise.NoiseBatch`) and 
 3. with probability p_slip the executed move is another one (:func:`executed_move`), and
    with probability push_rate a push acts on the agent for ``push_steps`` physics steps from
    a uniformly drawn step of the action, cut at its end (:func:`push_force`, :func:`push_start`);
+   the servos' gain, the agent's mass and its joints' damping are the nominal ones scaled
+   by factors the draw fixes for the whole rollout (:func:`dynamics_factor`);
 4. the position target becomes one cell from the last target (open loop) or from the
    agent's cell (closed loop) by that move (:func:`next_target`), held for the action;
 5. the judges read the cell under the agent after every physics step, once per change
@@ -104,6 +106,13 @@ def push_start(push_u: float, push_rate: float, steps: int) -> int:
 
 
 @numba.njit(cache=True, inline="always")
+def dynamics_factor(u: float, spread: float) -> float:
+    """A model parameter's factor for a whole rollout: ``1 + spread * (2u - 1)``, uniform in [1 - spread, 1 + spread),
+    exactly 1 where ``spread`` is 0."""
+    return 1.0 + spread * (2.0 * u - 1.0)
+
+
+@numba.njit(cache=True, inline="always")
 def next_target(closed: bool, target: int, here: int, move: int, grid_size: int) -> int:
     """The cell targeted for the next action: one move from the last target (open loop) or from the agent's cell."""
     return step_index(here if closed else target, move, grid_size)
@@ -123,13 +132,15 @@ def policy_over(t: int, limit: int, closed: bool, own_accepting: bool) -> bool:
 
 
 @numba.njit(cache=True, inline="always")
-def verdicts_final(all_sink: bool, is_settled: bool, actions_left: int, min_need: int) -> bool:
+def verdicts_final(all_sink: bool, is_settled: bool, actions_left: int, min_need: int, may_push: bool) -> bool:
     """Whether no judge can change its verdict any more, so the rollout may stop early.
 
     Every judge either sits in an accepting sink, or needs more moves to accept (``min_need``,
     the least ``dist`` among the others) than the actions left. The second reading is only
-    taken when the agent has settled in its cell: each remaining action then moves the target
-    one cell, and the critically damped agent follows without overshoot, so it cannot reach
-    a cell more moves away than there are actions.
+    taken when the agent has settled in its cell and its regime never pushes (``may_push``
+    false): each remaining action then moves the target one cell, and the agent follows
+    without overshooting into a further cell (critically damped, or within
+    :data:`~crux_mj.config.MAX_SPREAD` of it), so it cannot reach a cell more moves away than
+    there are actions. A push can carry it several cells.
     """
-    return all_sink or (is_settled and actions_left < min_need)
+    return all_sink or (is_settled and not may_push and actions_left < min_need)

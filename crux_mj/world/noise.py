@@ -2,7 +2,7 @@
 
 Each rollout draws only uniforms in [0, 1): one for the start offset, and per action
 one for "does it slip", one for "which other move", one for "is it pushed" and one for
-the push's direction. A noise regime
+the push's direction; then three for its servo gain, mass and damping. A noise regime
 (:class:`~crux_mj.config.NoiseConfig`) turns them into events, by the rules of
 :mod:`crux_mj.rollouts.rules`. So the same draw gives coupled rollouts across noise
 regimes and candidates (common random numbers), which sharpens every comparison.
@@ -54,6 +54,8 @@ class NoiseBatch:
         push_u: Shape (B, H), an action begins with a push when its entry is below
             ``push_rate`` (no push anywhere when not given).
         angle_u: Shape (B, H), the push's direction as a fraction of a turn.
+        dynamics_u: Shape (B, 3), the draw's servo gain, mass and damping, each
+            ``1 + spread * (2u - 1)`` times the nominal one (0.5, the nominal, when not given).
     """
 
     start_u: np.ndarray
@@ -61,12 +63,15 @@ class NoiseBatch:
     choice_u: np.ndarray
     push_u: np.ndarray | None = None
     angle_u: np.ndarray | None = None
+    dynamics_u: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.push_u is None:
             object.__setattr__(self, "push_u", np.ones_like(self.slip_u))
         if self.angle_u is None:
             object.__setattr__(self, "angle_u", np.zeros_like(self.slip_u))
+        if self.dynamics_u is None:
+            object.__setattr__(self, "dynamics_u", np.full((self.size, 3), 0.5))
 
     @property
     def size(self) -> int:
@@ -81,30 +86,50 @@ class NoiseBatch:
     def subset(self, index: slice | np.ndarray | Sequence[int]) -> NoiseBatch:
         """The draws selected by ``index``."""
         return NoiseBatch(
-            self.start_u[index], self.slip_u[index], self.choice_u[index], self.push_u[index], self.angle_u[index]
+            self.start_u[index],
+            self.slip_u[index],
+            self.choice_u[index],
+            self.push_u[index],
+            self.angle_u[index],
+            self.dynamics_u[index],
         )
 
     def steps(self, first: int, count: int) -> NoiseBatch:
-        """The uniforms of actions ``first .. first + count - 1`` (the start's too, unused after it)."""
+        """The uniforms of actions ``first .. first + count - 1`` (the start's too, unused after it, and the dynamics)."""
         cut = slice(first, first + count)
         return NoiseBatch(
-            self.start_u, self.slip_u[:, cut], self.choice_u[:, cut], self.push_u[:, cut], self.angle_u[:, cut]
+            self.start_u,
+            self.slip_u[:, cut],
+            self.choice_u[:, cut],
+            self.push_u[:, cut],
+            self.angle_u[:, cut],
+            self.dynamics_u,
         )
 
     @classmethod
     def from_uniforms(cls, u: np.ndarray, horizon: int) -> NoiseBatch:
-        """Split rows of ``1 + 4 * horizon`` uniforms: the start, the slips, the choices, the pushes, their angles.
+        """Split rows of :func:`noise_width` uniforms: the start, the slips, the choices, the pushes, their angles,
+        the dynamics.
 
-        The pushes' uniforms come after the others in each rollout's stream, so the start,
-        slips and choices are those a stream drawing none of them gives.
+        The disturbances' uniforms come after the others in each rollout's stream, so the
+        start, slips and choices are those a stream drawing none of them gives.
         """
         h = horizon
-        return cls(np.ascontiguousarray(u[:, 0]), *(u[:, 1 + i * h : 1 + (i + 1) * h] for i in range(4)))
+        return cls(
+            np.ascontiguousarray(u[:, 0]),
+            *(u[:, 1 + i * h : 1 + (i + 1) * h] for i in range(4)),
+            u[:, 1 + 4 * h : 4 + 4 * h],
+        )
+
+
+def noise_width(horizon: int) -> int:
+    """Uniforms each rollout draws: the start, four per action, three for its dynamics."""
+    return 4 + 4 * horizon
 
 
 def draw_noise(rng: np.random.Generator, horizon: int) -> NoiseBatch:
     """Draw the uniforms of one rollout (a batch of size 1), in one call to ``rng``."""
-    return NoiseBatch.from_uniforms(rng.random((1, 1 + 4 * horizon)), horizon)
+    return NoiseBatch.from_uniforms(rng.random((1, noise_width(horizon))), horizon)
 
 
 def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, first: int = 0) -> NoiseBatch:
@@ -114,4 +139,4 @@ def draw_noise_batch(parent: np.random.SeedSequence, count: int, horizon: int, f
     ``seeding.generator(parent, first + j)``, bit for bit, computed in bulk
     (:func:`crux_mj.world.streams.seeded_uniforms`).
     """
-    return NoiseBatch.from_uniforms(seeded_uniforms(parent, first, count, 1 + 4 * horizon), horizon)
+    return NoiseBatch.from_uniforms(seeded_uniforms(parent, first, count, noise_width(horizon)), horizon)

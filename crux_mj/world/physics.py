@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
@@ -18,6 +20,29 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 #: Where the agent's x and y sit inside a state vector: every state spec that holds time
 #: and qpos lays them out first, time then qpos.
 STATE_X, STATE_Y = 1, 2
+
+
+def dynamics_slots(model: mujoco.MjModel, agent_body: int) -> list[tuple[str, tuple[int, ...], int]]:
+    """The model parameters a regime's dynamics scale, as (MjModel field, index, factor: 0 gain, 1 mass, 2 damping).
+
+    The servos' stiffness (``gainprm[0]`` and ``biasprm[1]`` of every actuator, all of them
+    the agent's servos), the agent's mass, and the damping of every dof (all of them the
+    agent's joints). The rollout kernel writes the same slots at their addresses.
+    """
+    slots = []
+    for a in range(model.nu):
+        slots += [("actuator_gainprm", (a, 0), 0), ("actuator_biasprm", (a, 1), 0)]
+    slots.append(("body_mass", (agent_body,), 1))
+    slots += [("dof_damping", (v,), 2) for v in range(model.nv)]
+    return slots
+
+
+def with_dynamics(model: mujoco.MjModel, agent_body: int, factors: tuple[float, float, float]) -> mujoco.MjModel:
+    """A copy of ``model`` with each :func:`dynamics_slots` parameter times its factor (gain, mass, damping)."""
+    out = copy.copy(model)
+    for name, index, which in dynamics_slots(model, agent_body):
+        getattr(out, name)[index] = getattr(model, name)[index] * factors[which]
+    return out
 
 
 class Physics:
@@ -41,6 +66,8 @@ class Physics:
         self.agent_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "agent")
         if self.agent_body != mujoco.mj_name2id(self.rollout_model, mujoco.mjtObj.mjOBJ_BODY, "agent"):
             raise RuntimeError("the agent's body differs between the scene and the rollout model")
+        if not ((self.model.nu, self.model.nv) == (self.rollout_model.nu, self.rollout_model.nv) == (2, 2)):
+            raise RuntimeError("the scene and the rollout model must both have the agent's two servos and joints alone")
         self.place_agent(task.start)
 
     @property
