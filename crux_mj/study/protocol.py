@@ -384,8 +384,11 @@ def load_config_file(
     for key in cls.noise_fields:
         if key in values:
             v = values[key]
-            if not isinstance(v, dict) or set(v) != {"p_slip", "start_radius"}:
-                raise ConfigError(f"{key} must be an object with exactly p_slip and start_radius")
+            optional = sorted(set(NoiseConfig.__dataclass_fields__) - {"p_slip", "start_radius"})
+            if not isinstance(v, dict) or not {"p_slip", "start_radius"} <= set(v) <= set(NoiseConfig.__dataclass_fields__):
+                raise ConfigError(
+                    f"{key} must be an object with p_slip and start_radius, and optionally {', '.join(optional)}"
+                )
             values[key] = NoiseConfig(**v)
     if "sweep_p_slips" in values:
         if not isinstance(values["sweep_p_slips"], list):
