@@ -44,5 +44,13 @@ class EngineError(CruxError, RuntimeError):
     """The compiled rollout engine cannot run here (no usable MuJoCo C library); the message says what to use instead."""
 
 
+class SimulationUnstableError(RuntimeError):
+    """MuJoCo's simulation blew up (NaN, Inf or huge values in a rollout); a failed run, not bad input.
+
+    MuJoCo resets the data and goes on when that happens, so the rollout's outcome would be
+    meaningless; crux-mj stops instead. The CLI reports it, with the task and the seed, and exits 1.
+    """
+
+
 class RenderError(CruxError, RuntimeError):
     """Offscreen rendering is not possible here (no OpenGL context); the message says how to fix it."""

@@ -24,7 +24,7 @@ from ..config import DYNAMICS_FIELDS
 from ..errors import ConfigError
 from ..logic.automata import TaskAutomaton
 from ..world.noise import offset_tables
-from ..world.physics import STATE_SPEC, dynamics_slots
+from ..world.physics import STATE_SPEC, check_stable, dynamics_slots, instabilities
 from . import native
 from .kernel import KernelInputs, run
 from .request import RolloutRequest, RolloutResult, stack_tables
@@ -97,17 +97,30 @@ class _KernelModel:
         return RolloutResult(success, int(steps), paths if keep else None)
 
     def _run(self, inputs: KernelInputs) -> int:
-        """One kernel call on ``self.nthread`` threads, the caller's numba thread count restored after."""
+        """One kernel call on ``self.nthread`` threads, the caller's numba thread count restored after.
+
+        Raises:
+            SimulationUnstableError: If MuJoCo blew up in one of its rollouts.
+        """
+        datas = self._worker_datas()
+        before = [instabilities(d) for d in datas]
         caller_threads = numba.get_num_threads()  # thread-local in numba
         threads = min(self.nthread, numba.config.NUMBA_NUM_THREADS)
         if threads != caller_threads:
             numba.set_num_threads(threads)
         try:
             with native.launch_lock():
-                return int(run(inputs))
+                actions = int(run(inputs))
         finally:
             if threads != caller_threads:
                 numba.set_num_threads(caller_threads)
+        for data, count in zip(datas, before):
+            check_stable(data, count, f"a rollout of the {self.name} engine")
+        return actions
+
+    def _worker_datas(self) -> list[mujoco.MjData]:
+        """The workers' MjData, whose warnings tell whether MuJoCo blew up (none without physics)."""
+        return []
 
     def close(self) -> None:
         """Release the workers' data; the model cannot evaluate afterwards."""
@@ -164,6 +177,9 @@ class MujocoEngine(_KernelModel):
             }
             self._datas = (model, (models, datas), fields)
         return self._datas[2]
+
+    def _worker_datas(self) -> list[mujoco.MjData]:
+        return self._datas[1][1] if self._datas is not None else []
 
     def close(self) -> None:  # noqa: D102
         self._datas = None

@@ -18,7 +18,7 @@ import numpy as np
 from ..config import DYNAMICS_FIELDS
 from ..world.grid import cells_of
 from ..world.noise import l1_offsets
-from ..world.physics import STATE_SPEC, with_dynamics
+from ..world.physics import STATE_SPEC, check_stable, instabilities, with_dynamics
 from .request import ClosedLoop, RolloutRequest, RolloutResult
 from .rules import (
     command,
@@ -51,6 +51,9 @@ class Trajectory:
 def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjData) -> Trajectory:
     """Rollout (policy ``k``, regime ``rho``, draw ``d``) of ``request``, stepped on ``data`` (of the full scene).
 
+    Raises:
+        SimulationUnstableError: If MuJoCo blew up during it.
+
     A regime that varies the dynamics steps a copy of the scene's model with the draw's (:func:`dynamics_factor`).
     """
     physics, policy, regime = request.physics, request.policies[k], request.regimes[rho]
@@ -67,6 +70,7 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
     state = start_state(
         np.asarray(request.base_state, dtype=np.float64), physics.centres_xy, physics.start_index, start
     )
+    unstable_before = instabilities(data)
     mujoco.mj_setState(model, data, state, STATE_SPEC)
     mujoco.mj_forward(model, data)
     closed = isinstance(policy, ClosedLoop)
@@ -95,6 +99,7 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
         own = policy.automaton.run(cells, own, last=here) if closed else 0
         here = cells[-1]
         t += 1
+    check_stable(data, unstable_before, "a rollout stepped one mj_step at a time")
     accepted = np.array([a.accepting[q] for a, q in zip(request.judges, judges)], dtype=bool)
     return Trajectory(np.array(positions), np.array(targets, dtype=np.int64), accepted)
 

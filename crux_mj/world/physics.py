@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from ..config import ArenaConfig
+from ..errors import SimulationUnstableError
 from .arena import build_model, rollout_model
 from .grid import Cell, cell_index, cell_rowcol_to_xy, centres_xy
 from .layout import Placement
@@ -43,6 +44,33 @@ def with_dynamics(model: mujoco.MjModel, agent_body: int, factors: tuple[float, 
     for name, index, which in dynamics_slots(model, agent_body):
         getattr(out, name)[index] = getattr(model, name)[index] * factors[which]
     return out
+
+
+#: MuJoCo's warnings that mean the simulation blew up; MuJoCo then resets the data and goes on.
+UNSTABLE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+
+
+def instabilities(data: mujoco.MjData) -> int:
+    """How often ``data`` has blown up so far (MuJoCo's counts of :data:`UNSTABLE_WARNINGS`)."""
+    return sum(int(data.warning[w].number) for w in UNSTABLE_WARNINGS)
+
+
+def check_stable(data: mujoco.MjData, before: int, where: str) -> None:
+    """Raise if ``data`` blew up since it had ``before`` :func:`instabilities`.
+
+    Raises:
+        SimulationUnstableError: Naming ``where`` and what to change.
+    """
+    if instabilities(data) > before:
+        raise SimulationUnstableError(
+            f"MuJoCo became unstable in {where} (NaN, Inf or huge accelerations, so MuJoCo reset the state); "
+            "lower the arena's natural_frequency_rad_s or timestep_s"
+        )
 
 
 class Physics:
