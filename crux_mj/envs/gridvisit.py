@@ -11,21 +11,18 @@ feeding the env an agent's plan reproduces the CLI episode bit for bit.
 from __future__ import annotations
 
 import copy
-import io
 from collections.abc import Mapping
 from dataclasses import replace
-from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from PIL import Image
 
 from ..agents.decision import true_automaton
 from ..agents.episode import with_instruction
 from ..config import ArenaConfig, NoiseConfig, TaskConfig, noise_preset
 from ..errors import ConfigError, InstructionError, UnsupportedTaskError
-from ..io.render import render_frames
+from ..io.render import ArenaCamera
 from ..language.tasks import Task, sample_task
 from ..logic.automata import UNREACHABLE
 from ..logic.formulas import parse_formula
@@ -103,6 +100,7 @@ class GridVisitEnv(gym.Env):
         self.streams: np.random.SeedSequence | None = None  #: The root of the episode's seed streams.
         self.elapsed_actions = 0  #: Actions taken in this episode.
         self._physics: Physics | None = None
+        self._camera: ArenaCamera | None = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Start an episode: sample (or pin) the task, draw its noise, move the agent to the perturbed start.
@@ -115,6 +113,7 @@ class GridVisitEnv(gym.Env):
             UnsatisfiableTaskError: If the true task can never hold.
         """
         super().reset(seed=seed)
+        self.close()  # the layout may change
         streams = root(seed if seed is not None else int(self.np_random.integers(2**63)))
         task = _pinned(sample_task(self.arena, self.task_config, generator(streams, STREAM_TASK)), options)
         truth = true_automaton(task)
@@ -169,7 +168,7 @@ class GridVisitEnv(gym.Env):
         return self._observation(), float(accepted), accepted or doomed, truncated, self._info()
 
     def render(self) -> np.ndarray | None:
-        """The arena as an (H, W, 3) uint8 frame, from :func:`~crux_mj.io.render.render_frames`.
+        """The arena as an (H, W, 3) uint8 frame, from :class:`~crux_mj.io.render.ArenaCamera`.
 
         Raises:
             RenderError: If MuJoCo cannot create an offscreen OpenGL context.
@@ -178,13 +177,16 @@ class GridVisitEnv(gym.Env):
             return None
         if self._physics is None:
             raise ConfigError("call reset() before render()")
-        shown = SimpleNamespace(
-            config=SimpleNamespace(arena=self.arena),
-            task=self.task,
-            execution=SimpleNamespace(positions=self._physics.data.qpos[None, :2].copy()),
-        )
-        _, frames = render_frames(shown)
-        return np.asarray(Image.open(io.BytesIO(frames[0])).convert("RGB"))
+        if self._camera is None:  # one offscreen context per episode's layout
+            self._camera = ArenaCamera(self.arena, self.task)
+        return self._camera.frame(self._physics.data.qpos[:2])
+
+    def close(self) -> None:
+        """Release the offscreen renderer, if one was made."""
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+        super().close()
 
     def _observation(self) -> dict:
         return {
