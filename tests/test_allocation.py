@@ -37,6 +37,8 @@ def test_the_choice_is_within_epsilon_of_the_best_at_least_one_minus_delta_of_th
     uniform = uniform_rollouts(len(means), eps, delta) * len(means)
     if means[0] == 0.9:  # most arms clearly worse: at least three times fewer rollouts than the uniform rule
         assert used / runs < uniform / 3
+    # never more than the cap: uniform_rollouts(K, eps, delta / 2) per candidate, about 1.1 times the uniform rule
+    assert used / runs <= uniform_rollouts(len(means), eps, delta / 2) * len(means) < 1.15 * uniform
 
 
 def test_a_clear_winner_is_found_in_few_rounds_and_alike_arms_are_not_dropped():
@@ -45,6 +47,8 @@ def test_a_clear_winner_is_found_in_few_rounds_and_alike_arms_are_not_dropped():
     assert a.chosen == 0 and a.rounds <= 3 and a.rollouts < uniform_rollouts(3, 0.05, 0.05) * 3 / 10
     b = successive_elimination(bernoulli([0.5, 0.5], rng), 2, 0.2, 0.05)
     assert b.draws[1] == b.draws[0] > 25  # alike: neither is dropped, and it takes more than a round to tell
+    d = successive_elimination(bernoulli([0.5, 0.5], rng), 2, 0.02, 0.05)  # too close to tell: stops at the cap
+    assert d.draws[0] == d.draws[1] == uniform_rollouts(2, 0.02, 0.025)
     c = successive_elimination(bernoulli([1.0] * 20, rng), 20, 0.1, 0.05)
     assert c.rollouts < uniform_rollouts(20, 0.1, 0.05) * 20 / 5  # alike at 1: tight bounds, few rounds
 

@@ -10,17 +10,21 @@ chosen candidate's expected score is within ε of the best one's.
   (the Bernoulli KL, valid for any score in [0, 1]; Garivier and Cappé, 2011): all
   surviving candidates get the same batch of draws, round after round. After round r, a
   candidate's expectation lies in ``[lower, upper]``, the scores q with
-  ``n kl(mean, q) ≤ log(2 K r (r + 1) / δ)`` (:func:`bounds`); by a union bound over the
+  ``n kl(mean, q) ≤ log(4 K r (r + 1) / δ)`` (:func:`bounds`); by a union bound over the
   candidates, both sides and the rounds (Σ 1/(r(r+1)) = 1) that holds for all of them at
-  once with probability at least 1 − δ. A candidate whose upper bound falls below the best
+  once with probability at least 1 − δ/2. A candidate whose upper bound falls below the best
   lower bound is dropped; the rule stops when one is left or when the best empirical
   score's lower bound is within ε of every other upper bound, and chooses that best (ties
   to the earliest). On that event the best candidate is never dropped, and the chosen one's
   expectation, at least its lower bound, is within ε of the best's.
+  The rule also stops once the survivors have had ``uniform_rollouts(K, ε, δ/2)`` draws
+  each, and chooses the best empirical score among them: Theorem 3's argument at that N
+  (probability at least 1 − δ/2) puts it within ε of the best survivor, which on the first
+  event is the best. So the rule never costs more than about 1.1 times the uniform N.
 
 Scores near 0 or 1 (plans that nearly always fail, or always succeed) have tight Chernoff
 bounds, so clearly worse and clearly equal candidates cost few rounds; candidates that are
-close in the middle cost more than the uniform N (``log 2Kr²`` against ``log 2K``).
+close in the middle run to the cap.
 
 Each round is one rollout request for the surviving candidates on the same draws, so the
 engine shares their physics as it shares that of a uniform request.
@@ -120,19 +124,21 @@ def successive_elimination(
     active = np.arange(n_candidates)
     draws = np.zeros(n_candidates, dtype=np.int64)
     sums = np.zeros(n_candidates)
+    cap = uniform_rollouts(n_candidates, epsilon, delta / 2.0)
     n = rounds = 0
     while True:
-        values = np.asarray(scores(active, n, batch), dtype=np.float64)
+        count = min(batch, cap - n)
+        values = np.asarray(scores(active, n, count), dtype=np.float64)
         sums[active] += values.sum(axis=1)
-        draws[active] += batch
-        n += batch
+        draws[active] += count
+        n += count
         rounds += 1
-        lower, upper = bounds(sums[active] / n, n, math.log(2.0 * n_candidates * rounds * (rounds + 1) / delta))
+        lower, upper = bounds(sums[active] / n, n, math.log(4.0 * n_candidates * rounds * (rounds + 1) / delta))
         keep = upper >= lower.max()
         active, lower, upper = active[keep], lower[keep], upper[keep]
         means = sums[active] / n
         best = int(np.argmax(means))
-        if len(active) == 1 or lower[best] >= np.delete(upper, best).max() - epsilon:
+        if len(active) == 1 or n >= cap or lower[best] >= np.delete(upper, best).max() - epsilon:
             return Allocation(int(active[best]), draws, sums, rounds)
 
 
