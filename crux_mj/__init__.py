@@ -10,8 +10,9 @@ from those before it in this list.
 5. ``rollouts``: the rollout interface, its rules, the compiled kernel, the world models.
 6. ``agents``: the baseline and CRUX deciding, the episode executing.
 7. ``io``: results files, recordings, rendering, the viewer.
-8. ``study``: the paper's reproduction, its reports, the benchmarks.
-9. ``cli``: the ``crux-mj`` command.
+8. ``envs``: the Gymnasium environment (the optional extra ``gym``; nothing else imports it).
+9. ``study``: the paper's reproduction, the benchmarks, experiment files, the backends.
+10. ``cli``: the ``crux-mj`` command.
 """
 
 __version__ = "0.1.0"
