@@ -28,6 +28,7 @@ from .config import (
     noise_preset,
 )
 from .errors import ConfigError, CruxError
+from .study.backends import BACKENDS
 
 EXIT_USAGE = 2
 
@@ -76,6 +77,19 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         default="belief",
         choices=("belief", "oracle"),
         help="how CRUX scores rollouts: belief over the instruction's readings (default), or oracle: the true task, as the paper",
+    )
+
+
+def _add_backend_options(p: argparse.ArgumentParser) -> None:
+    """``--backend`` and ``--address``: where a study's tasks run (results do not depend on it)."""
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=BACKENDS,
+        help="where tasks run: this process (default), or Ray workers, each on --workers threads (default 1)",
+    )
+    p.add_argument(
+        "--address", default=None, help="with --backend ray: a running Ray cluster (default: start one on 127.0.0.1)"
     )
 
 
@@ -279,7 +293,14 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         },
     )
     timing = run_reproduction(
-        cfg, args.out, resume=args.resume, force=args.force, workers=args.workers, progress=not args.no_progress
+        cfg,
+        args.out,
+        resume=args.resume,
+        force=args.force,
+        workers=args.workers,
+        progress=not args.no_progress,
+        backend=args.backend,
+        address=args.address,
     )
     rate = timing.get("rollouts_per_s")
     rate_txt = f"{rate:,.0f} rollouts/s" if rate else "no new rollouts"
@@ -304,7 +325,14 @@ def _cmd_study(args: argparse.Namespace) -> int:
         overrides["closed_draws"] = args.draws
     cfg = load_config_file(args.config, quick=args.quick, overrides=overrides, cls=getattr(module, cls))
     timing = getattr(module, run)(
-        cfg, args.out, resume=args.resume, force=args.force, workers=args.workers, progress=not args.no_progress
+        cfg,
+        args.out,
+        resume=args.resume,
+        force=args.force,
+        workers=args.workers,
+        progress=not args.no_progress,
+        backend=args.backend,
+        address=args.address,
     )
     sys.stderr.write(f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s\n")
     return 0
@@ -369,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seed", type=int, default=None, help="root seed")
     rep.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_backend_options(rep)
     rep.set_defaults(func=_cmd_reproduce)
 
     for name, text, default in (
@@ -388,6 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
         st.add_argument("--seed", type=int, default=None, help="root seed")
         st.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
         st.add_argument("--no-progress", action="store_true", help="no progress bar")
+        _add_backend_options(st)
         st.set_defaults(func=_cmd_study)
 
     vw = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer (or say how to)")

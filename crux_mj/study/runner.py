@@ -1,9 +1,11 @@
 """Running a study of many tasks into a results folder: task by task, resumable, locked, reported at the end.
 
 Each finished task is appended as one JSON line to ``tasks.jsonl`` and flushed, so an
-interrupted run loses at most the task in flight; ``--resume`` continues after the
+interrupted run loses at most the tasks in flight; ``--resume`` continues after the
 last complete line. The first tasks' episodes are recorded as they run, from the
-rollouts they ran; tables and figures are made from ``tasks.jsonl`` at the end. A study
+rollouts they ran; tables and figures are made from ``tasks.jsonl`` at the end. A
+backend (:mod:`~crux_mj.study.backends`) runs the tasks, here or on a Ray cluster, and
+hands them back in task order, so that this loop alone writes results. A study
 (:class:`Study`) says how one task runs, how its line reads back and how the reports are written.
 """
 
@@ -22,8 +24,8 @@ from typing import Any
 from ..errors import ConfigError, OutputPathError, ResultsMismatchError
 from ..io.episode_recording import record_episode
 from ..io.files import dumps, write_atomic
-from ..rollouts.models import make_world_model
 from ..rollouts.request import WorldModel
+from .backends import make_backend
 from .protocol import StudyConfig, TaskRun
 
 TASKS_FILE = "tasks.jsonl"
@@ -143,6 +145,8 @@ def run_study(
     workers: int | None = None,
     progress: bool = True,
     stop_after: int | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict:
     """Run (or continue) a study into ``out`` and write every report file.
 
@@ -151,35 +155,38 @@ def run_study(
         out: Results folder.
         resume: Continue the finished tasks found in ``out``.
         force: Replace results found in ``out``.
-        workers: Rollout threads, default all cores (results do not depend on it).
+        workers: Rollout threads of each engine (results do not depend on it); default all cores, or 1 per Ray worker.
         progress: Show a progress bar on stderr.
         stop_after: Stop after this many new tasks without writing reports (simulates an interruption).
+        backend: Where tasks run: ``local`` (this process) or ``ray`` (see :mod:`crux_mj.study.backends`).
+        address: With ``ray``, the cluster to connect to; default a local instance started for this run.
 
     Returns:
         The timing figures, also stored in ``config.json``.
     """
-    workers = workers if workers is not None else max(1, os.cpu_count() or 1)
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
+    task_backend = make_backend(backend, workers, address)  # a bad choice fails before the folder is touched
     out = Path(out)
     with _folder_lock(out, study, resume, force) as done:
-        return _run_locked(study, out, done, workers, progress, stop_after)
+        return _run_locked(study, out, done, task_backend, progress, stop_after)
 
 
-def _run_locked(study: Study, out: Path, done: list, workers: int, progress: bool, stop_after: int | None) -> dict:
+def _run_locked(study: Study, out: Path, done: list, backend, progress: bool, stop_after: int | None) -> dict:
     cfg = study.cfg
     write_atomic(out / CONFIG_FILE, dumps({"fingerprint": cfg.fingerprint(), "config": cfg.to_json()}))
-    world_model = make_world_model(cfg.world_model, nthread=workers)
     (out / EPISODES_FOLDER).mkdir(exist_ok=True)
     start = time.perf_counter()
     steps, rollouts, new_tasks = 0, 0, 0
+    end = cfg.tasks if stop_after is None else min(cfg.tasks, len(done) + stop_after)
+    indices = range(len(done), end)
     bar = _progress_bar(study.name, cfg.tasks, len(done), progress)
     try:
-        with open(out / TASKS_FILE, "a", encoding="utf-8") as f:
-            for index in range(len(done), cfg.tasks):
-                if stop_after is not None and new_tasks >= stop_after:
-                    return {}
-                run = study.run_task(cfg, index, world_model)
+        with (
+            open(out / TASKS_FILE, "a", encoding="utf-8") as f,
+            contextlib.closing(backend.runs(study, indices)) as runs,
+        ):
+            for index, run in zip(indices, runs, strict=True):
                 for regime, episode in run.episodes:  # before the task's line: a finished task has its recordings
                     record_episode(
                         episode, out / EPISODES_FOLDER / f"task{index:03d}_{regime}_{episode.decision.agent}.rrd"
@@ -192,15 +199,17 @@ def _run_locked(study: Study, out: Path, done: list, workers: int, progress: boo
                 bar.update(1)
     finally:
         bar.close()
-        world_model.close()
+    if end < cfg.tasks:
+        return {}
     wall = time.perf_counter() - start
     timing = {
+        "backend": backend.name,
         "wall_time_s": wall,
         "tasks_run_now": new_tasks,
         "rollouts_run_now": rollouts,
         "rollouts_per_s": rollouts / wall if wall > 0 else None,
         "physics_steps_per_s": steps / wall if wall > 0 and steps else None,
-        "workers": workers,
+        "workers": backend.workers,
     }
     report_start = time.perf_counter()
     study.write_reports(out, cfg, done)
