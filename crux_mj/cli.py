@@ -1,7 +1,8 @@
 """The ``crux-mj`` command line.
 
 Every user error (a :class:`~crux_mj.errors.CruxError` or a bad argument) becomes one
-line on stderr and exit code 2, never a traceback. The commands import MuJoCo and the
+line on stderr and exit code 2, never a traceback; a failed run (MuJoCo unstable, or a
+bug) is one line and exit code 1, with the traceback under ``-v``; Ctrl-C is 130. The commands import MuJoCo and the
 engine only when they run, after :func:`crux_mj.environment.prepare` has set what
 those read when they first load.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import traceback
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -27,10 +29,15 @@ from .config import (
     TaskConfig,
     noise_preset,
 )
-from .errors import ConfigError, CruxError
+from .errors import ConfigError, CruxError, SimulationUnstableError
 from .study.backends import BACKENDS
 
-EXIT_USAGE = 2
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+#: What the exit codes mean, as every command's help says.
+EXIT_CODES = (
+    "exit codes: 0 done; 1 the run failed (e.g. MuJoCo became unstable, reported with the task and seed); "
+    "2 bad input (one line on stderr); 130 interrupted (after the last finished task)"
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -275,67 +282,70 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .study.protocol import load_config_file
-    from .study.reproduce import run_reproduction
-
-    _simulating()
-    cfg = load_config_file(
-        args.config,
-        quick=args.quick,
-        overrides={
-            "tasks": args.tasks,
-            "selection_rollouts": args.selection_rollouts,
-            "eval_rollouts": args.eval_rollouts,
-            "candidates": args.candidates,
-            "seed": args.seed,
-            "world_model": args.world_model,
-        },
-    )
-    timing = run_reproduction(
-        cfg,
-        args.out,
-        resume=args.resume,
-        force=args.force,
-        workers=args.workers,
-        progress=not args.no_progress,
-        backend=args.backend,
-        address=args.address,
-    )
-    rate = timing.get("rollouts_per_s")
-    rate_txt = f"{rate:,.0f} rollouts/s" if rate else "no new rollouts"
-    sys.stderr.write(f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s, {rate_txt}\n")
-    return 0
+#: Study flags that set a config field, beside the common ones: (flag, field, help), per experiment.
+_STUDY_FLAGS = {
+    "reproduce": (
+        ("--selection-rollouts", "selection_rollouts", "N, CRUX's rollouts per candidate"),
+        ("--eval-rollouts", "eval_rollouts", "M, fresh rollouts per task for robust success"),
+        ("--candidates", "candidates", "K, CRUX's candidate cap"),
+    ),
+    "ambiguity": (),
+    "robustness": (("--draws", "closed_draws", "closed-loop CRUX episodes per task and regime"),),
+}
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    """``ambiguity`` and ``robustness``: a study of many tasks with its config class and runner."""
-    import importlib
+    """``reproduce``, ``ambiguity``, ``robustness`` and ``run FILE``: a study of many tasks into a results folder."""
+    from .study.experiments import experiment, load_config, read_experiment_file
 
-    from .study.protocol import load_config_file
-
+    if args.command == "run":
+        name, file_out, _ = read_experiment_file(args.file)
+        path, out = args.file, args.out or file_out or name
+    else:
+        name, path, out = args.command, args.config, args.out
+    cls, run = experiment(name)
+    overrides = {field: getattr(args, field, None) for field in ("tasks", "seed", "world_model")}
+    overrides.update(
+        {field: getattr(args, flag[2:].replace("-", "_")) for flag, field, _ in _STUDY_FLAGS.get(args.command, ())}
+    )
+    overrides.update(_settings(args.set))
+    cfg = load_config(cls, path, quick=args.quick, overrides=overrides)
     _simulating()
-    module = importlib.import_module(f".study.{args.command}", __package__)
-    cls, run = {
-        "ambiguity": ("AmbiguityConfig", "run_ambiguity"),
-        "robustness": ("RobustnessConfig", "run_robustness"),
-    }[args.command]
-    overrides = {"tasks": args.tasks, "seed": args.seed, "world_model": args.world_model}
-    if args.command == "robustness":
-        overrides["closed_draws"] = args.draws
-    cfg = load_config_file(args.config, quick=args.quick, overrides=overrides, cls=getattr(module, cls))
-    timing = getattr(module, run)(
+    if args.verbose:
+        sys.stderr.write(f"crux-mj: {name} into {out}: {json.dumps(cfg.to_json())}\n")
+    timing = run(
         cfg,
-        args.out,
+        out,
         resume=args.resume,
         force=args.force,
         workers=args.workers,
-        progress=not args.no_progress,
+        progress=not (args.no_progress or args.quiet),
         backend=args.backend,
         address=args.address,
     )
-    sys.stderr.write(f"crux-mj: wrote {args.out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s\n")
+    if not args.quiet:
+        rate = timing.get("rollouts_per_s")
+        rate_txt = f", {rate:,.0f} rollouts/s" if rate else ""
+        sys.stderr.write(f"crux-mj: wrote {out} ({cfg.tasks} tasks) in {timing['wall_time_s']:.1f} s{rate_txt}\n")
     return 0
+
+
+def _settings(items: list[str] | None) -> dict:
+    """``--set KEY=VALUE``: values in TOML syntax (``3``, ``0.2``, ``[0.1, 0.2]``, ``{ p_slip = 0.1, start_radius = 2 }``),
+    anything else a string."""
+    import tomllib
+
+    out = {}
+    for item in items or ():
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set needs KEY=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        out[key.strip()] = value
+    return out
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
@@ -347,12 +357,17 @@ def _cmd_view(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The full ``crux-mj`` parser."""
     parser = _Parser(
-        prog="crux-mj", description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts."
+        prog="crux-mj",
+        description="CRUX in MuJoCo: multi-hypothesis interpretation with counterfactual rollouts.",
+        epilog=EXIT_CODES + "\n\nexample:\n  crux-mj reproduce --out results/",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"crux-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    ep = sub.add_parser("episode", help="run one episode of one agent")
+    ep = _sub(
+        sub, "episode", "run one episode of one agent", "crux-mj episode --agent crux --noise moderate --seed 7 --json"
+    )
     ep.add_argument("--agent", default="crux", choices=AGENTS)
     ep.add_argument("--seed", type=int, default=0, help="fixes the task, the candidates and all noise")
     ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
@@ -372,7 +387,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
 
-    it = sub.add_parser("interpret", help="the formulas an instruction may mean, with their weights")
+    it = _sub(
+        sub,
+        "interpret",
+        "the formulas an instruction may mean, with their weights",
+        'crux-mj interpret "A and B, then C."',
+    )
     it.add_argument("instruction", help='e.g. "visit A after B"')
     it.add_argument("--seed", type=int, default=0, help="the episode whose layout and start are used (default 0)")
     it.add_argument("--layout", default=None, help="objects at cells instead, e.g. 'A=1,4 B=1,1 C=4,3'")
@@ -381,50 +401,54 @@ def build_parser() -> argparse.ArgumentParser:
     it.add_argument("--json", action="store_true", help="print one JSON object")
     it.set_defaults(func=_cmd_interpret)
 
-    rep = sub.add_parser("reproduce", help="reproduce the paper's Table 1, Table 2 and Figure 1")
-    rep.add_argument("--out", default="results", help="results folder (default results/)")
-    rep.add_argument("--quick", action="store_true", help="a small budget (smoke test, well under a minute)")
-    rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    rep.add_argument("--force", action="store_true", help="replace results already in --out")
-    rep.add_argument(
-        "--workers", type=int, default=None, help="rollout threads; results do not depend on it (default: all cores)"
-    )
-    rep.add_argument("--config", default=None, help="JSON file of ReproduceConfig fields")
-    rep.add_argument("--tasks", type=int, default=None, help="tasks, shared by all seven regimes")
-    rep.add_argument("--selection-rollouts", type=int, default=None, help="N, CRUX's rollouts per candidate")
-    rep.add_argument("--eval-rollouts", type=int, default=None, help="M, fresh rollouts per task for robust success")
-    rep.add_argument("--candidates", type=int, default=None, help="K, CRUX's candidate cap")
-    rep.add_argument("--seed", type=int, default=None, help="root seed")
-    rep.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
-    rep.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_backend_options(rep)
-    rep.set_defaults(func=_cmd_reproduce)
-
-    for name, text, default in (
-        ("ambiguity", "ambiguous instructions: the baseline against CRUX by oracle and by belief", "400"),
-        ("robustness", "decompositions, closed-loop CRUX and adaptive budgets against the baselines", "30"),
+    for name, text, default, example in (
+        ("reproduce", "reproduce the paper's Table 1, Table 2 and Figure 1", "500", "crux-mj reproduce --out results/"),
+        (
+            "ambiguity",
+            "ambiguous instructions: the baseline against CRUX by oracle and by belief",
+            "400",
+            "crux-mj ambiguity --out amb/ --tasks 100",
+        ),
+        (
+            "robustness",
+            "decompositions, closed-loop CRUX and adaptive budgets against the baselines",
+            "30",
+            "crux-mj robustness --out rob/ --tasks 10 --draws 4",
+        ),
+        ("run", "run an experiment file (experiments/*.toml); flags override its values", None, None),
     ):
-        st = sub.add_parser(name, help=text)
-        st.add_argument("--out", default=name, help=f"results folder (default {name}/)")
+        if name == "run":
+            st = _sub(sub, name, text, "crux-mj run experiments/robustness.toml --tasks 10 --out rob10/")
+            st.add_argument("file", help="a TOML experiment file, e.g. experiments/reproduce.toml")
+            st.add_argument("--out", default=None, help="results folder (default: the file's out)")
+        else:
+            st = _sub(sub, name, text, example)
+            st.add_argument("--out", default=name if name != "reproduce" else "results", help="results folder")
+            st.add_argument("--config", default=None, help="a TOML experiment file or a JSON object of config fields")
         st.add_argument("--quick", action="store_true", help="a small budget (smoke test)")
         st.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
         st.add_argument("--force", action="store_true", help="replace results already in --out")
         st.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it")
-        st.add_argument("--config", default=None, help="JSON file of the study's config fields")
-        st.add_argument("--tasks", type=int, default=None, help=f"tasks (default {default})")
-        if name == "robustness":
-            st.add_argument("--draws", type=int, default=None, help="closed-loop CRUX episodes per task and regime")
+        st.add_argument("--tasks", type=int, default=None, help="tasks" + (f" (default {default})" if default else ""))
+        for flag, _, help_text in _STUDY_FLAGS.get(name, ()):
+            st.add_argument(flag, type=int, default=None, help=help_text)
         st.add_argument("--seed", type=int, default=None, help="root seed")
         st.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
+        st.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="any config field, e.g. --set 'more={ p_slip = 0.25, start_radius = 3 }'",
+        )
         st.add_argument("--no-progress", action="store_true", help="no progress bar")
         _add_backend_options(st)
         st.set_defaults(func=_cmd_study)
 
-    vw = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer (or say how to)")
+    vw = _sub(sub, "view", "open a .rrd recording in the Rerun viewer (or say how to)", "crux-mj view runs/ep7.rrd")
     vw.add_argument("path", help="a .rrd file written by crux-mj")
     vw.set_defaults(func=_cmd_view)
 
-    bench = sub.add_parser("bench", help="measure the rollout engine against MuJoCo's own speed")
+    bench = _sub(sub, "bench", "measure the rollout engine against MuJoCo's own speed", "crux-mj bench --json")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--smoke", action="store_true", help="a tiny workload (for tests): keys, not figures")
     bench.add_argument(
@@ -435,8 +459,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _sub(sub, name: str, text: str, example: str) -> argparse.ArgumentParser:
+    """A command's parser: its help with an example and the exit codes, and ``-q`` / ``-v``."""
+    p = sub.add_parser(
+        name,
+        help=text,
+        description=text[0].upper() + text[1:] + ".",
+        epilog=f"example:\n  {example}\n\n{EXIT_CODES}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="nothing on stderr but errors (no progress bar)")
+    p.add_argument("-v", "--verbose", action="store_true", help="also the resolved configuration, and tracebacks")
+    return p
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``crux-mj`` console script."""
+    """Entry point of the ``crux-mj`` console script; returns one of :data:`EXIT_CODES`."""
     parser = build_parser()
     args = parser.parse_args(argv)
     environment.prepare(render=args.command == "episode" and args.render)
@@ -445,12 +483,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CruxError as exc:
         sys.stderr.write(f"crux-mj: error: {exc}\n")
         return EXIT_USAGE
+    except SimulationUnstableError as exc:
+        seed = f"seed {args.seed}: " if args.command == "episode" else ""
+        sys.stderr.write(f"crux-mj: run failed: {seed}{exc}\n")
+        return EXIT_FAILED
     except KeyboardInterrupt:
         sys.stderr.write("crux-mj: interrupted\n")
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `crux-mj episode --json | head`
         sys.stderr.close()
         return 0
+    except Exception as exc:  # a bug, not the user's doing: one line, the traceback with -v
+        if args.verbose:
+            traceback.print_exc()
+        sys.stderr.write(f"crux-mj: run failed: {type(exc).__name__}: {exc} (-v shows the traceback)\n")
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from crux_mj.errors import ConfigError, OutputPathError, ResultsMismatchError
-from crux_mj.study.protocol import RegimeOutcome, ReproduceConfig, TaskOutcome, load_config_file, run_task
+from crux_mj.study.experiments import load_config
+from crux_mj.study.protocol import RegimeOutcome, ReproduceConfig, TaskOutcome, run_task
 from crux_mj.study.reproduce import run_reproduction
 from crux_mj.study.runner import LOCK_FILE, TASKS_FILE, read_tasks
 
@@ -111,18 +112,18 @@ def test_config_file_errors(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(ConfigError):
-        load_config_file(bad)
+        load_config(ReproduceConfig, bad)
     bad.write_text(json.dumps({"taskz": 3}))
     with pytest.raises(ConfigError):
-        load_config_file(bad)
+        load_config(ReproduceConfig, bad)
     bad.write_text(json.dumps({"moderate": {"p_slip": 2.0, "start_radius": 1}}))
     with pytest.raises(ConfigError):
-        load_config_file(bad)
+        load_config(ReproduceConfig, bad)
     with pytest.raises(ConfigError):
-        load_config_file(tmp_path / "missing.json")
+        load_config(ReproduceConfig, tmp_path / "missing.json")
     good = tmp_path / "good.json"
     good.write_text(json.dumps({"tasks": 7, "moderate": {"p_slip": 0.25, "start_radius": 1}}))
-    cfg = load_config_file(good, overrides={"seed": 3, "tasks": None})
+    cfg = load_config(ReproduceConfig, good, overrides={"seed": 3, "tasks": None})
     assert cfg.tasks == 7 and cfg.seed == 3 and cfg.moderate.p_slip == 0.25
 
 
@@ -242,7 +243,7 @@ def test_config_file_rejects_bad_values(tmp_path, values):
     path = tmp_path / "c.json"
     path.write_text(json.dumps(values))
     with pytest.raises(ConfigError):
-        load_config_file(path)
+        load_config(ReproduceConfig, path)
 
 
 def test_resume_refuses_tasks_without_their_config(tmp_path):

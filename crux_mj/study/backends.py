@@ -14,7 +14,7 @@ import socket
 from collections.abc import Iterator, Sequence
 
 from .. import environment
-from ..errors import ConfigError, CruxError
+from ..errors import ConfigError, CruxError, SimulationUnstableError
 
 #: The backends by name; ``local`` is the default.
 BACKENDS = ("local", "ray")
@@ -59,7 +59,7 @@ class LocalBackend:
         world_model = _engine(study, self.workers)
         try:
             for index in indices:
-                yield study.run_task(study.cfg, index, world_model)
+                yield run_one(study, index, world_model)
         finally:
             world_model.close()
 
@@ -139,7 +139,7 @@ class _Worker:
         """Task ``index``'s :class:`TaskRun`."""
         if self.world_model is None:  # made by the first task, not in __init__: its errors then reach the driver
             self.world_model = _engine(self.study, self.threads)
-        return self.study.run_task(self.study.cfg, index, self.world_model)
+        return run_one(self.study, index, self.world_model)
 
 
 def start_local_ray() -> str:
@@ -224,9 +224,21 @@ def _result(ray, ref):
     try:
         return ray.get(ref)
     except ray.exceptions.RayTaskError as exc:
-        if isinstance(exc.cause, CruxError):
+        if isinstance(exc.cause, (CruxError, SimulationUnstableError)):
             raise exc.cause from None
         raise
+
+
+def run_one(study, index: int, world_model):
+    """Task ``index`` of ``study``, on ``world_model``.
+
+    Raises:
+        SimulationUnstableError: If MuJoCo blew up, naming the task and the seed.
+    """
+    try:
+        return study.run_task(study.cfg, index, world_model)
+    except SimulationUnstableError as exc:
+        raise SimulationUnstableError(f"task {index} of {study.name} (seed {study.cfg.seed}): {exc}") from None
 
 
 def _mujoco_timers_off() -> bool:

@@ -62,7 +62,9 @@ def read_experiment_file(path: str | Path) -> tuple[str, str | None, dict]:
     data = _parse(Path(path))
     unknown = sorted(set(data) - set(FILE_KEYS))
     if unknown:
-        raise ConfigError(f"{path}: unknown top-level key {unknown[0]!r}; an experiment file has {', '.join(FILE_KEYS)}")
+        raise ConfigError(
+            f"{path}: unknown top-level key {unknown[0]!r}; an experiment file has {', '.join(FILE_KEYS)}"
+        )
     name = data.get("experiment")
     if not isinstance(name, str):
         raise ConfigError(f"{path}: experiment must be a string, one of: {', '.join(EXPERIMENTS)}")
@@ -79,7 +81,8 @@ def read_experiment_file(path: str | Path) -> tuple[str, str | None, dict]:
 def load_config(
     cls: type[StudyConfig], path: str | Path | None = None, quick: bool = False, overrides: dict | None = None
 ) -> StudyConfig:
-    """Build a study's config: its defaults (or the quick budget) < the file's values < overrides that are not None.
+    """Build a study's config: its defaults < the file's values < the quick budget (if ``quick``) < overrides that
+    are not None.
 
     ``path`` is an experiment file (``.toml``, whose experiment must be ``cls``'s) or a JSON
     object of ``cls``'s fields.
@@ -93,15 +96,19 @@ def load_config(
         if Path(path).suffix == ".toml":
             name, _, values = read_experiment_file(path)
             if experiment(name)[0] is not cls:
-                raise ConfigError(f"{path} is a {name} experiment, not {cls.__name__}'s; run it with crux-mj run {path}")
+                raise ConfigError(
+                    f"{path} is a {name} experiment, not {cls.__name__}'s; run it with crux-mj run {path}"
+                )
         else:
             values = _parse(Path(path))
-    values = {**values, **{k: v for k, v in (overrides or {}).items() if v is not None}}
     checked = check_fields(cls, values, where)
-    try:
-        return cls.quick(**checked) if quick else cls(**checked)
-    except TypeError as exc:  # pragma: no cover - every field is checked above
-        raise ConfigError(f"{where}: invalid config: {exc}") from None
+    if quick:  # the fields the quick budget changes
+        small, default = cls.quick(), cls()
+        for f in dataclasses.fields(cls):
+            if getattr(small, f.name) != getattr(default, f.name):
+                checked[f.name] = getattr(small, f.name)
+    checked.update(check_fields(cls, {k: v for k, v in (overrides or {}).items() if v is not None}, "command line"))
+    return cls(**checked)
 
 
 def check_fields(cls: type, values: dict, where: str, prefix: str = "") -> dict:
@@ -127,7 +134,9 @@ def _typed(hint, value, name: str, where: str):
         if isinstance(value, NoiseConfig):
             return value
         if not isinstance(value, dict):
-            raise ConfigError(f"{where}: {name} must be a table of noise fields, e.g. {{ p_slip = 0.2, start_radius = 3 }}")
+            raise ConfigError(
+                f"{where}: {name} must be a table of noise fields, e.g. {{ p_slip = 0.2, start_radius = 3 }}"
+            )
         missing = {"p_slip", "start_radius"} - set(value)
         if missing:
             raise ConfigError(f"{where}: {name} must set {' and '.join(sorted(missing))}")

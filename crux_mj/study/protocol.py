@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
 
 from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
@@ -348,53 +347,3 @@ def run_task(
     rollouts = len(noises) * (len(scores) * (selection.size + fresh.size) + (fresh.size if closed is not None else 0))
     outcome = TaskOutcome(index, task.instruction, visit_order(task.true_goal), len(scores), regimes)
     return TaskRun(outcome, episodes, steps, rollouts)
-
-
-def load_config_file(
-    path: str | Path | None,
-    quick: bool = False,
-    overrides: dict | None = None,
-    cls: type[StudyConfig] = ReproduceConfig,
-) -> StudyConfig:
-    """Build a study's config (a :class:`ReproduceConfig` unless ``cls``) from an optional JSON file, the quick preset
-    and overrides.
-
-    Precedence: defaults (or the quick budget) < file < overrides that are not None.
-
-    Raises:
-        ConfigError: If the file is missing, is not valid JSON, or holds unknown or invalid fields.
-    """
-    values: dict = {}
-    if path is not None:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
-        try:
-            values = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"config file {path} is not valid JSON (line {exc.lineno}: {exc.msg})") from None
-        if not isinstance(values, dict):
-            raise ConfigError(f"config file {path} must hold a JSON object of {cls.__name__} fields")
-    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    known = set(cls.__dataclass_fields__)
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ConfigError(f"unknown config field(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-    for key in cls.noise_fields:
-        if key in values:
-            v = values[key]
-            optional = sorted(set(NoiseConfig.__dataclass_fields__) - {"p_slip", "start_radius"})
-            if not isinstance(v, dict) or not {"p_slip", "start_radius"} <= set(v) <= set(NoiseConfig.__dataclass_fields__):
-                raise ConfigError(
-                    f"{key} must be an object with p_slip and start_radius, and optionally {', '.join(optional)}"
-                )
-            values[key] = NoiseConfig(**v)
-    if "sweep_p_slips" in values:
-        if not isinstance(values["sweep_p_slips"], list):
-            raise ConfigError("sweep_p_slips must be a list of probabilities, e.g. [0.0, 0.1, 0.2]")
-        values["sweep_p_slips"] = tuple(values["sweep_p_slips"])
-    try:
-        return cls.quick(**values) if quick else cls(**values)
-    except TypeError as exc:
-        raise ConfigError(f"invalid config: {exc}") from None

@@ -1,0 +1,118 @@
+"""The hardened command line: experiment files, --set, -q and -v, help with examples, and exit codes 0/1/2/130."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from crux_mj import cli
+from crux_mj.config import ArenaConfig
+from crux_mj.study.protocol import StudyConfig
+
+CMD = [sys.executable, "-m", "crux_mj"]
+EXPERIMENTS = Path(__file__).parent.parent / "experiments"
+
+
+def run(*args):
+    return subprocess.run([*CMD, *args], capture_output=True, text=True, timeout=300)
+
+
+def one_error_line(r, code=2, start="crux-mj: error:"):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == code and len(lines) == 1 and lines[0].startswith(start), r.stderr
+    assert "Traceback" not in r.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "command", ["episode", "interpret", "reproduce", "ambiguity", "robustness", "run", "view", "bench"]
+)
+def test_every_command_has_help_with_an_example_and_the_exit_codes(command):
+    r = run(command, "--help")
+    assert r.returncode == 0 and f"example:\n  crux-mj {command}" in r.stdout and "exit codes: 0 done; 1" in r.stdout
+    assert "-q, --quiet" in r.stdout and "-v, --verbose" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "body, key, kind",
+    [
+        ("taskz = 3", "taskz", "unknown key"),
+        ('tasks = "3"', "tasks", "must be an integer"),
+        ("more = { p_slip = 0.3, start_radius = 3, mass = 2 }", "more.mass", "unknown key"),
+    ],
+)
+def test_a_bad_experiment_file_exits_2_naming_the_key(tmp_path, body, key, kind):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'experiment = "reproduce"\n[config]\n{body}\n')
+    line = one_error_line(run("run", str(path), "--out", str(tmp_path / "out")))
+    assert key in line and kind in line
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_a_flag_of_the_wrong_type_in_set_exits_2_naming_the_key(tmp_path):
+    line = one_error_line(run("reproduce", "--quick", "--out", str(tmp_path), "--set", "delta=[1]"))
+    assert "delta" in line and "a number" in line
+
+
+def test_run_a_file_with_overrides_quietly_and_record_the_resolved_config(tmp_path):
+    out = tmp_path / "r"
+    r = run(
+        "run",
+        str(EXPERIMENTS / "ambiguity.toml"),
+        "--quick",
+        "--tasks",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        str(out),
+        "--set",
+        "episodes_recorded=0",
+        "--set",
+        "moderate={ p_slip = 0.25, start_radius = 1 }",
+        "-q",
+    )
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert (config["tasks"], config["seed"], config["episodes_recorded"]) == (2, 5, 0)
+    assert config["moderate"] == {"p_slip": 0.25, "start_radius": 1}
+    assert len((out / "tasks.jsonl").read_text().splitlines()) == 2
+
+
+def test_verbose_prints_the_resolved_configuration(tmp_path):
+    r = run(
+        "reproduce",
+        "--quick",
+        "--tasks",
+        "1",
+        "--out",
+        str(tmp_path),
+        "-v",
+        "--no-progress",
+        "--set",
+        "episodes_recorded=0",
+    )
+    assert r.returncode == 0
+    assert json.loads(r.stderr.splitlines()[0].partition(": ")[2].partition(": ")[2])["tasks"] == 1
+
+
+def test_an_unstable_arena_is_reported_with_task_and_seed_and_not_counted(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(StudyConfig, "arena_config", lambda self: ArenaConfig(natural_frequency_rad_s=3000.0))
+    code = cli.main(["reproduce", "--quick", "--tasks", "2", "--seed", "3", "--out", str(tmp_path), "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and err[-1].startswith("crux-mj: run failed: task 0 of reproduce (seed 3)")
+    assert "unstable" in err[-1] and (tmp_path / "tasks.jsonl").read_text() == ""  # no task counted
+
+
+def test_a_bug_is_one_line_and_exit_1_with_the_traceback_under_verbose(tmp_path, monkeypatch, capsys):
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr("crux_mj.agents.episode.run_episode", broken)
+    assert cli.main(["episode", "--seed", "1"]) == 1
+    err = capsys.readouterr().err
+    assert err.strip() == "crux-mj: run failed: ZeroDivisionError: a bug (-v shows the traceback)"
+    assert cli.main(["episode", "--seed", "1", "-v"]) == 1
+    assert "Traceback" in capsys.readouterr().err
