@@ -25,7 +25,6 @@ import numpy as np
 from ..agents.decision import crux_candidates, crux_decision, crux_request, decide_baseline, judges, true_automaton
 from ..agents.episode import EpisodeResult, execute
 from ..config import ROLLOUT_SAMPLE, NoiseConfig
-from ..io.files import dumps, write_atomic
 from ..language.reading import read_instruction
 from ..language.tasks import sample_spoken_task
 from ..logic.automata import implies
@@ -44,7 +43,7 @@ from ..world.seeding import (
 )
 from .figure import save_png, two_panels
 from .protocol import StudyConfig, TaskRun
-from .report import csv_text
+from .report import write_table
 from .runner import Study, run_study
 from .stats import mean_ci95
 
@@ -295,9 +294,7 @@ def figure(path: Path, table: list[dict]) -> None:
 def write_ambiguity_reports(out: Path, cfg: AmbiguityConfig, rows: list[AmbiguityOutcome]) -> list[dict]:
     """``ambiguity.{json,csv,md}`` and ``ambiguity.png`` in ``out``."""
     table = summary_rows(cfg, rows)
-    write_atomic(out / "ambiguity.json", dumps(table))
-    write_atomic(out / "ambiguity.csv", csv_text(table))
-    write_atomic(out / "ambiguity.md", summary_md(cfg, table, rows))
+    write_table(out, "ambiguity", table, summary_md(cfg, table, rows))
     figure(out / "ambiguity.png", table)
     return table
 

@@ -201,6 +201,14 @@ def csv_text(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
+def write_table(out: Path, name: str, rows: list[dict], md: str | None = None) -> None:
+    """``name.json`` and ``name.csv`` of ``rows`` in ``out``, and ``name.md`` if given, each written atomically."""
+    write_atomic(out / f"{name}.json", dumps(rows))
+    write_atomic(out / f"{name}.csv", csv_text(rows))
+    if md is not None:
+        write_atomic(out / f"{name}.md", md)
+
+
 def _ci(ci: list[float], digits: int = 3) -> str:
     return f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
 
@@ -280,14 +288,10 @@ def write_reports(out: Path, cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSu
         ("table2", t2, table2_md(t2, pd)),
         ("paired", pd, paired_md(pd)),
     ):
-        write_atomic(out / f"{name}.json", dumps(rows_))
-        write_atomic(out / f"{name}.csv", csv_text(rows_))
-        write_atomic(out / f"{name}.md", md)
+        write_table(out, name, rows_, md)
     ext = extension_rows(s)
     if ext:
-        write_atomic(out / "extension.json", dumps(ext))
-        write_atomic(out / "extension.csv", csv_text(ext))
-        write_atomic(out / "extension.md", extension_md(ext))
+        write_table(out, "extension", ext, extension_md(ext))
     png = figure1(out / "figure1.png", t1, t2)
     record_sweep(
         out / "sweep.rrd", [SweepPoint(r["p_slip"], r["agent"], r["robust_success"], *r["ci95"]) for r in t2], png

@@ -34,7 +34,6 @@ from ..agents.decision import crux_candidates, crux_decision, crux_request, true
 from ..agents.receding import closed_loop_candidates, run_receding
 from ..config import NoiseConfig, check_int, noise_preset
 from ..errors import ConfigError
-from ..io.files import dumps, write_atomic
 from ..language.tasks import sample_task
 from ..rollouts.request import ClosedLoop, OpenLoop, RolloutRequest, WorldModel
 from ..world.noise import draw_noise_batch
@@ -42,7 +41,7 @@ from ..world.physics import Physics
 from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_SELECTION, STREAM_TASK, child, generator, root
 from .figure import save_png, two_panels
 from .protocol import StudyConfig, TaskRun
-from .report import csv_text
+from .report import write_table
 from .runner import Study, run_study
 from .stats import mean_ci95
 
@@ -409,11 +408,8 @@ def figure(path: Path, table: list[dict]) -> None:
 def write_robustness_reports(out: Path, cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[dict]:
     """``robustness.{json,csv,md}``, ``allocation.{json,csv}`` and ``robustness.png`` in ``out``."""
     table, allocation = summary_rows(cfg, rows), allocation_rows(cfg, rows)
-    write_atomic(out / "robustness.json", dumps(table))
-    write_atomic(out / "robustness.csv", csv_text(table))
-    write_atomic(out / "allocation.json", dumps(allocation))
-    write_atomic(out / "allocation.csv", csv_text(allocation))
-    write_atomic(out / "robustness.md", summary_md(cfg, table, allocation))
+    write_table(out, "robustness", table, summary_md(cfg, table, allocation))
+    write_table(out, "allocation", allocation)
     figure(out / "robustness.png", table)
     return table
 
