@@ -98,21 +98,29 @@ def test_verbose_prints_the_resolved_configuration(tmp_path):
     assert json.loads(r.stderr.splitlines()[0].partition(": ")[2].partition(": ")[2])["tasks"] == 1
 
 
-def test_an_unstable_arena_is_reported_with_task_and_seed_and_not_counted(tmp_path, monkeypatch, capsys):
+@pytest.fixture
+def in_process(monkeypatch):
+    """``cli.main`` in this process, leaving its environment and MuJoCo's timers as the test process has them."""
+    monkeypatch.setattr("crux_mj.rollouts.native.disable_mujoco_timers", lambda: False)
+    monkeypatch.setattr("crux_mj.environment.prepare", lambda render=False: None)
+    return cli.main
+
+
+def test_an_unstable_arena_is_reported_with_task_and_seed_and_not_counted(tmp_path, monkeypatch, capsys, in_process):
     monkeypatch.setattr(StudyConfig, "arena_config", lambda self: ArenaConfig(natural_frequency_rad_s=3000.0))
-    code = cli.main(["reproduce", "--quick", "--tasks", "2", "--seed", "3", "--out", str(tmp_path), "-q"])
+    code = in_process(["reproduce", "--quick", "--tasks", "2", "--seed", "3", "--out", str(tmp_path), "-q"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and err[-1].startswith("crux-mj: run failed: task 0 of reproduce (seed 3)")
     assert "unstable" in err[-1] and (tmp_path / "tasks.jsonl").read_text() == ""  # no task counted
 
 
-def test_a_bug_is_one_line_and_exit_1_with_the_traceback_under_verbose(tmp_path, monkeypatch, capsys):
+def test_a_bug_is_one_line_and_exit_1_with_the_traceback_under_verbose(tmp_path, monkeypatch, capsys, in_process):
     def broken(*args, **kwargs):
         raise ZeroDivisionError("a bug")
 
     monkeypatch.setattr("crux_mj.agents.episode.run_episode", broken)
-    assert cli.main(["episode", "--seed", "1"]) == 1
+    assert in_process(["episode", "--seed", "1"]) == 1
     err = capsys.readouterr().err
     assert err.strip() == "crux-mj: run failed: ZeroDivisionError: a bug (-v shows the traceback)"
-    assert cli.main(["episode", "--seed", "1", "-v"]) == 1
+    assert in_process(["episode", "--seed", "1", "-v"]) == 1
     assert "Traceback" in capsys.readouterr().err

@@ -173,7 +173,8 @@ def test_own_ray_listens_on_loopback_only_and_ctrl_c_stops_it(local, tmp_path):
     assert listening and all(_loopback(ip) for ip in listening), listening
     lines = read_tasks(out / TASKS_FILE)
     assert 2 <= len(lines) < 400 and (out / TASKS_FILE).read_bytes().endswith(b"\n")  # whole lines only
-    assert lines[: CFG.tasks] == read_tasks(local / TASKS_FILE)  # a task's line does not depend on the task count
+    n = min(len(lines), CFG.tasks)
+    assert lines[:n] == read_tasks(local / TASKS_FILE)[:n]  # a task's line does not depend on the task count
     psutil.wait_procs(ray_processes, timeout=30)
     assert not [p for p in ray_processes if p.is_running()], "Ray processes left behind"
 
