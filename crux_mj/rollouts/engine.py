@@ -241,6 +241,7 @@ def _tables(request: RolloutRequest) -> dict:
         "push_rate": np.array([nz.push_rate for nz in request.regimes], dtype=np.float64),
         "push_newtons": np.array([nz.push_newtons for nz in request.regimes], dtype=np.float64),
         "spreads": np.array([[getattr(nz, f) for f in DYNAMICS_FIELDS] for nz in request.regimes], dtype=np.float64),
+        "varies": np.array([nz.varies_dynamics for nz in request.regimes], dtype=np.bool_),
         "push_steps": arena.push_steps,
         "closed": request.closed_loop,
         "limits": request.limits,

@@ -78,6 +78,7 @@ KernelInputs = namedtuple(
         "push_rate",
         "push_newtons",  # per regime (R,): the pushes' probability per action and magnitude
         "spreads",  # per regime (R, 3): the gain, mass and damping spreads
+        "varies",  # per regime (R,): whether it draws dynamics (a spread above 0)
         "start_u",
         "slip_u",
         "choice_u",  # the draws' uniforms (D,), (D, H), (D, H)
@@ -149,10 +150,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
         inp.spreads,
         inp.dynamics_u,
     )
-    n_dyn = dyn_nominal.shape[0]
-    dyn_varies = np.zeros(spreads.shape[0], dtype=np.bool_)
-    for rho in range(spreads.shape[0]):
-        dyn_varies[rho] = spreads[rho, 0] > 0.0 or spreads[rho, 1] > 0.0 or spreads[rho, 2] > 0.0
+    n_dyn, varies = dyn_nominal.shape[0], inp.varies
     rec = 1 if abstract else steps  # samples one action adds to a kept path
     rows_at, row_bytes = states.ctypes.data, states.shape[1] * 8  # row addresses, without array views
     qs = np.empty(n_judges, dtype=np.int64)  # the judges' states of the simulation in hand
@@ -186,7 +184,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
         if not abstract:
             # a simulation whose regime draws dynamics has one member: its model parameters, then its state
             m0 = perm[lo]
-            own_dyn = m0 if dyn_varies[mem[m0, _M_RHO]] else -1
+            own_dyn = m0 if varies[mem[m0, _M_RHO]] else -1
             if own_dyn != dyn_member:
                 d0, rho0 = mem[m0, _M_DRAW], mem[m0, _M_RHO]
                 for p in range(n_dyn):
@@ -404,7 +402,7 @@ def run(inp):
         mem[m, _M_POLICY], mem[m, _M_RHO], mem[m, _M_DRAW] = k, rho, j
         mem[m, _M_LIMIT], mem[m, _M_OWN] = inp.limits[k], inp.own_initial[k]
         m_pslip[m] = inp.p_slip[rho]
-        if inp.spreads[rho, 0] > 0.0 or inp.spreads[rho, 1] > 0.0 or inp.spreads[rho, 2] > 0.0:
+        if inp.varies[rho]:
             m_root[m] = n_roots
             n_roots += 1
         else:
