@@ -80,3 +80,21 @@ def test_bad_files_are_refused(tmp_path):
     js = tmp_path / "c.json"
     js.write_text(json.dumps({"tasks": 3, "moderate": {"p_slip": 0.1, "start_radius": 1}}))
     assert load_config(cls, js).tasks == 3
+
+
+def test_regimes_that_need_physics_are_refused_for_the_grid_world_model(tmp_path):
+    cls, _ = experiment("reproduce")
+    path = _file(
+        tmp_path,
+        'world_model = "grid"\nmore = { p_slip = 0.1, start_radius = 1, push_rate = 0.5, push_newtons = 100.0 }\n',
+    )
+    with pytest.raises(ConfigError, match="grid world model has no physics"):
+        load_config(cls, path)
+    assert load_config(cls, _file(tmp_path, 'world_model = "grid"\n')).world_model == "grid"
+
+
+def test_an_experiment_file_must_be_toml(tmp_path):
+    path = tmp_path / "e.json"
+    path.write_text(json.dumps({"experiment": "reproduce", "config": {"tasks": 2}}))
+    with pytest.raises(ConfigError, match="an experiment file is TOML"):
+        read_experiment_file(path)

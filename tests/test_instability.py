@@ -14,13 +14,19 @@ from crux_mj.rollouts.reference import ReferenceWorldModel, simulate
 UNSTABLE = ArenaConfig(natural_frequency_rad_s=3000.0)  # w * dt = 60: the explicit servo stiffness diverges
 
 
-def test_an_unstable_arena_is_reported_by_the_engine_and_the_reference():
+def test_an_unstable_arena_is_reported_by_the_engine_and_the_reference_every_time():
     physics, scores = candidates(UNSTABLE, 1, k=2)
     req = request(physics, scores, (NoiseConfig(0.1, 1),), draws(0, 4))
-    with MujocoEngine(nthread=2) as engine, pytest.raises(SimulationUnstableError, match="natural_frequency"):
-        engine.evaluate(req)
+    with MujocoEngine(nthread=2) as engine:
+        for _ in range(2):  # the same engine again: MuJoCo's reset leaves its warning count at 1
+            with pytest.raises(SimulationUnstableError, match="natural_frequency"):
+                engine.evaluate(req)
     with pytest.raises(SimulationUnstableError, match="unstable"):
         ReferenceWorldModel().evaluate(req)
+    data = copy.copy(physics.data)
+    for _ in range(2):  # the live data too, as an episode steps it
+        with pytest.raises(SimulationUnstableError):
+            simulate(req, 0, 0, 0, data)
 
 
 def test_an_engine_that_reported_an_instability_runs_a_stable_request_after(arena):

@@ -130,6 +130,15 @@ def test_cli_on_a_running_cluster_leaves_it_running(cluster, local, tmp_path):
     assert ray.cluster_resources()["CPU"] >= 1  # the cluster it used is still up
 
 
+def test_more_threads_per_worker_than_the_cluster_has_cpus_is_refused(cluster, tmp_path):
+    import ray
+
+    cpus = int(ray.cluster_resources()["CPU"])
+    r = crux_mj(*QUICK, "--out", str(tmp_path), "--backend", "ray", "--address", cluster, "--workers", str(cpus + 1))
+    assert r.returncode == 2 and "more CPUs per Ray worker than the cluster has" in r.stderr, r.stderr
+    assert (tmp_path / TASKS_FILE).read_text() == ""  # refused before any task ran (instead of waiting for ever)
+
+
 def _listening(processes):
     """The addresses the processes listen on for TCP connections (IPv4 and IPv6)."""
     addresses = []

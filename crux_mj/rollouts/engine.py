@@ -24,7 +24,7 @@ from ..config import DYNAMICS_FIELDS
 from ..errors import ConfigError
 from ..logic.automata import TaskAutomaton
 from ..world.noise import offset_tables
-from ..world.physics import STATE_SPEC, check_stable, dynamics_slots, instabilities
+from ..world.physics import STATE_SPEC, check_stable, clear_instabilities, dynamics_slots
 from . import native
 from .kernel import KernelInputs, run
 from .request import RolloutRequest, RolloutResult, stack_tables
@@ -103,7 +103,8 @@ class _KernelModel:
             SimulationUnstableError: If MuJoCo blew up in one of its rollouts.
         """
         datas = self._worker_datas()
-        before = [instabilities(d) for d in datas]
+        for data in datas:
+            clear_instabilities(data)
         caller_threads = numba.get_num_threads()  # thread-local in numba
         threads = min(self.nthread, numba.config.NUMBA_NUM_THREADS)
         if threads != caller_threads:
@@ -114,8 +115,8 @@ class _KernelModel:
         finally:
             if threads != caller_threads:
                 numba.set_num_threads(caller_threads)
-        for data, count in zip(datas, before):
-            check_stable(data, count, f"a rollout of the {self.name} engine")
+        for data in datas:
+            check_stable(data, f"a rollout of the {self.name} engine")
         return actions
 
     def _worker_datas(self) -> list[mujoco.MjData]:

@@ -18,7 +18,7 @@ import numpy as np
 from ..config import DYNAMICS_FIELDS
 from ..world.grid import cells_of
 from ..world.noise import l1_offsets
-from ..world.physics import STATE_SPEC, check_stable, instabilities, with_dynamics
+from ..world.physics import STATE_SPEC, check_stable, clear_instabilities, with_dynamics
 from .request import ClosedLoop, RolloutRequest, RolloutResult
 from .rules import (
     command,
@@ -70,7 +70,7 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
     state = start_state(
         np.asarray(request.base_state, dtype=np.float64), physics.centres_xy, physics.start_index, start
     )
-    unstable_before = instabilities(data)
+    clear_instabilities(data)
     mujoco.mj_setState(model, data, state, STATE_SPEC)
     mujoco.mj_forward(model, data)
     closed = isinstance(policy, ClosedLoop)
@@ -99,7 +99,7 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
         own = policy.automaton.run(cells, own, last=here) if closed else 0
         here = cells[-1]
         t += 1
-    check_stable(data, unstable_before, "a rollout stepped one mj_step at a time")
+    check_stable(data, "a rollout stepped one mj_step at a time")
     accepted = np.array([a.accepting[q] for a, q in zip(request.judges, judges)], dtype=bool)
     return Trajectory(np.array(positions), np.array(targets, dtype=np.int64), accepted)
 

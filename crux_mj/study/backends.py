@@ -99,6 +99,10 @@ class RayBackend:
         workers = []
         try:
             cpus = int(ray.cluster_resources().get("CPU", 1))
+            if self.workers > cpus:  # Ray would wait for such a worker for ever
+                raise ConfigError(
+                    f"--workers {self.workers} asks for more CPUs per Ray worker than the cluster has ({cpus})"
+                )
             count = max(1, min(len(indices), cpus // self.workers))
             worker_class = ray.remote(num_cpus=self.workers)(_Worker)
             timers_off = _mujoco_timers_off()

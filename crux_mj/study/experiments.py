@@ -59,6 +59,8 @@ def read_experiment_file(path: str | Path) -> tuple[str, str | None, dict]:
     Raises:
         ConfigError: If the file cannot be read, is not TOML, or its top level is not as documented.
     """
+    if Path(path).suffix != ".toml":
+        raise ConfigError(f"{path}: an experiment file is TOML (e.g. experiments/reproduce.toml)")
     data = _parse(Path(path))
     unknown = sorted(set(data) - set(FILE_KEYS))
     if unknown:

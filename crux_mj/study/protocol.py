@@ -121,6 +121,8 @@ class StudyConfig:
                 raise ConfigError(f"sweep_p_slips must be whole percentages (0.05, 0.1, ...), got {p}")
         if len({round(p * 100) for p in self.sweep_p_slips}) != len(self.sweep_p_slips):
             raise ConfigError(f"sweep_p_slips must be distinct, got {list(self.sweep_p_slips)}")
+        if self.world_model == "grid" and any(nz.needs_physics for nz in self.regimes().values()):
+            raise ConfigError("the grid world model has no physics to push or to vary; use mujoco for these regimes")
         self.agent_config()  # validates K, N, delta
         self.task_config().check_fits(self.arena_config())
 

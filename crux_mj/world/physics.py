@@ -55,18 +55,23 @@ UNSTABLE_WARNINGS = (
 )
 
 
-def instabilities(data: mujoco.MjData) -> int:
-    """How often ``data`` has blown up so far (MuJoCo's counts of :data:`UNSTABLE_WARNINGS`)."""
-    return sum(int(data.warning[w].number) for w in UNSTABLE_WARNINGS)
+def clear_instabilities(data: mujoco.MjData) -> None:
+    """Zero MuJoCo's counts of :data:`UNSTABLE_WARNINGS` in ``data``, before stepping it.
+
+    Counting on from the old counts would not do: a blow-up resets the data, counts
+    included, and then counts itself once, so a second one leaves the count at 1.
+    """
+    for w in UNSTABLE_WARNINGS:
+        data.warning[w].number = 0
 
 
-def check_stable(data: mujoco.MjData, before: int, where: str) -> None:
-    """Raise if ``data`` blew up since it had ``before`` :func:`instabilities`.
+def check_stable(data: mujoco.MjData, where: str) -> None:
+    """Raise if ``data`` blew up since :func:`clear_instabilities`.
 
     Raises:
         SimulationUnstableError: Naming ``where`` and what to change.
     """
-    if instabilities(data) > before:
+    if any(data.warning[w].number for w in UNSTABLE_WARNINGS):
         raise SimulationUnstableError(
             f"MuJoCo became unstable in {where} (NaN, Inf or huge accelerations, so MuJoCo reset the state); "
             "lower the arena's natural_frequency_rad_s or timestep_s"
