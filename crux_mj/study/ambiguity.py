@@ -39,10 +39,9 @@ from ..world.seeding import (
     STREAM_TASK,
     child,
     generator,
-    root,
 )
-from .figure import save_png, two_panels
-from .protocol import StudyConfig, TaskRun
+from .figure import save_png, sweep_panel, two_panels
+from .protocol import StudyConfig, TaskRun, task_setting
 from .report import write_table
 from .runner import Study, run_study
 from .stats import mean_ci95
@@ -119,9 +118,7 @@ class AmbiguityOutcome:
 
 def run_ambiguity_task(cfg: AmbiguityConfig, index: int, world_model: WorldModel) -> TaskRun:
     """Task ``index``: every candidate rolled out under every regime, judged by every reading and the true task."""
-    arena, task_cfg, agent_cfg = cfg.arena_config(), cfg.task_config(), cfg.agent_config()
-    horizon = task_cfg.horizon(arena)
-    streams = child(root(cfg.seed), index)
+    arena, task_cfg, agent_cfg, horizon, streams = task_setting(cfg, index)
     task, intent = sample_spoken_task(arena, task_cfg, generator(streams, STREAM_TASK))
     physics = Physics(arena, task)
     base_state = physics.get_state()
@@ -270,16 +267,7 @@ def figure(path: Path, table: list[dict]) -> None:
     """(a) robust success against p_slip per agent, (b) clean success and eps_goal in the moderate regime."""
     plt, fig, (ax_a, ax_b) = two_panels()
     colours = dict(zip(STUDY_AGENTS, ("#1f77b4", "#7f7f7f", "#ff7f0e", "#2ca02c")))
-    for agent in STUDY_AGENTS:
-        pts = sorted(
-            (r for r in table if r["agent"] == agent and r["regime"].startswith("sweep_")), key=lambda r: r["p_slip"]
-        )
-        x = [r["p_slip"] for r in pts]
-        ax_a.plot(x, [r["robust_success"] for r in pts], "o-", color=colours[agent], label=agent)
-        ax_a.fill_between(x, [r["ci95"][0] for r in pts], [r["ci95"][1] for r in pts], color=colours[agent], alpha=0.15)
-    ax_a.set(xlabel="action slip probability p_slip", ylabel="robust success", title="(a) robust success vs p_slip")
-    ax_a.legend(fontsize=8)
-    ax_a.grid(alpha=0.3)
+    sweep_panel(ax_a, table, STUDY_AGENTS, colours, alpha=0.15, legend_size=8)
     mod = {r["agent"]: r for r in table if r["regime"] == "moderate"}
     xs, width = np.arange(2), 0.2
     for i, agent in enumerate(STUDY_AGENTS):

@@ -25,6 +25,20 @@ def two_panels():
     return plt, fig, axes
 
 
+def sweep_panel(ax, table: list[dict], agents, colours: dict, alpha: float, legend_size: int) -> None:
+    """Panel (a) of a study's figure: each agent's robust success against p_slip over the ``sweep_`` regimes, CI bands."""
+    for agent in agents:
+        pts = sorted(
+            (r for r in table if r["agent"] == agent and r["regime"].startswith("sweep_")), key=lambda r: r["p_slip"]
+        )
+        x = [r["p_slip"] for r in pts]
+        ax.plot(x, [r["robust_success"] for r in pts], "o-", color=colours[agent], label=agent)
+        ax.fill_between(x, [r["ci95"][0] for r in pts], [r["ci95"][1] for r in pts], color=colours[agent], alpha=alpha)
+    ax.set(xlabel="action slip probability p_slip", ylabel="robust success", title="(a) robust success vs p_slip")
+    ax.legend(fontsize=legend_size)
+    ax.grid(alpha=0.3)
+
+
 def save_png(plt, fig, path: Path) -> bytes:
     """Write ``fig`` to ``path`` as a PNG without a timestamp or version (the same figure, the same bytes)."""
     fig.tight_layout()

@@ -16,6 +16,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar, NamedTuple
 
+import numpy as np
+
 from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
 from ..agents.episode import EpisodeResult, execute
 from ..config import (
@@ -278,6 +280,15 @@ class TaskOutcome:
         )
 
 
+def task_setting(
+    cfg: StudyConfig, index: int
+) -> tuple[ArenaConfig, TaskConfig, AgentConfig, int, np.random.SeedSequence]:
+    """What task ``index`` of a study runs in: the arena, the task sampling, CRUX's budget, the horizon, and the
+    root of the task's streams (child ``index`` of the run's root seed, so a task is the same whatever else runs)."""
+    arena, task_cfg = cfg.arena_config(), cfg.task_config()
+    return arena, task_cfg, cfg.agent_config(), task_cfg.horizon(arena), child(root(cfg.seed), index)
+
+
 def run_task(
     cfg: ReproduceConfig, index: int, world_model: WorldModel
 ) -> tuple[TaskOutcome, list[tuple[str, EpisodeResult]], int]:
@@ -289,9 +300,7 @@ def run_task(
         decisions the ones made here and their rollout paths those the engine ran; and the
         physics steps and the rollouts simulated.
     """
-    arena, task_cfg, agent_cfg = cfg.arena_config(), cfg.task_config(), cfg.agent_config()
-    horizon = task_cfg.horizon(arena)
-    streams = child(root(cfg.seed), index)
+    arena, task_cfg, agent_cfg, horizon, streams = task_setting(cfg, index)
     task = sample_task(arena, task_cfg, generator(streams, STREAM_TASK))
     physics = Physics(arena, task)
     base_state = physics.get_state()

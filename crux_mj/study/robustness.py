@@ -38,9 +38,9 @@ from ..language.tasks import sample_task
 from ..rollouts.request import ClosedLoop, OpenLoop, RolloutRequest, WorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
-from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_SELECTION, STREAM_TASK, child, generator, root
-from .figure import save_png, two_panels
-from .protocol import StudyConfig, TaskRun
+from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_SELECTION, STREAM_TASK, child, generator
+from .figure import save_png, sweep_panel, two_panels
+from .protocol import StudyConfig, TaskRun, task_setting
 from .report import write_table
 from .runner import Study, run_study
 from .stats import mean_ci95
@@ -150,9 +150,7 @@ class RobustnessOutcome:
 
 def run_robustness_task(cfg: RobustnessConfig, index: int, world_model: WorldModel) -> TaskRun:
     """Task ``index`` under every regime, every agent (module docstring)."""
-    arena, task_cfg, agent_cfg = cfg.arena_config(), cfg.task_config(), cfg.agent_config()
-    horizon = task_cfg.horizon(arena)
-    streams = child(root(cfg.seed), index)
+    arena, task_cfg, agent_cfg, horizon, streams = task_setting(cfg, index)
     task = sample_task(arena, task_cfg, generator(streams, STREAM_TASK))
     physics = Physics(arena, task)
     base_state = physics.get_state()
@@ -380,16 +378,7 @@ def figure(path: Path, table: list[dict]) -> None:
     """(a) robust success against p_slip per agent, (b) the moderate regime."""
     plt, fig, (ax_a, ax_b) = two_panels()
     colours = dict(zip(STUDY_AGENTS, plt.get_cmap("tab10").colors))
-    for agent in STUDY_AGENTS:
-        pts = sorted(
-            (r for r in table if r["agent"] == agent and r["regime"].startswith("sweep_")), key=lambda r: r["p_slip"]
-        )
-        x = [r["p_slip"] for r in pts]
-        ax_a.plot(x, [r["robust_success"] for r in pts], "o-", color=colours[agent], label=agent)
-        ax_a.fill_between(x, [r["ci95"][0] for r in pts], [r["ci95"][1] for r in pts], color=colours[agent], alpha=0.12)
-    ax_a.set(xlabel="action slip probability p_slip", ylabel="robust success", title="(a) robust success vs p_slip")
-    ax_a.legend(fontsize=7)
-    ax_a.grid(alpha=0.3)
+    sweep_panel(ax_a, table, STUDY_AGENTS, colours, alpha=0.12, legend_size=7)
     mod = [next(r for r in table if r["agent"] == a and r["regime"] == "moderate") for a in STUDY_AGENTS]
     ax_b.bar(range(len(mod)), [r["robust_success"] for r in mod], color=[colours[a] for a in STUDY_AGENTS])
     ax_b.errorbar(
