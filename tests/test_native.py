@@ -3,6 +3,7 @@
 import ctypes
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -23,6 +24,56 @@ def test_the_kernel_calls_the_library_the_bindings_loaded():
         mapped = {line.split()[-1] for line in maps if "libmujoco" in line}
     assert len(mapped) == 1, mapped  # one copy of libmujoco, shared with the bindings
     assert os.path.dirname(next(iter(mapped))) == os.path.dirname(os.path.realpath(mujoco.__file__))
+
+
+_DECOY_RUN = """
+import json, os, sys
+import mujoco
+from crux_mj.rollouts import native
+native.mujoco_functions()
+with open(f"/proc/{os.getpid()}/maps") as maps:
+    mapped = sorted({line.split()[-1] for line in maps if "libmujoco" in line})
+print(json.dumps({"bindings": mujoco.__file__, "library": native.library_path(), "mapped": mapped}))
+"""
+
+
+def test_decoy_libraries_beside_the_real_one_are_never_chosen(tmp_path):
+    """A copy of the bindings with other ``libmujoco*`` names that sort before and after the real one."""
+    real = native.library_path()
+    folder = os.path.dirname(os.path.realpath(mujoco.__file__))
+    copy = tmp_path / "mujoco"
+    shutil.copytree(folder, copy, ignore=shutil.ignore_patterns("*_test.py", "testdata", "doc"))
+    decoys = ["libmujoco.so", "libmujoco.so.0", "libmujoco.so.99.0.0", "libmujoco_aaa.so", "libmujoco_zzz.so"]
+    for name in decoys:  # not libraries at all: loading any one of them fails
+        (copy / name).write_bytes(b"not a shared library")
+    r = subprocess.run(
+        [sys.executable, "-c", _DECOY_RUN],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"},
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["bindings"].startswith(str(tmp_path))  # the copy's bindings were the ones imported
+    assert got["library"] == str(copy / os.path.basename(real))
+    assert got["mapped"] == [got["library"]]
+
+
+@pytest.fixture
+def fresh_library_lookup():
+    native.bindings_library.cache_clear()
+    yield
+    native.bindings_library.cache_clear()
+
+
+def test_bindings_without_a_loadable_module_name_the_file_and_the_fix(monkeypatch, fresh_library_lookup):
+    def fake_step(m, d):  # defined in this test file, which is no shared library
+        pass
+
+    monkeypatch.setattr(mujoco, "mj_step", fake_step)
+    with pytest.raises(EngineError, match=r"test_native\.py.*reinstall mujoco.*mujoco-reference"):
+        native.bindings_library()
 
 
 def test_wrong_function_addresses_are_an_error_not_a_crash():

@@ -16,9 +16,9 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import functools
-import glob
 import os
 import platform
+import sys
 import threading
 
 import mujoco
@@ -92,19 +92,70 @@ _CHECK_XML = """<mujoco><worldbody><body><joint name="x" type="slide" axis="1 0 
 <actuator><position joint="x" kp="50"/></actuator></mujoco>"""
 
 
+class _DlInfo(ctypes.Structure):
+    """``Dl_info`` of ``dladdr``: the file and base address of the object holding an address."""
+
+    _fields_ = [
+        ("dli_fname", ctypes.c_char_p),
+        ("dli_fbase", ctypes.c_void_p),
+        ("dli_sname", ctypes.c_char_p),
+        ("dli_saddr", ctypes.c_void_p),
+    ]
+
+
+def bindings_module_path() -> str:
+    """The file of the bindings' extension module that defines ``mujoco.mj_step``.
+
+    Raises:
+        EngineError: If that module has no file.
+    """
+    module = sys.modules.get(getattr(mujoco.mj_step, "__module__", ""))
+    path = getattr(module, "__file__", None)
+    if path is None:
+        raise EngineError(f"{_NO_LIBRARY}: the module defining mujoco.mj_step has no file; {_FIX}")
+    return path
+
+
+@functools.lru_cache(maxsize=1)
+def bindings_library() -> ctypes.CDLL:
+    """MuJoCo's C library exactly as the Python bindings loaded it.
+
+    The handle is the one of the bindings' own extension module (:func:`bindings_module_path`),
+    already loaded, so no second copy is opened. A symbol looked up through it resolves in
+    that module's own dependencies, which is the ``libmujoco`` the bindings call. No folder is
+    searched, so whatever other ``libmujoco*`` files a release puts beside it (a renderer, a
+    plugin) are never chosen.
+
+    Raises:
+        EngineError: If the module cannot be opened, or MuJoCo's functions cannot be found through it.
+    """
+    path = bindings_module_path()
+    try:
+        lib = ctypes.CDLL(path)
+        for name in ("mj_step", "mj_setState", "mj_getState", "mj_versionString"):
+            getattr(lib, name)
+    except (OSError, AttributeError) as e:
+        raise EngineError(f"{_NO_LIBRARY} through the bindings' module {path} ({e}); {_FIX}") from None
+    return lib
+
+
 def library_path() -> str:
-    """The path of the MuJoCo C library next to the bindings."""
-    folder = os.path.dirname(mujoco.__file__)
-    found = sorted(
-        glob.glob(os.path.join(folder, "libmujoco*.so*")) + glob.glob(os.path.join(folder, "libmujoco*.dylib"))
-    )
-    found += sorted(glob.glob(os.path.join(folder, "mujoco*.dll")))
-    if not found:
-        raise EngineError(
-            f"the rollout engine calls MuJoCo's C library, and there is none next to the bindings in {folder}; "
-            "use --world-model mujoco-reference (the same physics one step at a time, slow)"
-        )
-    return found[-1]
+    """The file of the MuJoCo C library the bindings loaded (see :func:`bindings_library`).
+
+    Found by ``dladdr`` on the address of ``mj_step``; where the platform has no ``dladdr``,
+    the bindings' module through which the library is reached.
+    """
+    address = ctypes.cast(bindings_library().mj_step, ctypes.c_void_p)
+    info = _DlInfo()
+    try:
+        found = ctypes.CDLL(None).dladdr(address, ctypes.byref(info))
+    except (OSError, AttributeError, TypeError):
+        found = 0
+    return os.path.realpath(info.dli_fname.decode() if found and info.dli_fname else bindings_module_path())
+
+
+_NO_LIBRARY = "the rollout engine calls MuJoCo's C library, and it cannot be reached"
+_FIX = "reinstall mujoco, or use --world-model mujoco-reference (the same physics one step at a time, slow)"
 
 
 def load_mujoco_functions() -> np.ndarray:
@@ -113,8 +164,7 @@ def load_mujoco_functions() -> np.ndarray:
     Raises:
         EngineError: If the library is missing, is another version, or steps differently.
     """
-    path = library_path()
-    lib = ctypes.CDLL(path)  # already loaded by the bindings: the same library, not a second copy
+    lib, path = bindings_library(), library_path()
     lib.mj_versionString.restype = ctypes.c_char_p
     version = lib.mj_versionString().decode()
     if version != mujoco.mj_versionString():
@@ -181,7 +231,7 @@ def mujoco_timers_on() -> bool:
 
 
 def _timer_slot() -> ctypes.c_void_p:
-    return ctypes.c_void_p.in_dll(ctypes.CDLL(library_path()), "mjcb_time")
+    return ctypes.c_void_p.in_dll(bindings_library(), "mjcb_time")
 
 
 # ---- atomics for the kernel's shared stack ----------------------------------------
