@@ -16,6 +16,7 @@ def bernoulli(means, rng):
     return scores
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "means",
     [

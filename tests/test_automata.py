@@ -234,13 +234,20 @@ def test_plans_of_any_formula_satisfy_it_and_are_shortest(f):
 
 
 def _brute_force_formula(f, start, limit):
-    """Fewest moves from ``start`` on the 3x3 layout after which ``f`` holds, trying every move sequence."""
+    """Fewest moves from ``start`` on the 3x3 layout after which ``f`` holds, trying every move sequence.
+
+    Sequences that reach the same cell with the same trace of labels (repeats dropped, which
+    changes no verdict: tested above) are the same to ``f``, so each such pair is tried once.
+    """
+    frontier = {(start, tuple(_labels([cell_index(start, 3)], LAYOUT, 3)))}
     for length in range(limit + 1):
-        for moves in itertools.product(range(4), repeat=length):
-            cells, here = [start], start
-            for a in moves:
-                here = step_cell(here, a, 3)
-                cells.append(here)
-            if holds(f, _labels([cell_index(c, 3) for c in cells], LAYOUT, 3)):
-                return length
+        if any(holds(f, list(trace)) for _, trace in frontier):
+            return length
+        step = set()
+        for here, trace in frontier:
+            for a in range(4):
+                nxt = step_cell(here, a, 3)
+                lab = _labels([cell_index(nxt, 3)], LAYOUT, 3)[0]
+                step.add((nxt, trace if lab == trace[-1] else trace + (lab,)))
+        frontier = step
     return None

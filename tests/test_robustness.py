@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from crux_mj.agents.allocation import uniform_rollouts
 from crux_mj.study.robustness import STUDY_AGENTS, RobustnessConfig, run_robustness
 from crux_mj.study.runner import TASKS_FILE, read_tasks
@@ -76,6 +78,7 @@ def test_rows_and_what_holds_exactly(tmp_path):
     assert (tmp_path / "a" / "robustness.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_resume_and_workers_change_nothing_but_the_timings(tmp_path):
     cfg = tiny()
     run_robustness(cfg, tmp_path / "whole", workers=2, progress=False)
