@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 
+from crux_mj import cli as crux_cli
 from crux_mj.agents.decision import CandidateScore, crux_candidates, true_automaton
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.language.tasks import sample_task
@@ -63,3 +66,34 @@ MILD = NoiseConfig(0.15, 1)
 def visit_automaton(order, layout, grid_size):
     """The ordered visit of ``order`` compiled over ``layout``."""
     return compile_task(ordered_visit(tuple(order)), tuple(layout), grid_size)
+
+
+@dataclass(frozen=True)
+class CliResult:
+    """What a ``crux-mj`` command returned and printed."""
+
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def cli(monkeypatch, capsys):
+    """``crux-mj ARGS`` run in this process (``cli.main``), as ``cli("episode", "--seed", "3")``.
+
+    It leaves the test process's environment and MuJoCo's timers as they are (test_native
+    relies on them); what a real process adds is checked by the few tests that start one.
+    """
+    monkeypatch.setattr("crux_mj.rollouts.native.disable_mujoco_timers", lambda: False)
+    monkeypatch.setattr("crux_mj.environment.prepare", lambda render=False: None)
+
+    def run(*args: str) -> CliResult:
+        capsys.readouterr()
+        try:
+            code = crux_cli.main([str(a) for a in args])
+        except SystemExit as stop:  # argparse: --help, or a bad argument
+            code = stop.code
+        out = capsys.readouterr()
+        return CliResult(int(code or 0), out.out, out.err)
+
+    return run

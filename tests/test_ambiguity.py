@@ -24,6 +24,7 @@ def tiny(**kw):
     return AmbiguityConfig.quick(**base)
 
 
+@pytest.mark.slow
 def test_quick_end_to_end_in_a_subprocess(tmp_path):
     out = tmp_path / "amb"
     r = run("ambiguity", "--quick", "--out", str(out))
@@ -71,8 +72,8 @@ def test_resume_after_interruption_gives_identical_files(tmp_path):
         assert (part / name).read_bytes() == (whole / name).read_bytes(), name
 
 
-def test_interpret_json_lists_the_readings_heaviest_first():
-    r = run("interpret", "A and B, then C.", "--json", "--layout", "A=0,5 B=5,0 C=5,5")
+def test_interpret_json_lists_the_readings_heaviest_first(cli):
+    r = cli("interpret", "A and B, then C.", "--json", "--layout", "A=0,5 B=5,0 C=5,5")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out) == {"instruction", "objects", "candidates"}
@@ -96,8 +97,8 @@ def test_interpret_json_lists_the_readings_heaviest_first():
         (["ambiguity", "--tasks", "0"], "tasks"),
     ],
 )
-def test_bad_input_gets_one_line_naming_the_problem(args, words):
-    r = run(*args)
+def test_bad_input_gets_one_line_naming_the_problem(args, words, cli):
+    r = cli(*args)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("crux-mj: error:") and words in lines[0], r.stderr

@@ -1,6 +1,5 @@
 """Task automata over cells against the LTLf evaluator, brute-force search, and the leg-by-leg BFS planner."""
 
-import itertools
 from collections import deque
 
 import numpy as np

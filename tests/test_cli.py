@@ -32,26 +32,26 @@ def run(*args, cwd=None):
         ["no-such-command"],
     ],
 )
-def test_bad_input_exits_2_with_one_line(args):
-    r = run(*args)
+def test_bad_input_exits_2_with_one_line(args, cli):
+    r = cli(*args)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
     assert "Traceback" not in r.stderr and lines[0].startswith("crux-mj: error:")
 
 
-def test_record_path_under_a_file_or_onto_a_folder(tmp_path):
+def test_record_path_under_a_file_or_onto_a_folder(tmp_path, cli):
     # (a read-only folder cannot be tested here: CI runs as root, who may write anywhere)
     blocker = tmp_path / "plain-file"
     blocker.write_text("x")
     for target in (blocker / "x.rrd", tmp_path):
-        r = run("episode", "--record", str(target))
+        r = cli("episode", "--record", str(target))
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_episode_json_keys_and_recording(tmp_path):
+def test_episode_json_keys_and_recording(tmp_path, cli):
     out = tmp_path / "ep7.rrd"
-    r = run(
+    r = cli(
         "episode",
         "--agent",
         "crux",
@@ -76,16 +76,22 @@ def test_episode_json_keys_and_recording(tmp_path):
     assert s["candidates"][0]["formula"] == s["true_goal"]
     assert out.stat().st_size > 0
     # an existing recording is not overwritten silently
-    again = run("episode", "--seed", "7", "--rollouts", "5", "--record", str(out))
+    again = cli("episode", "--seed", "7", "--rollouts", "5", "--record", str(out))
     assert again.returncode == 2 and "exists" in again.stderr
 
 
-def test_baseline_episode_json():
-    r = run("episode", "--agent", "baseline", "--seed", "3", "--noise", "clean", "--json")
+def test_baseline_episode_json(cli):
+    r = cli("episode", "--agent", "baseline", "--seed", "3", "--noise", "clean", "--json")
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert len(s["candidates"]) == 1 and s["candidates"][0]["rollouts"] == 0
     assert s["hoeffding_gap"] is None and s["success"] is True
+
+
+def test_a_real_process_gives_exit_2_and_one_line_without_a_traceback():
+    r = run("episode", "--p-slip", "1.5")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [r.stderr.strip()] and "Traceback" not in r.stderr
+    assert r.stderr.startswith("crux-mj: error:") and "p_slip" in r.stderr
 
 
 def test_no_library_module_changes_the_environment_on_import():

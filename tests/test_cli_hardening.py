@@ -1,22 +1,14 @@
 """The hardened command line: experiment files, --set, -q and -v, help with examples, and exit codes 0/1/2/130."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from crux_mj import cli
 from crux_mj.config import ArenaConfig
 from crux_mj.study.protocol import StudyConfig
 
-CMD = [sys.executable, "-m", "crux_mj"]
 EXPERIMENTS = Path(__file__).parent.parent / "experiments"
-
-
-def run(*args):
-    return subprocess.run([*CMD, *args], capture_output=True, text=True, timeout=300)
 
 
 def one_error_line(r, code=2, start="crux-mj: error:"):
@@ -29,8 +21,8 @@ def one_error_line(r, code=2, start="crux-mj: error:"):
 @pytest.mark.parametrize(
     "command", ["episode", "interpret", "reproduce", "ambiguity", "robustness", "run", "view", "bench"]
 )
-def test_every_command_has_help_with_an_example_and_the_exit_codes(command):
-    r = run(command, "--help")
+def test_every_command_has_help_with_an_example_and_the_exit_codes(command, cli):
+    r = cli(command, "--help")
     assert r.returncode == 0 and f"example:\n  crux-mj {command}" in r.stdout and "exit codes: 0 done; 1" in r.stdout
     assert "-q, --quiet" in r.stdout and "-v, --verbose" in r.stdout
 
@@ -43,22 +35,22 @@ def test_every_command_has_help_with_an_example_and_the_exit_codes(command):
         ("more = { p_slip = 0.3, start_radius = 3, mass = 2 }", "more.mass", "unknown key"),
     ],
 )
-def test_a_bad_experiment_file_exits_2_naming_the_key(tmp_path, body, key, kind):
+def test_a_bad_experiment_file_exits_2_naming_the_key(tmp_path, body, key, kind, cli):
     path = tmp_path / "bad.toml"
     path.write_text(f'experiment = "reproduce"\n[config]\n{body}\n')
-    line = one_error_line(run("run", str(path), "--out", str(tmp_path / "out")))
+    line = one_error_line(cli("run", str(path), "--out", str(tmp_path / "out")))
     assert key in line and kind in line
     assert not (tmp_path / "out").exists()  # refused before anything was written
 
 
-def test_a_flag_of_the_wrong_type_in_set_exits_2_naming_the_key(tmp_path):
-    line = one_error_line(run("reproduce", "--quick", "--out", str(tmp_path), "--set", "delta=[1]"))
+def test_a_flag_of_the_wrong_type_in_set_exits_2_naming_the_key(tmp_path, cli):
+    line = one_error_line(cli("reproduce", "--quick", "--out", str(tmp_path), "--set", "delta=[1]"))
     assert "delta" in line and "a number" in line
 
 
-def test_run_a_file_with_overrides_quietly_and_record_the_resolved_config(tmp_path):
+def test_run_a_file_with_overrides_quietly_and_record_the_resolved_config(tmp_path, cli):
     out = tmp_path / "r"
-    r = run(
+    r = cli(
         "run",
         str(EXPERIMENTS / "ambiguity.toml"),
         "--quick",
@@ -81,8 +73,8 @@ def test_run_a_file_with_overrides_quietly_and_record_the_resolved_config(tmp_pa
     assert len((out / "tasks.jsonl").read_text().splitlines()) == 2
 
 
-def test_verbose_prints_the_resolved_configuration(tmp_path):
-    r = run(
+def test_verbose_prints_the_resolved_configuration(tmp_path, cli):
+    r = cli(
         "reproduce",
         "--quick",
         "--tasks",
@@ -98,29 +90,21 @@ def test_verbose_prints_the_resolved_configuration(tmp_path):
     assert json.loads(r.stderr.splitlines()[0].partition(": ")[2].partition(": ")[2])["tasks"] == 1
 
 
-@pytest.fixture
-def in_process(monkeypatch):
-    """``cli.main`` in this process, leaving its environment and MuJoCo's timers as the test process has them."""
-    monkeypatch.setattr("crux_mj.rollouts.native.disable_mujoco_timers", lambda: False)
-    monkeypatch.setattr("crux_mj.environment.prepare", lambda render=False: None)
-    return cli.main
-
-
-def test_an_unstable_arena_is_reported_with_task_and_seed_and_not_counted(tmp_path, monkeypatch, capsys, in_process):
+def test_an_unstable_arena_is_reported_with_task_and_seed_and_not_counted(tmp_path, monkeypatch, cli):
     monkeypatch.setattr(StudyConfig, "arena_config", lambda self: ArenaConfig(natural_frequency_rad_s=3000.0))
-    code = in_process(["reproduce", "--quick", "--tasks", "2", "--seed", "3", "--out", str(tmp_path), "-q"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 1 and len(err) == 1 and err[-1].startswith("crux-mj: run failed: task 0 of reproduce (seed 3)")
+    r = cli("reproduce", "--quick", "--tasks", "2", "--seed", "3", "--out", str(tmp_path), "-q")
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(err) == 1 and err[-1].startswith("crux-mj: run failed: task 0 of reproduce (seed 3)")
     assert "unstable" in err[-1] and (tmp_path / "tasks.jsonl").read_text() == ""  # no task counted
 
 
-def test_a_bug_is_one_line_and_exit_1_with_the_traceback_under_verbose(tmp_path, monkeypatch, capsys, in_process):
+def test_a_bug_is_one_line_and_exit_1_with_the_traceback_under_verbose(tmp_path, monkeypatch, cli):
     def broken(*args, **kwargs):
         raise ZeroDivisionError("a bug")
 
     monkeypatch.setattr("crux_mj.agents.episode.run_episode", broken)
-    assert in_process(["episode", "--seed", "1"]) == 1
-    err = capsys.readouterr().err
-    assert err.strip() == "crux-mj: run failed: ZeroDivisionError: a bug (-v shows the traceback)"
-    assert in_process(["episode", "--seed", "1", "-v"]) == 1
-    assert "Traceback" in capsys.readouterr().err
+    r = cli("episode", "--seed", "1")
+    assert r.returncode == 1
+    assert r.stderr.strip() == "crux-mj: run failed: ZeroDivisionError: a bug (-v shows the traceback)"
+    r = cli("episode", "--seed", "1", "-v")
+    assert r.returncode == 1 and "Traceback" in r.stderr

@@ -136,11 +136,11 @@ def test_config_file_errors(tmp_path):
         ["reproduce", "--quick", "--workers", "0", "--out", "OUT"],
     ],
 )
-def test_cli_bad_input(tmp_path, args):
+def test_cli_bad_input(tmp_path, args, cli):
     cfg = tmp_path / "cfg.json"
     cfg.write_text("[1, 2")
     args = [a.replace("OUT", str(tmp_path / "o")).replace("CFG", str(cfg)) for a in args]
-    r = subprocess.run([sys.executable, "-m", "crux_mj", *args], capture_output=True, text=True, timeout=120)
+    r = cli(*args)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 

@@ -1,8 +1,6 @@
 """crux-mj robustness: the rows, the properties that hold exactly, resume, and the command line."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -89,12 +87,7 @@ def test_resume_and_workers_change_nothing_but_the_timings(tmp_path):
         assert (tmp_path / "whole" / name).read_bytes() == (tmp_path / "part" / name).read_bytes()
 
 
-def test_bad_input_is_one_line():
+def test_bad_input_is_one_line(cli):
     for args in (["--draws", "0"], ["--tasks", "-1"]):
-        r = subprocess.run(
-            [sys.executable, "-m", "crux_mj", "robustness", "--quick", *args],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        r = cli("robustness", "--quick", *args)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
