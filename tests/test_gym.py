@@ -1,4 +1,4 @@
-"""The Gymnasium env ``crux_mj/GridVisit-v0``: the API checker, seeding, options, errors, and the CLI's episode."""
+"""The Gymnasium env ``crux_mj/GridVisit-v0``: API checker, seeding, options, errors, verdicts, the CLI's episode."""
 
 from __future__ import annotations
 
@@ -12,12 +12,14 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 from crux_mj.agents.episode import run_episode
 from crux_mj.cli import build_parser, run_config_from_args
 from crux_mj.config import AgentConfig, NoiseConfig, TaskConfig
-from crux_mj.envs import ENV_ID, GridVisitEnv, agent_policy
+from crux_mj.agents.decision import true_automaton
+from crux_mj.envs import DEFAULT_HORIZON, ENV_ID, GridVisitEnv, agent_policy
 from crux_mj.errors import ConfigError, FormulaSyntaxError, InstructionError, UnsatisfiableTaskError
 from crux_mj.rollouts.engine import MujocoEngine
 
@@ -105,6 +107,9 @@ def test_options_pin_layout_start_instruction_and_goal():
         ({"instruction": ""}, InstructionError, "empty"),
         ({"instruction": "Go to A.", "goal": "F(A &"}, FormulaSyntaxError, "position"),
         ({"instruction": "Go to A.", "goal": "F A & G !A"}, UnsatisfiableTaskError, "can never be satisfied"),
+        ({"goal": "F A"}, ConfigError, "give 'instruction' too"),
+        ({"objects": LAYOUT, "goal": "G !A"}, ConfigError, "give 'instruction' too"),
+        ({"instruction": "Go to A \U0001f680."}, InstructionError, "mission cannot hold"),
         ("objects", ConfigError, "options must be a dict"),
     ],
 )
@@ -126,35 +131,147 @@ def test_bad_construction_and_actions_raise():
         env.step(4)
 
 
-def test_reward_and_termination_on_acceptance_on_violation_and_truncation_at_the_horizon():
+PINNED = {"objects": LAYOUT, "start": (0, 1)}
+UP, DOWN, LEFT, RIGHT = range(4)
+
+
+def _episode(env, options, actions, seed=0):
+    """Reset ``env`` with ``options``, take ``actions``: per step (reward, terminated, truncated, is_success, cell)."""
+    env.reset(seed=seed, options=options)
+    out = []
+    for action in actions:
+        obs, reward, terminated, truncated, info = env.step(action)
+        out.append((reward, terminated, truncated, info["is_success"], tuple(obs["agent"].tolist())))
+    return out
+
+
+def test_an_ordered_visit_ends_when_accepted_and_a_broken_constraint_ends_it_lost():
     env = GridVisitEnv(noise="clean", task=TaskConfig(n_objects=3, horizon_actions=3))
-    pinned = {"objects": LAYOUT, "start": (0, 1)}
-    obs, info = env.reset(seed=0, options={**pinned, "instruction": "Go to A."})
+    obs, _ = env.reset(seed=0, options={**PINNED, "instruction": "Go to A."})
     before = obs["task"]
-    obs, reward, terminated, truncated, info = env.step(2)  # LEFT, onto A
+    obs, reward, terminated, truncated, info = env.step(LEFT)  # onto A: an accepting sink
     assert (reward, terminated, truncated, info["is_success"]) == (1.0, True, False, True)
     assert obs["agent"].tolist() == [0, 0] and obs["task"] != before
-    env.reset(seed=0, options={**pinned, "instruction": "Go to C, never touch A.", "goal": "F C & G !A"})
-    assert env.step(2)[1:4] == (0.0, True, False)  # A touched: the task can no longer hold
-    env.reset(seed=0, options={**pinned, "instruction": "Go to B."})
-    ends = [env.step(0)[1:4] for _ in range(3)]  # UP into the wall, three times
-    assert ends == [(0.0, False, False), (0.0, False, False), (0.0, False, True)]
-    with pytest.raises(ConfigError, match="horizon"):
-        env.step(0)
+    with pytest.raises(ConfigError, match="the episode has ended"):
+        env.step(RIGHT)  # the reward is not paid again
+    lost = _episode(env, {**PINNED, "instruction": "Go to C, never touch A.", "goal": "F C & G !A"}, [LEFT])
+    assert lost == [(0.0, True, False, False, (0, 0))]  # A touched: the task can no longer hold
+    ends = _episode(env, {**PINNED, "instruction": "Go to B."}, [UP] * 3)  # into the wall, three times
+    assert [e[:3] for e in ends] == [(0.0, False, False), (0.0, False, False), (0.0, False, True)]
+    with pytest.raises(ConfigError, match="horizon of 3 actions"):
+        env.step(UP)
+
+
+def test_a_safety_task_with_a_visit_is_judged_at_the_horizon_not_when_it_first_holds():
+    options = {**PINNED, "instruction": "Go to C, never touch A.", "goal": "F C & G !A"}
+    env = GridVisitEnv(noise="clean", task=TaskConfig(n_objects=3, horizon_actions=6))
+    steps = _episode(env, options, [RIGHT] * 4 + [DOWN, UP])  # C at the 4th, then away and back
+    assert steps[3][3:] == (True, (0, 5))  # C reached: the task holds ...
+    assert [s[:3] for s in steps[:5]] == [(0.0, False, False)] * 5  # ... but is not over
+    assert steps[5][:4] == (1.0, False, True, True)  # judged at the horizon, and won
+    assert sum(s[0] for s in steps) == 1.0
+    # holding once is not winning: back along the top row to A after C, within the horizon
+    env = GridVisitEnv(noise="clean", task=TaskConfig(n_objects=3, horizon_actions=12))
+    steps = _episode(env, options, [RIGHT] * 4 + [LEFT] * 5)
+    assert all(s[3] for s in steps[3:8]) and [s[:3] for s in steps[:8]] == [(0.0, False, False)] * 8
+    assert steps[8] == (0.0, True, False, False, (0, 0))  # A touched: lost, though it held for five steps
+
+
+def test_a_pure_safety_task_pays_once_at_the_horizon_and_never_before():
+    # the issue's case: seed 0, "G !A", one step, must not be a win
+    env = GridVisitEnv(noise="clean")
+    obs, info = env.reset(seed=0, options={"goal": "G !A", "instruction": "Never touch A."})
+    a = dict(zip(info["labels"], map(tuple, obs["objects"].tolist())))["A"]
+    away = next(m for m in range(4) if m not in _towards(tuple(obs["agent"].tolist()), a))
+    _, reward, terminated, truncated, info = env.step(away)
+    assert (reward, terminated, truncated, info["is_success"]) == (0.0, False, False, True)
+    # over a whole episode of bumping the wall away from A: nothing until the horizon, then 1, once
+    env = GridVisitEnv(noise="clean", task=TaskConfig(n_objects=3, horizon_actions=8))
+    steps = _episode(env, {**PINNED, "instruction": "Never touch A.", "goal": "G !A"}, [RIGHT, DOWN] + [DOWN] * 6)
+    assert [s[:3] for s in steps[:-1]] == [(0.0, False, False)] * 7 and all(s[3] for s in steps)
+    assert steps[-1][:3] == (1.0, False, True)
+    assert sum(s[0] for s in steps) == 1.0
+    with pytest.raises(ConfigError, match="the episode has ended"):
+        env.step(UP)
+    # and touching A at any step before the horizon ends it lost
+    steps = _episode(env, {**PINNED, "instruction": "Never touch A.", "goal": "G !A"}, [DOWN, UP, LEFT])
+    assert [s[:3] for s in steps] == [(0.0, False, False), (0.0, False, False), (0.0, True, False)]
+
+
+def _towards(here: tuple[int, int], there: tuple[int, int]) -> set[int]:
+    """The moves that bring ``here`` one cell closer to ``there``."""
+    moves = set()
+    if there[0] < here[0]:
+        moves.add(UP)
+    if there[0] > here[0]:
+        moves.add(DOWN)
+    if there[1] < here[1]:
+        moves.add(LEFT)
+    if there[1] > here[1]:
+        moves.add(RIGHT)
+    return moves
+
+
+def test_the_instruction_is_the_observations_mission():
+    env = GridVisitEnv(noise="clean")
+    assert isinstance(env.observation_space["mission"], spaces.Text)
+    obs, info = env.reset(seed=4)  # a sampled task: its own instruction
+    assert obs["mission"] == info["instruction"] and "mission" in obs and obs in env.observation_space
+    text = "Visit C, but don\u2019t touch B on the way."  # a typographic apostrophe
+    obs, _ = env.reset(seed=4, options={**PINNED, "instruction": text, "goal": "F C & G !B"})
+    assert obs["mission"] == text and obs in env.observation_space
+    obs = env.step(RIGHT)[0]
+    assert obs["mission"] == text and obs in env.observation_space
+    assert env.reset(seed=5)[0]["mission"] != text  # a new episode's own
+
+
+def test_the_registration_limits_episodes_to_the_envs_horizon():
+    assert gym.spec(ENV_ID).max_episode_steps == DEFAULT_HORIZON == GridVisitEnv().horizon == 30
+    assert gym.make(ENV_ID).spec.max_episode_steps == DEFAULT_HORIZON
+    never = {**PINNED, "instruction": "Never touch A.", "goal": "G !A"}
+    # the default task: the env's horizon and the TimeLimit end the same step, and the verdict is paid there
+    env = gym.make(ENV_ID, noise="clean")
+    steps = _episode(env, never, [DOWN] * DEFAULT_HORIZON)
+    assert steps[-1][:3] == (1.0, False, True) and not any(s[1] or s[2] for s in steps[:-1])
+    # another horizon, passed to the TimeLimit too: judged at it
+    task = TaskConfig(horizon_actions=40)
+    env = gym.make(ENV_ID, noise="clean", task=task, max_episode_steps=40)
+    steps = _episode(env, never, [DOWN] * 40)
+    assert env.spec.max_episode_steps == env.unwrapped.horizon == 40
+    assert steps[-1][:3] == (1.0, False, True) and not any(s[1] or s[2] for s in steps[:-1])
+    # not passed: the registered limit cuts the episode before the env judges it (the documented pitfall)
+    steps = _episode(gym.make(ENV_ID, noise="clean", task=task), never, [DOWN] * DEFAULT_HORIZON)
+    assert steps[-1][:3] == (0.0, False, True) and len(steps) == DEFAULT_HORIZON
+
+
+def test_action_meanings_name_the_moves_the_actions_make():
+    env = gym.make(ENV_ID, noise="clean")
+    meanings = env.get_wrapper_attr("get_action_meanings")()
+    assert meanings == ["UP", "DOWN", "LEFT", "RIGHT"] and len(meanings) == env.action_space.n
+    delta = {"UP": (-1, 0), "DOWN": (1, 0), "LEFT": (0, -1), "RIGHT": (0, 1)}
+    for action, name in enumerate(meanings):
+        obs, _ = env.reset(seed=0, options={**PINNED, "start": (3, 3), "instruction": "Go to B."})
+        moved = env.step(action)[0]["agent"] - obs["agent"]
+        assert tuple(moved.tolist()) == delta[name]
 
 
 def _through_env(env, seed: int, agent: str, cfg, engine):
-    """Reset ``env`` to ``seed``, let ``agent`` decide through the adapter, and feed its plan one action at a time."""
+    """Reset ``env`` to ``seed``, let ``agent`` decide through the adapter, and feed its plan one action at a time.
+
+    Returns the plan, ``is_success`` at the end, the targets, the positions, the rewards
+    paid in all, and whether the env ended the episode as terminated.
+    """
     obs, info = env.reset(seed=seed)
     plan = agent_policy(env, agent, cfg.agent, engine)
-    targets, positions = [info["target"]], []
+    targets, positions, paid, terminated = [info["target"]], [], 0.0, False
     for action in plan:
         obs, reward, terminated, truncated, info = env.step(action)
         targets.append(info["target"])
         positions.append(info["position"])
+        paid += reward
         if terminated or truncated:
             break
-    return plan, info["is_success"], targets, np.array(positions)
+    return plan, info["is_success"], targets, np.array(positions), paid, terminated
 
 
 @pytest.mark.parametrize("agent", ["crux", "baseline"])
@@ -164,9 +281,14 @@ def test_env_reaches_the_cli_episodes_outcome(agent, engine):
     outcomes = []
     for seed in range(40):
         cli = run_episode(cfg, agent, seed, engine)
-        plan, success, targets, _ = _through_env(env, seed, agent, cfg, engine)
+        # the sampled tasks are ordered visits: every accepting state is a sink, so the env ends
+        # an episode as soon as it is won, and a plan that ran out unaccepted is lost
+        truth = true_automaton(cli.task)
+        assert truth.accepting.any() and np.array_equal(truth.sink, truth.accepting), cli.task.true_goal
+        plan, success, targets, _, paid, terminated = _through_env(env, seed, agent, cfg, engine)
         assert plan == cli.decision.chosen.plan.actions
         assert success == cli.execution.success, seed
+        assert paid == float(cli.execution.success) and (terminated or not success), seed  # the reward is the win
         assert targets == [tuple(int(v) for v in t) for t in cli.execution.targets[: len(targets)]]
         outcomes.append(success)
     assert len(set(outcomes)) == 2  # the seeds hold successes and failures, so agreement is not trivial
@@ -179,8 +301,8 @@ def test_env_steps_the_cli_episodes_physics_bit_for_bit_under_pushes_and_dynamic
     steps = cfg.arena.steps_per_action
     for seed in range(4):
         cli = run_episode(cfg, "crux", seed, engine)
-        _, success, _, positions = _through_env(env, seed, "crux", cfg, engine)
-        assert success == cli.execution.success
+        _, success, _, positions, paid, _ = _through_env(env, seed, "crux", cfg, engine)
+        assert success == cli.execution.success and paid == float(success)
         assert np.array_equal(positions, cli.execution.positions[steps::steps][: len(positions)])
 
 

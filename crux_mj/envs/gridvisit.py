@@ -11,6 +11,7 @@ feeding the env an agent's plan reproduces the CLI episode bit for bit.
 from __future__ import annotations
 
 import copy
+import string
 from collections.abc import Mapping
 from dataclasses import replace
 
@@ -23,13 +24,14 @@ from ..agents.episode import with_instruction
 from ..config import ArenaConfig, NoiseConfig, TaskConfig, noise_preset
 from ..errors import ConfigError, InstructionError, UnsupportedTaskError
 from ..io.render import ArenaCamera
+from ..language.reading import MAX_INSTRUCTION_CHARS
 from ..language.tasks import Task, sample_task
 from ..logic.automata import UNREACHABLE
 from ..logic.formulas import parse_formula
 from ..rollouts.reference import simulate
 from ..rollouts.request import OpenLoop, RolloutRequest
 from ..rollouts.rules import start_cell, start_state
-from ..world.grid import Cell, cells_of, index_cell
+from ..world.grid import Action, Cell, cells_of, index_cell
 from ..world.noise import NoiseBatch, draw_noise, l1_offsets
 from ..world.physics import Physics
 from ..world.seeding import STREAM_EXECUTION, STREAM_TASK, generator, root
@@ -38,6 +40,13 @@ from ..world.seeding import STREAM_EXECUTION, STREAM_TASK, generator, root
 OPTION_KEYS = ("objects", "start", "instruction", "goal")
 #: The observed automaton state is an integer below this; the paper's tasks and their readings have a handful.
 MAX_TASK_STATES = 256
+#: The characters of the observed ``mission`` (a :class:`gymnasium.spaces.Text`): printable ASCII, Latin-1's
+#: letters and signs, and typographic punctuation (curly quotes, dashes, the ellipsis), which English text uses.
+MISSION_CHARSET = (
+    string.printable
+    + "".join(chr(c) for c in range(0xA0, 0x100))
+    + "".join(chr(c) for c in range(0x2010, 0x2028))
+)
 
 
 class GridVisitEnv(gym.Env):
@@ -53,16 +62,34 @@ class GridVisitEnv(gym.Env):
 
     Observations are a dict: ``agent``, the agent's cell (row, col); ``objects``, the objects'
     cells, one row per label of ``info["labels"]``; ``task``, the state of the true task's
-    automaton (:mod:`crux_mj.logic.automata`). Reward 1 when the task is accepted, which ends
-    the episode, as does a state from which it can never be; the horizon truncates it.
+    automaton (:mod:`crux_mj.logic.automata`); ``mission``, the instruction, as MiniGrid's
+    (a :class:`~gymnasium.spaces.Text` of :data:`MISSION_CHARSET`). The actions are
+    :meth:`get_action_meanings`.
+
+    The task is judged on the whole trace, as the CLI's episode is, and the reward is that
+    verdict, 1 or 0, paid once, on the step that ends the episode:
+
+    * ``terminated`` where the verdict is final: the task's automaton is in an accepting sink
+      (an ordered visit, once its last object is reached: reward 1), or in a state from which
+      it can never accept (a forbidden object touched: reward 0);
+    * otherwise ``truncated`` at the horizon, with reward 1 if the task then holds. A safety
+      task (``G !A``, or ``F C & G !A`` once C is visited) holds now but can still be broken,
+      so it is judged there, not when it first holds.
+
+    Stepping an ended episode is refused. The horizon is ``task.horizon(arena)``: the
+    registration's ``max_episode_steps`` is the default task's (30 actions); with another
+    ``task``, pass ``max_episode_steps=env.unwrapped.horizon`` (or ``-1``) to ``gym.make`` too,
+    since a shorter :class:`~gymnasium.wrappers.TimeLimit` cuts an episode before it is judged.
     ``info`` holds ``instruction``, ``formula`` (the true task), ``labels``, ``start`` (the
     nominal start the agents plan from), ``target`` (the servo's target cell), ``position``
-    (the agent's (x, y) in metres) and ``is_success``.
+    (the agent's (x, y) in metres) and ``is_success`` (whether the task holds on the trace so
+    far: at the episode's end, its verdict).
 
     ``reset(seed=s)`` samples the task of ``crux-mj episode --seed s`` and draws the episode's
     noise from ``np_random``, the stream the CLI's execution draws from. ``options`` pin
     ``objects`` (label -> (row, col)), ``start`` ((row, col)), ``instruction`` and ``goal``
-    (the true task as formula text; by default the instruction's heaviest reading).
+    (the true task of ``instruction`` as formula text; by default its heaviest reading). As
+    with the CLI's ``--goal``, a ``goal`` needs its ``instruction``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1.0 / ArenaConfig.action_duration_s}
@@ -94,11 +121,13 @@ class GridVisitEnv(gym.Env):
                 "agent": spaces.MultiDiscrete([g, g]),
                 "objects": spaces.MultiDiscrete(np.full((n, 2), g)),
                 "task": spaces.Discrete(MAX_TASK_STATES),
+                "mission": spaces.Text(MAX_INSTRUCTION_CHARS, charset=MISSION_CHARSET),
             }
         )
         self.task: Task | None = None  #: The episode's task (its start is the nominal one).
         self.streams: np.random.SeedSequence | None = None  #: The root of the episode's seed streams.
         self.elapsed_actions = 0  #: Actions taken in this episode.
+        self._over = False  # the episode has ended: terminated or truncated
         self._physics: Physics | None = None
         self._camera: ArenaCamera | None = None
 
@@ -106,8 +135,10 @@ class GridVisitEnv(gym.Env):
         """Start an episode: sample (or pin) the task, draw its noise, move the agent to the perturbed start.
 
         Raises:
-            ConfigError: If an option is unknown or a cell is off the grid or taken.
-            InstructionError: If the instruction cannot be read or names an object not in the arena.
+            ConfigError: If an option is unknown, a cell is off the grid or taken, or ``goal``
+                comes without ``instruction``.
+            InstructionError: If the instruction cannot be read, names an object not in the arena,
+                or has a character outside :data:`MISSION_CHARSET`.
             FormulaSyntaxError: If ``goal`` does not parse.
             UnsupportedTaskError: If the true task's automaton has more than :data:`MAX_TASK_STATES` states.
             UnsatisfiableTaskError: If the true task can never hold.
@@ -130,18 +161,25 @@ class GridVisitEnv(gym.Env):
         self._here = int(cells_of(physics.data.qpos[None, :2], g, self.arena.cell_size_m)[0])
         self._state = self._truth.start(self._here)
         self.elapsed_actions = 0
+        self._over = False
         return self._observation(), self._info()
 
     def step(self, action: int) -> tuple[dict, float, bool, bool, dict]:
         """Execute one move: a one-action open-loop rollout on the live data, from the last target.
 
+        Returns ``(observation, reward, terminated, truncated, info)``; see :class:`GridVisitEnv`
+        for when the task is judged.
+
         Raises:
-            ConfigError: Before :meth:`reset`, after the horizon, or if the action is not a move 0 .. 3.
+            ConfigError: Before :meth:`reset`, once the episode has ended, or if the action is not a move 0 .. 3.
         """
         if self._physics is None:
             raise ConfigError("call reset() before step()")
-        if self.elapsed_actions >= self.horizon:
-            raise ConfigError(f"the episode has had its {self.horizon} actions (the horizon); call reset()")
+        if self._over:
+            raise ConfigError(
+                f"the episode has ended (its task was decided, or it reached the horizon of {self.horizon} actions); "
+                "call reset()"
+            )
         if not self.action_space.contains(action):
             raise ConfigError(f"an action is a move 0 .. 3 (UP, DOWN, LEFT, RIGHT), got {action!r}")
         # simulate starts a rollout at its physics' nominal start; a rollout whose nominal start
@@ -162,10 +200,17 @@ class GridVisitEnv(gym.Env):
         self._state = self._truth.run(cells, self._state, last=self._here)
         self._here, self._target = cells[-1], int(trajectory.targets[-1])
         self.elapsed_actions += 1
-        accepted = bool(self._truth.accepting[self._state])
-        doomed = not accepted and self._truth.dist[self._state, self._here] >= UNREACHABLE
-        truncated = not (accepted or doomed) and self.elapsed_actions >= self.horizon
-        return self._observation(), float(accepted), accepted or doomed, truncated, self._info()
+        holds = bool(self._truth.accepting[self._state])
+        # final: accepted whatever comes next (a sink), or never accepted again
+        terminated = bool(self._truth.sink[self._state] or self._truth.dist[self._state, self._here] >= UNREACHABLE)
+        truncated = not terminated and self.elapsed_actions >= self.horizon
+        self._over = terminated or truncated
+        reward = float(holds and self._over)  # the verdict, paid once: the episode ends with it
+        return self._observation(), reward, terminated, truncated, self._info()
+
+    def get_action_meanings(self) -> list[str]:
+        """The actions' names, by index: ``UP``, ``DOWN``, ``LEFT``, ``RIGHT`` (rows grow downwards)."""
+        return [action.name for action in Action]
 
     def render(self) -> np.ndarray | None:
         """The arena as an (H, W, 3) uint8 frame, from :class:`~crux_mj.io.render.ArenaCamera`.
@@ -193,6 +238,7 @@ class GridVisitEnv(gym.Env):
             "agent": np.array(index_cell(self._here, self.arena.grid_size), dtype=np.int64),
             "objects": np.array([cell for _, cell in self.task.objects], dtype=np.int64),
             "task": np.int64(self._state),
+            "mission": self.task.instruction,
         }
 
     def _info(self) -> dict:
@@ -235,6 +281,12 @@ def _pinned(task: Task, options: dict | None) -> Task:
     taken = [label for label, cell in task.objects if cell == task.start]
     if taken:
         raise ConfigError(f"the start {tuple(task.start)} holds object {taken[0]}; pin a free 'start' cell")
+    if "goal" in options and "instruction" not in options:
+        # the sampled instruction says something else: the agents would read one task and be judged on another
+        raise ConfigError(
+            "options['goal'] sets the true goal of options['instruction']; give 'instruction' too "
+            "(as crux-mj episode's --goal needs --instruction)"
+        )
     instruction = options.get("instruction", task.instruction)
     if not isinstance(instruction, str):
         raise InstructionError(f"options['instruction'] must be text, got {instruction!r}")
@@ -243,7 +295,14 @@ def _pinned(task: Task, options: dict | None) -> Task:
         if not isinstance(options["goal"], str):
             raise ConfigError(f"options['goal'] must be formula text such as 'F(A & F B)', got {options['goal']!r}")
         goal = parse_formula(options["goal"])
-    return with_instruction(task, instruction, goal)
+    task = with_instruction(task, instruction, goal)
+    outside = sorted(set(instruction) - set(MISSION_CHARSET))
+    if outside:
+        raise InstructionError(
+            f"the instruction has the character {outside[0]!r}, which the observation's mission cannot hold; "
+            "use letters, digits, punctuation and spaces"
+        )
+    return task
 
 
 def _cell(what: str, value: object, grid_size: int) -> Cell:
