@@ -135,10 +135,10 @@ def _cmd_episode(args: argparse.Namespace) -> int:
 
     _simulating()
     cfg = run_config_from_args(args)
-    if args.record:
-        from .io.recorder import check_output_path  # imports rerun: only when recording
+    if args.record is not None:
+        from .io.files import check_output_file
 
-        check_output_path(args.record, overwrite=args.force)
+        check_output_file(args.record, ".rrd", overwrite=args.force)
     elif args.render:
         raise ConfigError("--render draws camera frames into a recording; give --record PATH too")
     world_model = make_world_model(args.world_model, nthread=args.threads)
@@ -427,7 +427,11 @@ def build_parser() -> argparse.ArgumentParser:
             st.add_argument("--config", default=None, help="a TOML experiment file or a JSON object of config fields")
         st.add_argument("--quick", action="store_true", help="a small budget (smoke test)")
         st.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-        st.add_argument("--force", action="store_true", help="replace results already in --out")
+        st.add_argument(
+            "--force",
+            action="store_true",
+            help="replace the results in --out: its .json, .jsonl, .csv, .md, .png and .rrd files and episodes/ (nothing else)",
+        )
         st.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it")
         st.add_argument("--tasks", type=int, default=None, help="tasks" + (f" (default {default})" if default else ""))
         for flag, _, help_text in _STUDY_FLAGS.get(name, ()):

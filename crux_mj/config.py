@@ -11,8 +11,11 @@ from dataclasses import dataclass, field, fields
 
 from .errors import ConfigError
 
-#: Largest number of labelled objects (labels are the letters A..Z).
-MAX_LABELS = 26
+#: Most temporal operators in one task: its automaton's states are truth tables over them (2**n entries).
+MAX_TEMPORAL = 16
+#: Largest number of labelled objects (labels are letters): a sampled task visits each once, one
+#: temporal operator per object, so :data:`MAX_TEMPORAL` caps it below the 26 letters.
+MAX_OBJECTS = MAX_TEMPORAL
 #: Largest grid side (a task automaton's tables have a row of G**2 cells per state).
 MAX_GRID_SIZE = 16
 #: Largest rollout count per candidate: every rollout's noise is held in memory at once.
@@ -215,10 +218,14 @@ MAX_PUSH_NEWTONS = 5000.0
 
 #: Named noise regimes. ``moderate`` and ``more`` were chosen so that the *baseline*
 #: lands near the paper's Table 1 column (see README, "Presets"); CRUX was not consulted.
+#: ``push`` and ``shove`` are the robustness benchmark's force regimes: the sweep's p_slip 0.1 and
+#: radius 2, and a push in a quarter of the actions of about a cell (500 N) or several (1500 N).
 NOISE_PRESETS: dict[str, NoiseConfig] = {
     "clean": NoiseConfig(p_slip=0.0, start_radius=0),
     "moderate": NoiseConfig(p_slip=0.2, start_radius=3),
     "more": NoiseConfig(p_slip=0.3, start_radius=3),
+    "push": NoiseConfig(p_slip=0.1, start_radius=2, push_rate=0.25, push_newtons=500.0),
+    "shove": NoiseConfig(p_slip=0.1, start_radius=2, push_rate=0.25, push_newtons=1500.0),
 }
 
 
@@ -251,8 +258,11 @@ class TaskConfig:
 
     def __post_init__(self) -> None:
         check_int("n_objects", self.n_objects, 1)
-        if self.n_objects > MAX_LABELS:
-            raise ConfigError(f"n_objects must be at most {MAX_LABELS} (labels A..Z), got {self.n_objects}")
+        if self.n_objects > MAX_OBJECTS:
+            raise ConfigError(
+                f"n_objects must be at most {MAX_OBJECTS} (a task visits each object with a temporal operator of "
+                f"its own, and a task has at most {MAX_TEMPORAL}), got {self.n_objects}"
+            )
         if self.horizon_actions is not None:
             check_int("horizon_actions", self.horizon_actions, 1, MAX_HORIZON)
 
@@ -276,7 +286,7 @@ class AgentConfig:
     """CRUX's selection budget.
 
     Attributes:
-        max_candidates: K, the largest candidate set CRUX keeps.
+        max_candidates: K, the largest candidate set CRUX keeps, decompositions included.
         rollouts: N, counterfactual rollouts per candidate.
         delta: Confidence parameter of Theorem 3's gap.
         closed_loop: Execute (and roll out) plans closed loop, re-planning from the
@@ -302,8 +312,13 @@ class AgentConfig:
         for name in ("closed_loop", "decompose"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        check_int("max_candidates (K)", self.max_candidates, 1, MAX_CANDIDATES)
-        check_int("rollouts (N)", self.rollouts, 1, MAX_ROLLOUTS)
+        if self.closed_loop and self.decompose:
+            raise ConfigError(
+                "closed_loop and decompose cannot be combined: decompositions are open-loop plans "
+                "(closed-loop CRUX, in the robustness benchmark, chooses among tie-breaks instead)"
+            )
+        check_int("max_candidates", self.max_candidates, 1, MAX_CANDIDATES)
+        check_int("rollouts", self.rollouts, 1, MAX_ROLLOUTS)
         d = self.delta
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not (0.0 < d < 1.0):
             raise ConfigError(f"delta must lie strictly between 0 and 1, got {d!r}")

@@ -25,13 +25,13 @@ from ..config import ArenaConfig, NoiseConfig, TaskConfig, noise_preset
 from ..errors import ConfigError, InstructionError, UnsupportedTaskError
 from ..io.render import ArenaCamera
 from ..language.reading import MAX_INSTRUCTION_CHARS
-from ..language.tasks import Task, sample_task
+from ..language.tasks import Task, pinned, sample_task
 from ..logic.automata import UNREACHABLE
 from ..logic.formulas import parse_formula
 from ..rollouts.reference import simulate
 from ..rollouts.request import OpenLoop, RolloutRequest
 from ..rollouts.rules import start_cell, start_state
-from ..world.grid import Action, Cell, cells_of, index_cell
+from ..world.grid import Action, cells_of, index_cell
 from ..world.noise import NoiseBatch, draw_noise, l1_offsets
 from ..world.physics import Physics
 from ..world.seeding import STREAM_EXECUTION, STREAM_TASK, generator, root
@@ -261,7 +261,6 @@ def _pinned(task: Task, options: dict | None) -> Task:
     unknown = sorted(set(options) - set(OPTION_KEYS))
     if unknown:
         raise ConfigError(f"unknown reset option {unknown[0]!r}; the options are {', '.join(OPTION_KEYS)}")
-    g = task.grid_size
     if "objects" in options:
         objects = options["objects"]
         if not isinstance(objects, Mapping) or len(objects) != len(task.objects):
@@ -269,18 +268,7 @@ def _pinned(task: Task, options: dict | None) -> Task:
                 f"options['objects'] must map {len(task.objects)} labels to (row, col) cells "
                 f"(for another count, make the env with task=TaskConfig(n_objects=...)), got {objects!r}"
             )
-        for label in objects:
-            if not (isinstance(label, str) and len(label) == 1 and label.isupper()):
-                raise ConfigError(f"an object's label is one letter A-Z, got {label!r}")
-        pinned = tuple((label, _cell(f"object {label}", objects[label], g)) for label in sorted(objects))
-        if len({cell for _, cell in pinned}) != len(pinned):
-            raise ConfigError(f"options['objects'] must put the objects at distinct cells, got {objects!r}")
-        task = replace(task, objects=pinned)
-    if "start" in options:
-        task = replace(task, start=_cell("the start", options["start"], g))
-    taken = [label for label, cell in task.objects if cell == task.start]
-    if taken:
-        raise ConfigError(f"the start {tuple(task.start)} holds object {taken[0]}; pin a free 'start' cell")
+    task = pinned(task, sorted(options["objects"].items()) if "objects" in options else None, options.get("start"))
     if "goal" in options and "instruction" not in options:
         # the sampled instruction says something else: the agents would read one task and be judged on another
         raise ConfigError(
@@ -303,15 +291,3 @@ def _pinned(task: Task, options: dict | None) -> Task:
             "use letters, digits, punctuation and spaces"
         )
     return task
-
-
-def _cell(what: str, value: object, grid_size: int) -> Cell:
-    """``value`` as a cell of the grid."""
-    try:
-        row, col = value
-        ok = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (row, col))
-    except (TypeError, ValueError):
-        ok = False
-    if not ok or not (0 <= row < grid_size and 0 <= col < grid_size):
-        raise ConfigError(f"{what} must be a (row, col) cell of the {grid_size}x{grid_size} grid, got {value!r}")
-    return Cell(int(row), int(col))

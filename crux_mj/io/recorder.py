@@ -25,6 +25,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ..errors import OutputPathError
+from .files import check_output_file
 
 #: Value of the ``status`` recording property of a recording that was finished;
 #: an interrupted one says ``incomplete: <reason>``.
@@ -33,23 +34,12 @@ STATUS_PROPERTY = "status"
 
 
 def check_output_path(path: Path, overwrite: bool = True) -> Path:
-    """Validate a file path we are about to write.
+    """Validate a recording's path before anything is recorded (:func:`~crux_mj.io.files.check_output_file`, ``.rrd``).
 
     Raises:
-        OutputPathError: If the folder is missing or unwritable, the path is a folder,
-            or the file exists and ``overwrite`` is false.
+        OutputPathError: If the path cannot take a new ``.rrd`` file.
     """
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise OutputPathError(f"{path} is a folder; give a file name ending in .rrd")
-    if not parent.is_dir():
-        raise OutputPathError(f"cannot write {path}: folder {parent} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise OutputPathError(f"cannot write {path}: folder {parent} is not writable")
-    if path.exists() and not overwrite:
-        raise OutputPathError(f"{path} exists; remove it or choose another path")
-    return path
+    return check_output_file(path, ".rrd", overwrite)
 
 
 class Recorder:

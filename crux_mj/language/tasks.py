@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -77,6 +78,46 @@ class Task:
             instruction=data["instruction"],
             true_goal=parse_formula(data["true_goal"]),
         )
+
+
+def pinned(task: Task, objects: Sequence[tuple[str, Cell]] | None = None, start: Cell | None = None) -> Task:
+    """``task`` with its objects and / or its start pinned where a user says, checked.
+
+    Args:
+        objects: ``(label, (row, col))`` pairs, replacing the sampled layout.
+        start: The nominal start cell.
+
+    Raises:
+        ConfigError: If a label is not one letter A-Z, a cell lies off the grid, two objects share
+            a label or a cell, or the start holds an object.
+    """
+    g = task.grid_size
+    if objects is not None:
+        objects = tuple((label, _cell(f"object {label}", cell, g)) for label, cell in objects)
+        for label, _ in objects:
+            if not (isinstance(label, str) and len(label) == 1 and "A" <= label <= "Z"):
+                raise ConfigError(f"an object's label is one letter A-Z, got {label!r}")
+        if len({c for _, c in objects}) != len(objects) or len({lab for lab, _ in objects}) != len(objects):
+            raise ConfigError(f"the objects need distinct labels at distinct cells, got {objects}")
+        task = replace(task, objects=objects)
+    if start is not None:
+        task = replace(task, start=_cell("the start", start, g))
+    taken = [label for label, cell in task.objects if cell == task.start]
+    if taken:
+        raise ConfigError(f"the start {tuple(task.start)} holds object {taken[0]}; choose a free start cell")
+    return task
+
+
+def _cell(what: str, value: object, grid_size: int) -> Cell:
+    """``value`` as a cell of the grid."""
+    try:
+        row, col = value
+        ok = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (row, col))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or not (0 <= row < grid_size and 0 <= col < grid_size):
+        raise ConfigError(f"{what} must be a (row, col) cell of the {grid_size}x{grid_size} grid, got {value!r}")
+    return Cell(int(row), int(col))
 
 
 def sample_task(arena: ArenaConfig, task_cfg: TaskConfig, rng: np.random.Generator) -> Task:

@@ -31,6 +31,7 @@ from functools import lru_cache
 import numba
 import numpy as np
 
+from ..config import MAX_TEMPORAL
 from ..errors import InstructionError, UnsatisfiableTaskError, UnsupportedTaskError
 from ..world.grid import Cell, cell_index, neighbour_table
 from .formulas import Always, And, Const, Eventually, Formula, Implies, Not, Or, Prop, Until, atoms, subformulas
@@ -40,8 +41,6 @@ UNREACHABLE = 1 << 40
 
 #: A layout: the objects' labels and cells.
 Layout = tuple[tuple[str, Cell], ...]
-#: Most temporal operators in one task: its states are truth tables over them (2**n entries).
-MAX_TEMPORAL = 16
 
 
 @dataclass(frozen=True, eq=False)

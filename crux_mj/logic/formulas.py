@@ -239,15 +239,33 @@ def compress_trace(trace: Sequence[frozenset[str]]) -> list[frozenset[str]]:
 # ---- the text syntax ---------------------------------------------------------------------
 #: Longest accepted formula text, far above any task; longer input is refused, not parsed.
 MAX_FORMULA_CHARS = 10_000
+#: Deepest formula accepted (operators nested in operators, parentheses or not), far above any task;
+#: the parser, the printer and the compiler all recurse over the tree, so deeper input is refused.
+MAX_FORMULA_DEPTH = 100
 
 
 def parse_formula(text: str) -> Formula:
     """Read a formula in the text syntax (module docstring).
 
     Raises:
-        FormulaSyntaxError: Naming the position (from 0) of the first character that does not fit.
+        FormulaSyntaxError: Naming the position (from 0) of the first character that does not fit,
+            or the depth of a formula nested deeper than :data:`MAX_FORMULA_DEPTH`.
     """
-    return _Parser(text).parse()
+    formula = _Parser(text).parse()
+    deepest = depth(formula)
+    if deepest > MAX_FORMULA_DEPTH:
+        raise FormulaSyntaxError(f"the formula nests {deepest} operators deep, more than {MAX_FORMULA_DEPTH}")
+    return formula
+
+
+def depth(formula: Formula) -> int:
+    """How many operators deep ``formula`` nests (an atom is 1), counted without recursion."""
+    deepest, stack = 0, [(formula, 1)]
+    while stack:
+        f, d = stack.pop()
+        deepest = max(deepest, d)
+        stack.extend((child, d + 1) for child in _children(f))
+    return deepest
 
 
 class _Parser:
@@ -287,7 +305,8 @@ class _Parser:
         yield "", len(text)
 
     def _fail(self, pos: int, what: str):
-        raise FormulaSyntaxError(f"cannot read formula {self.text!r}: {what} at position {pos}")
+        shown = self.text if len(self.text) <= 80 else self.text[:77] + "..."
+        raise FormulaSyntaxError(f"cannot read formula {shown!r}: {what} at position {pos}")
 
     def _peek(self, ahead: int = 0) -> str:
         return self.tokens[min(self.i + ahead, len(self.tokens) - 1)][0]
@@ -337,8 +356,8 @@ class _Parser:
 
     def _unary(self) -> Formula:
         self.depth += 1
-        if self.depth > 500:  # deeper than any task: refuse rather than exhaust the stack
-            self._fail(self.tokens[self.i][1], "nesting deeper than 500")
+        if self.depth > MAX_FORMULA_DEPTH:  # refuse rather than exhaust the stack (a level is several frames)
+            self._fail(self.tokens[self.i][1], f"nesting deeper than {MAX_FORMULA_DEPTH}")
         try:
             tok, pos = self.tokens[self.i]
             if tok == "!":

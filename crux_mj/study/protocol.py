@@ -21,6 +21,7 @@ import numpy as np
 from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
 from ..agents.episode import EpisodeResult, execute
 from ..config import (
+    MAX_CANDIDATES,
     MAX_ROLLOUTS,
     ROLLOUT_SAMPLE,
     WORLD_MODELS,
@@ -107,7 +108,9 @@ class StudyConfig:
 
     def __post_init__(self) -> None:
         check_int("tasks", self.tasks, 1, MAX_TASKS)
-        check_int("eval_rollouts (M)", self.eval_rollouts, 1, MAX_ROLLOUTS)
+        check_int("selection_rollouts", self.selection_rollouts, 1, MAX_ROLLOUTS)
+        check_int("eval_rollouts", self.eval_rollouts, 1, MAX_ROLLOUTS)
+        check_int("candidates", self.candidates, 1, MAX_CANDIDATES)
         check_int("episodes_recorded", self.episodes_recorded, 0)
         check_int("seed", self.seed, 0)
         if self.world_model not in WORLD_MODELS:

@@ -73,8 +73,8 @@ class RobustnessConfig(StudyConfig):
     tasks: int = 30
     episodes_recorded: int = 0
     more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
-    push: NoiseConfig = field(default_factory=lambda: NoiseConfig(0.1, 2, push_rate=0.25, push_newtons=500.0))
-    shove: NoiseConfig = field(default_factory=lambda: NoiseConfig(0.1, 2, push_rate=0.25, push_newtons=1500.0))
+    push: NoiseConfig = field(default_factory=lambda: noise_preset("push"))
+    shove: NoiseConfig = field(default_factory=lambda: noise_preset("shove"))
     closed_draws: int = 10
     adaptive_draws: int = 2
     closed_rollouts: int = 30

@@ -65,8 +65,7 @@ def prepare_output(out: Path, study: Study, resume: bool, force: bool, ignore: t
     if nonempty and not (resume or force):
         raise OutputPathError(f"{out} already holds results; pass --resume to continue them or --force to replace them")
     if force and not resume:
-        for name in (TASKS_FILE, CONFIG_FILE):
-            (out / name).unlink(missing_ok=True)
+        remove_results(out)
         return []
     config_path = out / CONFIG_FILE
     if not config_path.exists() and (out / TASKS_FILE).exists() and (out / TASKS_FILE).stat().st_size:
@@ -86,22 +85,35 @@ def prepare_output(out: Path, study: Study, resume: bool, force: bool, ignore: t
     return [study.read_outcome(row) for row in read_tasks(out / TASKS_FILE, repair=True)]
 
 
+#: What a study writes into its folder, and what ``--force`` removes: nothing else in the folder is touched.
+RESULT_SUFFIXES = (".json", ".jsonl", ".csv", ".md", ".png", ".rrd")
+
+
+def remove_results(out: Path) -> None:
+    """Remove what a study wrote into ``out`` (files of :data:`RESULT_SUFFIXES`, and ``episodes/``'s recordings),
+    so that nothing stale looks current after a forced run."""
+    for path in [*out.iterdir(), *((out / EPISODES_FOLDER).glob("*.rrd"))]:
+        if path.is_file() and path.suffix in RESULT_SUFFIXES:
+            path.unlink()
+
+
 def _ensure_folder(out: Path) -> None:
     """Create the results folder if its parent exists.
 
     Raises:
-        OutputPathError: If ``out`` is a file, or its parent folder is missing.
+        OutputPathError: If ``out`` is a file, its parent folder is missing, or it cannot be made
+            (a name too long for the file system, a read-only folder).
     """
-    if out.exists() and not out.is_dir():
-        raise OutputPathError(f"{out} exists and is not a folder")
-    if not out.exists():
-        parent = out.parent if str(out.parent) else Path(".")
-        if not parent.is_dir():
-            raise OutputPathError(f"cannot create {out}: folder {parent} does not exist")
-        try:
+    try:
+        if out.exists() and not out.is_dir():
+            raise OutputPathError(f"{out} exists and is not a folder")
+        if not out.exists():
+            parent = out.parent if str(out.parent) else Path(".")
+            if not parent.is_dir():
+                raise OutputPathError(f"cannot create {out}: folder {parent} does not exist")
             out.mkdir()
-        except OSError as exc:
-            raise OutputPathError(f"cannot create {out}: {exc.strerror}") from None
+    except OSError as exc:
+        raise OutputPathError(f"cannot create {out}: {exc.strerror or exc}") from None
 
 
 def read_tasks(path: Path, repair: bool = False) -> list[dict]:
