@@ -19,12 +19,12 @@ from dataclasses import replace
 from . import __version__, environment
 from .config import (
     AGENTS,
+    DECOMPOSE_CANDIDATES,
     NOISE_PRESETS,
     ROLLOUT_SAMPLE,
     WORLD_MODELS,
     AgentConfig,
     ArenaConfig,
-    NoiseConfig,
     RunConfig,
     TaskConfig,
     noise_preset,
@@ -40,6 +40,16 @@ EXIT_CODES = (
 )
 
 
+class _Help(argparse.RawDescriptionHelpFormatter):
+    """Help with the example kept as written, and every option's default where it has one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "%(default)" in text or "(default" in text or any(action.default is v for v in (None, False, argparse.SUPPRESS)):
+            return text
+        return text + " (default: %(default)s)"
+
+
 class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line and exit code 2."""
 
@@ -48,26 +58,38 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+#: Flags that override one field of the noise regime: (flag, field, help).
+_NOISE_FLAGS = (
+    ("--p-slip", "p_slip", "action slip probability"),
+    ("--start-radius", "start_radius", "start perturbation L1 radius in cells"),
+    ("--push-rate", "push_rate", "probability that an action is pushed"),
+    ("--push-newtons", "push_newtons", "a push's force in newtons"),
+    ("--gain-spread", "gain_spread", "servo gain drawn in [1 - s, 1 + s) times the nominal, per rollout"),
+    ("--mass-spread", "mass_spread", "the agent's mass, likewise"),
+    ("--damping-spread", "damping_spread", "the joints' damping, likewise"),
+)
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--noise", default="moderate", help=f"noise regime: {', '.join(NOISE_PRESETS)} (default moderate)")
-    p.add_argument("--p-slip", type=float, default=None, help="action slip probability, overrides the regime")
+    p.add_argument("--noise", default="moderate", choices=tuple(NOISE_PRESETS), help="noise regime")
+    for flag, field_name, text in _NOISE_FLAGS:
+        kind = int if field_name == "start_radius" else float
+        p.add_argument(flag, type=kind, default=None, help=f"{text}; overrides the regime's")
+    p.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side")
+    p.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects")
     p.add_argument(
-        "--start-radius", type=int, default=None, help="start perturbation L1 radius in cells, overrides the regime"
+        "--horizon", type=int, default=None, help="episode horizon in actions (default 2 * (grid size - 1) * objects)"
     )
-    p.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side (default 6)")
-    p.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects (default 3)")
-    p.add_argument("--horizon", type=int, default=None, help="episode horizon in actions (default 2*(G-1)*objects)")
     p.add_argument(
-        "--candidates", type=int, default=AgentConfig.max_candidates, help="K, CRUX's candidate cap (default 8)"
+        "--candidates",
+        type=int,
+        default=None,
+        help=f"K, CRUX's cap on its candidates, decompositions included "
+        f"(default {AgentConfig.max_candidates}; {DECOMPOSE_CANDIDATES} with --decompose)",
     )
-    p.add_argument("--rollouts", type=int, default=AgentConfig.rollouts, help="N, rollouts per candidate (default 200)")
-    p.add_argument("--delta", type=float, default=AgentConfig.delta, help="delta of Theorem 3's gap (default 0.05)")
-    p.add_argument(
-        "--world-model",
-        default="mujoco",
-        choices=WORLD_MODELS,
-        help="where counterfactual rollouts run (default mujoco)",
-    )
+    p.add_argument("--rollouts", type=int, default=AgentConfig.rollouts, help="N, rollouts per candidate")
+    p.add_argument("--delta", type=float, default=AgentConfig.delta, help="delta of Theorem 3's gap")
+    p.add_argument("--world-model", default="mujoco", choices=WORLD_MODELS, help="where counterfactual rollouts run")
     p.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
     p.add_argument(
         "--closed-loop",
@@ -83,7 +105,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         "--scoring",
         default="belief",
         choices=("belief", "oracle"),
-        help="how CRUX scores rollouts: belief over the instruction's readings (default), or oracle: the true task, as the paper",
+        help="how CRUX scores rollouts: belief over the instruction's readings, or oracle: the true task, as the paper",
     )
 
 
@@ -102,17 +124,18 @@ def _add_backend_options(p: argparse.ArgumentParser) -> None:
 
 def run_config_from_args(args: argparse.Namespace) -> RunConfig:
     """Build and validate the run configuration from parsed options."""
-    noise = noise_preset(args.noise)
-    if args.p_slip is not None:
-        noise = NoiseConfig(p_slip=args.p_slip, start_radius=noise.start_radius)
-    if args.start_radius is not None:
-        noise = NoiseConfig(p_slip=noise.p_slip, start_radius=args.start_radius)
+    overrides = {f: getattr(args, flag[2:].replace("-", "_")) for flag, f, _ in _NOISE_FLAGS}
+    noise = replace(noise_preset(args.noise), **{f: v for f, v in overrides.items() if v is not None})
     return RunConfig(
         arena=replace(ArenaConfig(), grid_size=args.grid_size),
         task=TaskConfig(n_objects=args.objects, horizon_actions=args.horizon),
         noise=noise,
         agent=AgentConfig(
-            max_candidates=args.candidates,
+            max_candidates=args.candidates
+            if args.candidates is not None
+            else DECOMPOSE_CANDIDATES
+            if args.decompose
+            else AgentConfig.max_candidates,
             rollouts=args.rollouts,
             delta=args.delta,
             closed_loop=args.closed_loop,
@@ -151,6 +174,8 @@ def _cmd_episode(args: argparse.Namespace) -> int:
             instruction=args.instruction,
             keep_paths=ROLLOUT_SAMPLE if args.record else 0,
             goal=_formula(args.goal, args.instruction),
+            objects=_layout(args.layout),
+            start=None if args.start is None else _rowcol(args.start, f"--start {args.start!r} is not ROW,COL"),
         )
     finally:
         world_model.close()
@@ -159,6 +184,12 @@ def _cmd_episode(args: argparse.Namespace) -> int:
 
         record_episode(result, args.record, rollout_sample=ROLLOUT_SAMPLE, render=args.render)
     summary = result.summary()
+    source = result.goal_source
+    if source.kind == "reading" and source.weight < 1.0 and not args.quiet:
+        sys.stderr.write(
+            f"crux-mj: note: the true goal {result.task.true_goal} is the instruction's heaviest reading, of weight "
+            f"{source.weight:.3f}, not certain; give --goal FORMULA to say what you meant\n"
+        )
     if args.record:
         summary["recording"] = str(args.record)
     if args.json:
@@ -183,14 +214,14 @@ def _formula(text: str | None, instruction: str | None):
 def _cmd_interpret(args: argparse.Namespace) -> int:
     from .errors import UnsatisfiableTaskError
     from .language.reading import read_instruction
-    from .language.tasks import sample_task
+    from .language.tasks import pinned, sample_task
     from .logic.automata import compile_task
     from .logic.planner import plan
     from .world.seeding import STREAM_TASK, generator, root
 
     arena = replace(ArenaConfig(), grid_size=args.grid_size)
     task = sample_task(arena, TaskConfig(n_objects=args.objects), generator(root(args.seed), STREAM_TASK))  # episode's
-    objects = _layout(args.layout, arena) if args.layout else task.objects
+    objects = pinned(task, _layout(args.layout)).objects
     candidates = []
     for r in read_instruction(args.instruction, [label for label, _ in objects]):
         try:
@@ -212,25 +243,25 @@ def _cmd_interpret(args: argparse.Namespace) -> int:
     return 0
 
 
-def _layout(text: str, arena: ArenaConfig):
-    """``--layout 'A=1,4 B=1,1'``: objects at (row, col) cells."""
-    from .world.grid import Cell
-
+def _layout(text: str | None):
+    """``--layout 'A=1,4 B=1,1'``: objects at (row, col) cells (checked against the grid by ``pinned``)."""
+    if text is None:
+        return None
     objects = []
     for item in text.replace(";", " ").split():
         label, _, where = item.partition("=")
-        try:
-            row, col = (int(v) for v in where.split(","))
-        except ValueError:
-            raise ConfigError(f"--layout item {item!r} is not LABEL=ROW,COL") from None
-        if len(label) != 1 or not label.isupper() or not (0 <= row < arena.grid_size and 0 <= col < arena.grid_size):
-            raise ConfigError(
-                f"--layout item {item!r}: a letter A-Z at a cell of the {arena.grid_size}x{arena.grid_size} grid"
-            )
-        objects.append((label, Cell(row, col)))
-    if len({c for _, c in objects}) != len(objects) or len({lab for lab, _ in objects}) != len(objects):
-        raise ConfigError("--layout needs distinct labels at distinct cells")
+        objects.append((label, _rowcol(where, f"--layout item {item!r} is not LABEL=ROW,COL")))
+    if not objects:
+        raise ConfigError("--layout names no object; give LABEL=ROW,COL items, e.g. 'A=1,4 B=1,1'")
     return tuple(objects)
+
+
+def _rowcol(text: str, message: str) -> tuple[int, int]:
+    try:
+        row, col = (int(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(message) from None
+    return row, col
 
 
 def _print_episode(s: dict) -> None:
@@ -282,16 +313,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-#: Study flags that set a config field, beside the common ones: (flag, field, help), per experiment.
+#: Study flags that set a config field, beside the common ones: (flag, field, help, default), per experiment.
+#: The defaults are the experiment's own (tests/test_cli_hardening.py checks them against the config classes).
 _STUDY_FLAGS = {
     "reproduce": (
-        ("--selection-rollouts", "selection_rollouts", "N, CRUX's rollouts per candidate"),
-        ("--eval-rollouts", "eval_rollouts", "M, fresh rollouts per task for robust success"),
-        ("--candidates", "candidates", "K, CRUX's candidate cap"),
+        ("--selection-rollouts", "selection_rollouts", "N, CRUX's rollouts per candidate", 200),
+        ("--eval-rollouts", "eval_rollouts", "M, fresh rollouts per task for robust success", 200),
+        ("--candidates", "candidates", "K, CRUX's candidate cap", 8),
     ),
     "ambiguity": (),
-    "robustness": (("--draws", "closed_draws", "closed-loop CRUX episodes per task and regime"),),
+    "robustness": (("--draws", "closed_draws", "closed-loop CRUX episodes per task and regime", 10),),
 }
+#: Every study flag, for ``run FILE`` (checked against the file's experiment).
+_ALL_STUDY_FLAGS = tuple(dict.fromkeys(f for flags in _STUDY_FLAGS.values() for f in flags))
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -305,9 +339,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
         name, path, out = args.command, args.config, args.out
     cls, run = experiment(name)
     overrides = {field: getattr(args, field, None) for field in ("tasks", "seed", "world_model")}
-    overrides.update(
-        {field: getattr(args, flag[2:].replace("-", "_")) for flag, field, _ in _STUDY_FLAGS.get(args.command, ())}
-    )
+    for flag, field, _, _ in _ALL_STUDY_FLAGS if args.command == "run" else _STUDY_FLAGS[name]:
+        value = getattr(args, flag[2:].replace("-", "_"))
+        if value is not None and flag not in {f for f, *_ in _STUDY_FLAGS[name]}:
+            raise ConfigError(f"{flag} is not a flag of the {name} experiment in {args.file}")
+        overrides[field] = value
     overrides.update(_settings(args.set))
     cfg = load_config(cls, path, quick=args.quick, overrides=overrides)
     _simulating()
@@ -368,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     ep = _sub(
         sub, "episode", "run one episode of one agent", "crux-mj episode --agent crux --noise moderate --seed 7 --json"
     )
-    ep.add_argument("--agent", default="crux", choices=AGENTS)
+    ep.add_argument("--agent", default="crux", choices=AGENTS, help="who decides")
     ep.add_argument("--seed", type=int, default=0, help="fixes the task, the candidates and all noise")
     ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
     ep.add_argument("--force", action="store_true", help="overwrite an existing recording")
@@ -382,8 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument(
         "--instruction",
         default=None,
-        help="use this instruction instead of the sampled one; it also sets the true goal",
+        help="use this instruction instead of the sampled one; without --goal its heaviest reading is the true goal",
     )
+    ep.add_argument("--layout", default=None, help="objects at cells instead of the sampled ones, e.g. 'A=1,4 B=1,1 C=4,3'")
+    ep.add_argument("--start", default=None, help="the nominal start cell ROW,COL instead of the sampled one, e.g. 0,0")
     _add_run_options(ep)
     ep.set_defaults(func=_cmd_episode)
 
@@ -432,11 +470,14 @@ def build_parser() -> argparse.ArgumentParser:
             action="store_true",
             help="replace the results in --out: its .json, .jsonl, .csv, .md, .png and .rrd files and episodes/ (nothing else)",
         )
-        st.add_argument("--workers", type=int, default=None, help="rollout threads; results do not depend on it")
+        st.add_argument(
+            "--workers", type=int, default=None, help="rollout threads; results do not depend on it (default: all cores)"
+        )
         st.add_argument("--tasks", type=int, default=None, help="tasks" + (f" (default {default})" if default else ""))
-        for flag, _, help_text in _STUDY_FLAGS.get(name, ()):
-            st.add_argument(flag, type=int, default=None, help=help_text)
-        st.add_argument("--seed", type=int, default=None, help="root seed")
+        for flag, _, help_text, default_value in _ALL_STUDY_FLAGS if name == "run" else _STUDY_FLAGS[name]:
+            shown = "the file's, else the experiment's" if name == "run" else default_value
+            st.add_argument(flag, type=int, default=None, help=f"{help_text} (default {shown})")
+        st.add_argument("--seed", type=int, default=None, help="root seed (default 0)")
         st.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
         st.add_argument(
             "--set",
@@ -470,11 +511,31 @@ def _sub(sub, name: str, text: str, example: str) -> argparse.ArgumentParser:
         help=text,
         description=text[0].upper() + text[1:] + ".",
         epilog=f"example:\n  {example}\n\n{EXIT_CODES}",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_Help,
     )
     p.add_argument("-q", "--quiet", action="store_true", help="nothing on stderr but errors (no progress bar)")
     p.add_argument("-v", "--verbose", action="store_true", help="also the resolved configuration, and tracebacks")
     return p
+
+
+#: Config fields whose command-line flag is not ``--`` and the field's name with dashes.
+_FIELD_FLAGS = {
+    "nthread": "--threads",
+    "max_candidates": "--candidates",
+    "horizon_actions": "--horizon",
+    "n_objects": "--objects",
+    "closed_draws": "--draws",
+}
+
+
+def _in_flags(message: str, args: argparse.Namespace) -> str:
+    """An error message that begins with a config field's name, beginning with the flag that set it instead
+    (``nthread must be ...`` becomes ``--threads must be ...``), where the user gave that flag."""
+    name = message.split(" ", 1)[0]
+    flag = _FIELD_FLAGS.get(name, "--" + name.replace("_", "-"))
+    if getattr(args, flag[2:].replace("-", "_"), None) is not None and " " in message:
+        return flag + " " + message.split(" ", 1)[1]
+    return message
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -485,7 +546,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except CruxError as exc:
-        sys.stderr.write(f"crux-mj: error: {exc}\n")
+        sys.stderr.write(f"crux-mj: error: {_in_flags(str(exc), args)}\n")
         return EXIT_USAGE
     except SimulationUnstableError as exc:
         seed = f"seed {args.seed}: " if args.command == "episode" else ""

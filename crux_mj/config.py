@@ -23,6 +23,9 @@ MAX_ROLLOUTS = 100_000
 #: Largest candidate cap and horizon, far above anything the paper's setting needs.
 MAX_CANDIDATES = 256
 MAX_HORIZON = 10_000
+#: The candidate cap K of ``crux-mj episode --decompose`` unless given: above the paper's 8 interpretations
+#: and all their decompositions (about 40 on the paper's tasks).
+DECOMPOSE_CANDIDATES = 64
 #: Counterfactual rollouts per candidate whose physics paths an episode recording shows.
 ROLLOUT_SAMPLE = 16
 #: The agents, and the world models by name (the default first); see crux_mj.rollouts.models.

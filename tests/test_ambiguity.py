@@ -89,7 +89,8 @@ def test_interpret_json_lists_the_readings_heaviest_first(cli):
     [
         (["interpret", "Visit Q."], "'Q'"),
         (["interpret", "Visit A after."], "after"),
-        (["interpret", "A then B", "--layout", "A=9,9"], "--layout"),
+        (["interpret", "A then B", "--layout", "A=9,9"], "object A must be a (row, col) cell of the 6x6 grid"),
+        (["interpret", "A then B", "--layout", "A=1"], "--layout"),
         (["interpret", "A then B", "--layout", "A=1,1 B=1,1"], "distinct"),
         (["episode", "--instruction", "Visit A.", "--goal", "F (A &"], "position"),
         (["episode", "--goal", "F A"], "--instruction"),

@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 FLOAT_KEYS = (
     "steps_per_s_engine",
     "steps_per_s_limit",
@@ -50,6 +52,7 @@ def test_bench_smoke_json():
     assert figures["peak_rss_mb"] >= figures["peak_rss_mb_before_large_decision"]
 
 
+@pytest.mark.slow
 def test_recording_bench_smoke_json():
     figures = _bench("--recording")
     for key in (

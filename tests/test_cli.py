@@ -91,7 +91,7 @@ def test_baseline_episode_json(cli):
 def test_a_real_process_gives_exit_2_and_one_line_without_a_traceback():
     r = run("episode", "--p-slip", "1.5")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [r.stderr.strip()] and "Traceback" not in r.stderr
-    assert r.stderr.startswith("crux-mj: error:") and "p_slip" in r.stderr
+    assert r.stderr.startswith("crux-mj: error: --p-slip must be a probability")  # the flag, not the field
 
 
 def test_no_library_module_changes_the_environment_on_import():

@@ -69,10 +69,15 @@ def test_tie_breaks_choose_among_shortest_moves_only():
 def test_crux_weighs_decompositions_only_when_asked_and_keeps_the_interpretations_first():
     task = sample_task(ARENA, TaskConfig(), np.random.default_rng(5))
     plain = crux_candidates(task, AgentConfig(), np.random.default_rng(0), HORIZON, radius=3)
-    more = crux_candidates(task, AgentConfig(decompose=True), np.random.default_rng(0), HORIZON, radius=3)
+    wide = AgentConfig(decompose=True, max_candidates=64)
+    more = crux_candidates(task, wide, np.random.default_rng(0), HORIZON, radius=3, interpretations=8)
     assert [s.plan.actions for s in more[: len(plain)]] == [s.plan.actions for s in plain]
     extra = more[len(plain) :]
     assert extra and all(s.candidate.origin.startswith("base+") for s in extra)
     assert len({s.plan.actions for s in more}) == len(more)
-    closed = crux_candidates(task, AgentConfig(decompose=True, closed_loop=True), np.random.default_rng(0), HORIZON)
-    assert len(closed) == len(plain)
+    # K caps every kind of candidate: the first K of the same list
+    for k in (1, 8, 12):
+        capped = crux_candidates(task, AgentConfig(decompose=True, max_candidates=k), np.random.default_rng(0), HORIZON, radius=3)
+        assert [s.plan.actions for s in capped] == [s.plan.actions for s in more[:k]]
+    with pytest.raises(ConfigError, match="closed_loop and decompose"):
+        AgentConfig(decompose=True, closed_loop=True)

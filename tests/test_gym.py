@@ -15,10 +15,10 @@ import pytest
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
+from crux_mj.agents.decision import true_automaton
 from crux_mj.agents.episode import run_episode
 from crux_mj.cli import build_parser, run_config_from_args
 from crux_mj.config import AgentConfig, NoiseConfig, TaskConfig
-from crux_mj.agents.decision import true_automaton
 from crux_mj.envs import DEFAULT_HORIZON, ENV_ID, GridVisitEnv, agent_policy
 from crux_mj.errors import ConfigError, FormulaSyntaxError, InstructionError, UnsatisfiableTaskError
 from crux_mj.rollouts.engine import MujocoEngine

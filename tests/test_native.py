@@ -126,7 +126,9 @@ print(json.dumps(got))
 """
 
 
-@pytest.mark.parametrize("env", [{"NUMBA_THREADING_LAYER": "workqueue"}, {"NUMBA_NUM_THREADS": "1"}])
+@pytest.mark.parametrize(
+    "env", [pytest.param({"NUMBA_THREADING_LAYER": "workqueue"}, marks=pytest.mark.slow), {"NUMBA_NUM_THREADS": "1"}]
+)
 def test_the_kernel_runs_on_every_thread_pool_and_with_fewer_threads_than_workers(env):
     """numba's own workqueue (no OpenMP installed), and one thread running the kernel's 2 or 3 workers in turn."""
     tests = os.path.dirname(__file__)

@@ -3,12 +3,16 @@
 import numpy as np
 
 from crux_mj.agents.decision import true_automaton
+from crux_mj.agents.episode import with_instruction
 from crux_mj.agents.receding import closed_loop_candidates, run_receding
 from crux_mj.config import ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.language.interpret import Candidate
+from crux_mj.language.reading import read_instruction
 from crux_mj.language.tasks import sample_task
-from crux_mj.logic.planner import plan
-from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
+from crux_mj.logic.automata import compile_task
+from crux_mj.logic.formulas import ordered_visit
+from crux_mj.logic.planner import TIE_BREAKS, plan
+from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest, RolloutResult
 from crux_mj.world.noise import NoiseBatch, draw_noise_batch
 from crux_mj.world.physics import Physics
 
@@ -80,3 +84,32 @@ def test_same_seed_same_episode_and_adaptive_rollouts_are_counted(engine):
     assert runs[0].rollouts == runs[0].decisions * 20 * len(cands)
     assert runs[2].decisions == 0 or runs[2].rollouts > 0
     assert len(runs[0].chosen) == runs[0].actions
+
+
+class _AllSucceed:
+    """A stand-in world model under which every rollout meets every judge: the scores cannot tell candidates apart."""
+
+    name = "all-succeed"
+
+    def evaluate(self, request):
+        return RolloutResult(np.ones(request.shape, dtype=bool), 0)
+
+    def close(self):
+        pass
+
+
+def test_it_never_steers_by_a_candidate_that_breaks_every_judged_task_without_noise():
+    """The base parse of "Touch A before B, and never go near C." visits C; the reading avoids it."""
+    physics, _ = setup(2)
+    task = with_instruction(physics.task, "Touch A before B, and never go near C.")[0]
+    physics = Physics(ARENA, task)
+    (reading,) = read_instruction(task.instruction, task.labels)
+    meant = compile_task(reading.goal, task.objects, ARENA.grid_size)
+    base = compile_task(ordered_visit(("A", "B", "C")), task.objects, ARENA.grid_size)
+    meanings = [(Candidate(base.name, "base"), base), (Candidate(meant.name, "reading"), meant)]
+    policies = [a for _, a in closed_loop_candidates(meanings)]  # the base parse's tie-breaks first: ties go to them
+    result = run_receding(
+        physics, policies, (meant,), (1.0,), meant, _AllSucceed(), NoiseConfig(), draw_noise_batch(np.random.SeedSequence(0), 1, H),
+        np.random.SeedSequence(1), H,
+    )  # fmt: skip
+    assert result.success and min(result.chosen) >= len(TIE_BREAKS)  # only the reading's policies were executed

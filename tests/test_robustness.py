@@ -46,6 +46,7 @@ def _without_timings(path):
     return lines
 
 
+@pytest.mark.slow
 def test_rows_and_what_holds_exactly(tmp_path):
     cfg = tiny()
     run_robustness(cfg, tmp_path / "a", workers=1, progress=False)

@@ -16,6 +16,15 @@ meaning. It scores them all on the same rollouts in one of two ways:
 
 Either score is an average of N bounded, i.i.d. per-rollout values, so Theorem 3's gap holds
 for both. Ties go to the earliest candidate, the base parse.
+
+Two rules keep the choice honest. Candidates are told apart by meaning: one whose task is
+equivalent on the layout to an earlier one's (each implies the other) is left out, so it
+takes no slot of K and widens no gap. And CRUX never executes a candidate whose plan,
+executed without noise from the nominal start, meets none of the tasks it is scored against
+(the readings under ``belief``, the true task under ``oracle``): a noisy score close to a
+compliant plan's cannot buy a plan that breaks a hard constraint such as ``G !C``. Only
+where no candidate meets any of them (every plan cut short by the horizon) is the rule void,
+and the decision says so (``Decision.noise_free``).
 """
 
 from __future__ import annotations
@@ -26,15 +35,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import AgentConfig, NoiseConfig
-from ..errors import ConfigError, UnsatisfiableTaskError
+from ..errors import ConfigError, UnsatisfiableTaskError, UnsupportedTaskError
 from ..language.interpret import Candidate, generate_candidates, parse_instruction
 from ..language.reading import Reading, read_instruction
 from ..language.tasks import Task
-from ..logic.automata import TaskAutomaton, compile_task
+from ..logic.automata import TaskAutomaton, compile_task, equivalent
 from ..logic.decompose import decompositions
-from ..logic.formulas import And, ordered_visit
+from ..logic.formulas import And, Formula, ordered_visit
 from ..logic.planner import Plan, plan
 from ..rollouts.request import ClosedLoop, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
+from ..world.grid import cell_index
 from ..world.noise import NoiseBatch
 from ..world.physics import Physics
 
@@ -106,6 +116,8 @@ class Decision:
         rollout_paths: Physics paths (K, n, T, 2) of the first n counterfactual rollouts of
             every candidate, as the engine ran them (NaN after a rollout stopped), or None.
         rollout_ok: Their outcomes against the true task, (K, n), or None.
+        noise_free: Per candidate, whether its plan without noise meets a task it is scored
+            against (:func:`meets_noise_free`); only those may be chosen, unless none does.
     """
 
     agent: str
@@ -117,6 +129,7 @@ class Decision:
     delta: float | None = None
     rollout_paths: np.ndarray | None = None
     rollout_ok: np.ndarray | None = None
+    noise_free: tuple[bool, ...] = ()
 
     @property
     def chosen(self) -> CandidateScore:
@@ -132,7 +145,8 @@ def true_automaton(task: Task) -> TaskAutomaton:
 def candidate_scores(task: Task, candidates: list[Candidate], horizon: int) -> list[CandidateScore]:
     """Each candidate with its automaton and its plan from the nominal start, cut to ``horizon``, not yet scored.
 
-    Candidates that no plan on this layout satisfies are left out.
+    Candidates that no plan on this layout satisfies are left out, and so are hedges too
+    large to compile (more temporal operators than a task may have).
     """
     out = []
     for c in candidates:
@@ -141,6 +155,28 @@ def candidate_scores(task: Task, candidates: list[Candidate], horizon: int) -> l
             out.append(CandidateScore(c, plan(automaton, task.start).truncated(horizon), automaton))
         except UnsatisfiableTaskError:
             continue
+        except UnsupportedTaskError:
+            if c.origin != "hedge":
+                raise
+    return out
+
+
+def distinct_meanings(scores: list[CandidateScore]) -> list[CandidateScore]:
+    """The candidates whose task no earlier one's is equivalent to (on this layout), in order."""
+    kept: list[CandidateScore] = []
+    for s in scores:
+        if not any(equivalent(s.automaton, k.automaton) for k in kept):
+            kept.append(s)
+    return kept
+
+
+def meets_noise_free(scores: list[CandidateScore] | tuple[CandidateScore, ...], automata) -> np.ndarray:
+    """Bool (K, J): whether candidate k's plan, executed without noise from the nominal start, satisfies
+    task automaton j. (Without noise a closed-loop policy follows its plan's path too.)"""
+    out = np.zeros((len(scores), len(automata)), dtype=bool)
+    for k, s in enumerate(scores):
+        for j, a in enumerate(automata):
+            out[k, j] = a.accepts([cell_index(c, a.grid_size) for c in s.plan.cells])
     return out
 
 
@@ -157,32 +193,35 @@ def crux_candidates(
     horizon: int,
     readings: tuple[Reading, ...] = (),
     radius: int = 0,
+    interpretations: int | None = None,
 ) -> list[CandidateScore]:
-    """CRUX's candidates: at most K interpretations (the base parse, the readings and their hedges, then the
-    paper's reorderings), then, with ``agent_cfg.decompose``, the decompositions of the base parse and of each
-    reading (open loop only).
+    """CRUX's candidates, at most K (``agent_cfg.max_candidates``) in all: the interpretations (the base parse,
+    the readings and their hedges, then the paper's reorderings), then, with ``agent_cfg.decompose``, the
+    decompositions of the base parse and of each reading.
 
-    An interpretation whose task another one before it already states is left out, as is one
-    that cannot be met on the layout, and a decomposition whose plan another candidate has.
-    The paper's reorderings are drawn from ``candidate_rng`` as the paper draws them, so with
-    one reading (a templated instruction) and no decompositions the candidates are the paper's.
+    An interpretation whose task is equivalent to an earlier one's on this layout is left out
+    (:func:`distinct_meanings`), as is one that cannot be met on the layout, and a
+    decomposition whose plan another candidate has. The paper's reorderings are drawn from
+    ``candidate_rng`` as the paper draws them, so with one reading (a templated instruction)
+    and no decompositions the candidates are the paper's.
 
     Args:
         radius: The start perturbation's radius that localising decompositions absorb.
+        interpretations: At most this many interpretations (K unless given), within the cap of K in all.
     """
+    k_all = agent_cfg.max_candidates
+    k_meanings = min(k_all, k_all if interpretations is None else interpretations)
     base = parse_instruction(task.instruction, task.labels)
-    paper = generate_candidates(base, agent_cfg.max_candidates, candidate_rng)
+    paper = generate_candidates(base, k_meanings, candidate_rng)
     heaviest = sorted(readings, key=lambda r: -r.weight)
     pairs = [(a, b) for i, a in enumerate(heaviest) for b in heaviest[i + 1 :]][:MAX_HEDGES]
     wanted = [paper[0]] + [Candidate(r.goal, "reading") for r in heaviest]
     wanted += [Candidate(And(a.goal, b.goal), "hedge") for a, b in pairs] + paper[1:]
-    seen, unique = set(), []
-    for c in wanted:  # the first of equal tasks
-        if c.goal not in seen:
-            seen.add(c.goal)
-            unique.append(c)
-    scores = candidate_scores(task, unique, horizon)[: agent_cfg.max_candidates]
-    if not agent_cfg.decompose or agent_cfg.closed_loop:
+    first: dict[Formula, Candidate] = {}
+    for c in wanted:
+        first.setdefault(c.goal, c)  # the first of equal formulas, before compiling
+    scores = distinct_meanings(candidate_scores(task, list(first.values()), horizon))[:k_meanings]
+    if not agent_cfg.decompose:
         return scores
     seen = {s.plan.actions for s in scores}
     for s in [s for s in scores if s.candidate.origin in ("base", "reading")]:
@@ -192,7 +231,7 @@ def crux_candidates(
                 scores.append(
                     CandidateScore(Candidate(s.candidate.goal, f"{s.candidate.origin}+{d.name}"), d.plan, s.automaton)
                 )
-    return scores
+    return scores[:k_all]
 
 
 def judges(task: Task, readings: tuple[Reading, ...], scoring: str) -> tuple[TaskAutomaton, ...]:
@@ -230,31 +269,38 @@ def crux_decision(
     result: RolloutResult,
     regime: int,
     agent_cfg: AgentConfig,
+    judged: tuple[TaskAutomaton, ...],
     scoring: str = "oracle",
     readings: tuple[Reading, ...] = (),
     allowed: np.ndarray | None = None,
 ) -> Decision:
-    """CRUX's choice under regime ``regime`` of ``result``, whose judges are :func:`judges` ``(task, readings, scoring)``.
+    """CRUX's choice under regime ``regime`` of ``result``, whose judges are ``judged`` (:func:`judges`
+    ``(task, readings, scoring)``: the readings, if any, then the true task).
 
     Args:
-        allowed: Candidates it may choose (all by default); the others are scored, not chosen.
+        allowed: Candidates it may choose (all by default); the others are scored, not chosen. Within
+            them, only those that meet a scored task without noise (module docstring), where any does.
     """
     ok = result.success[:, :, regime]  # (K, J, N): the readings' verdicts, then the true task's
-    judged, weights = (
+    scored_judges, weights = (
         ((-1,), (1.0,)) if scoring == "oracle" else (tuple(range(len(readings))), tuple(r.weight for r in readings))
     )
-    counts = ok[:, list(judged)].sum(axis=2)
+    counts = ok[:, list(scored_judges)].sum(axis=2)
     n = ok.shape[2]
     scored = tuple(
         CandidateScore(s.candidate, s.plan, s.automaton, tuple(int(c) for c in row), n, weights)
         for s, row in zip(scores, counts)
     )
     estimates = np.array([s.estimate for s in scored])
-    chosen = select_index(np.where(np.ones(len(scored), bool) if allowed is None else allowed, estimates, -np.inf))
+    may = np.ones(len(scored), bool) if allowed is None else np.asarray(allowed, bool)
+    safe = meets_noise_free(scores, [judged[j] for j in scored_judges]).any(axis=1)
+    chosen = select_index(np.where(may & safe if (may & safe).any() else may, estimates, -np.inf))
     gap = hoeffding_gap(len(scored), n, agent_cfg.delta)
     paths = None if result.paths is None else result.paths[:, regime]
     kept = None if paths is None else ok[:, -1, : paths.shape[1]].copy()
-    return Decision("crux", scored, chosen, scoring, readings, gap, agent_cfg.delta, paths, kept)
+    return Decision(
+        "crux", scored, chosen, scoring, readings, gap, agent_cfg.delta, paths, kept, tuple(bool(v) for v in safe)
+    )
 
 
 def decide_crux(
@@ -285,7 +331,6 @@ def decide_crux(
     task, scoring = physics.task, scoring or agent_cfg.scoring
     readings = tuple(read_instruction(task.instruction, task.labels)) if scoring == "belief" else ()
     scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings, noise.start_radius)
-    request = crux_request(
-        physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judges(task, readings, scoring)
-    )
-    return crux_decision(scores, world_model.evaluate(request), 0, agent_cfg, scoring, readings)
+    judged = judges(task, readings, scoring)
+    request = crux_request(physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judged)
+    return crux_decision(scores, world_model.evaluate(request), 0, agent_cfg, judged, scoring, readings)

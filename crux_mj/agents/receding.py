@@ -24,7 +24,7 @@ import numpy as np
 from ..config import NoiseConfig
 from ..language.interpret import Candidate
 from ..logic.automata import TaskAutomaton
-from ..logic.planner import TIE_BREAKS, tie_broken
+from ..logic.planner import TIE_BREAKS, noise_free_cells, tie_broken
 from ..rollouts.reference import simulate
 from ..rollouts.request import ClosedLoop, RolloutRequest, WorldModel
 from ..rollouts.rules import start_cell, start_state
@@ -98,17 +98,18 @@ def run_receding(
     step_noise = replace(noise, start_radius=0)
     chosen, decisions, used = [], 0, 0
     for t in range(horizon):
-        moves = {int(a.first_move[q, here]) for a, q in zip(candidates, own) if not a.accepting[q]}
-        done = [bool(a.accepting[q]) for a, q in zip(candidates, own)]
-        if len(moves) > 1 or (moves and any(done)):
+        may = _meeting(candidates, own, judges, judged, here, horizon - t)
+        moves = {int(candidates[k].first_move[own[k], here]) for k in may if not candidates[k].accepting[own[k]]}
+        done = {k: bool(candidates[k].accepting[own[k]]) for k in may}
+        if len(moves) > 1 or (moves and any(done.values())):
             decisions += 1
-            k, n = _choose(
-                physics, candidates, own, judges, judged, weights, world_model, step_noise, child(streams, t),
-                horizon - t, rollouts, adaptive,
+            j, n = _choose(
+                physics, [candidates[k] for k in may], [own[k] for k in may], judges, judged, weights, world_model,
+                step_noise, child(streams, t), horizon - t, rollouts, adaptive,
             )  # fmt: skip
-            used += n
+            k, used = may[j], used + n
         else:
-            k = next((i for i, d in enumerate(done) if not d), 0)
+            k = next((k for k in may if not done[k]), may[0])
         if done[k]:
             break
         chosen.append(k)
@@ -122,6 +123,17 @@ def run_receding(
         q_truth = truth.run(cells, q_truth, last=here)
         here = cells[-1]
     return RecedingResult(bool(truth.accepting[q_truth]), len(chosen), decisions, used, tuple(chosen))
+
+
+def _meeting(candidates, own, judges, judged, here, actions_left) -> list[int]:
+    """The candidates whose noise-free continuation from here meets a judged task (decision.py's rule, closed
+    loop), or all of them where none does."""
+    meets = [
+        k
+        for k, (a, q) in enumerate(zip(candidates, own))
+        if any(j.accepting[j.run(noise_free_cells(a, q, here, actions_left), s, last=here)] for j, s in zip(judges, judged))
+    ]
+    return meets or list(range(len(candidates)))
 
 
 def _choose(physics, candidates, own, judges, judged, weights, world_model, noise, stream, horizon, rollouts, adaptive):

@@ -283,7 +283,7 @@ def _pinned(task: Task, options: dict | None) -> Task:
         if not isinstance(options["goal"], str):
             raise ConfigError(f"options['goal'] must be formula text such as 'F(A & F B)', got {options['goal']!r}")
         goal = parse_formula(options["goal"])
-    task = with_instruction(task, instruction, goal)
+    task, _ = with_instruction(task, instruction, goal)
     outside = sorted(set(instruction) - set(MISSION_CHARSET))
     if outside:
         raise InstructionError(

@@ -176,6 +176,11 @@ def implies(a: TaskAutomaton, b: TaskAutomaton) -> bool:
     return True
 
 
+def equivalent(a: TaskAutomaton, b: TaskAutomaton) -> bool:
+    """Whether ``a`` and ``b`` accept the same traces (the same task on this layout)."""
+    return implies(a, b) and implies(b, a)
+
+
 def compile_task(formula: Formula, layout: Layout, grid_size: int) -> TaskAutomaton:
     """The minimal automaton over the cells of ``layout`` of the LTLf task ``formula``.
 

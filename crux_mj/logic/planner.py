@@ -126,3 +126,15 @@ def tie_broken(automaton: TaskAutomaton, tie_break: str = "vertical") -> TaskAut
         first[q, c] = good[0] if tie_break == "horizontal" else min(good, key=lambda a: sign * to_border[nbr[c, a]])
     first.setflags(write=False)
     return replace(automaton, first_move=first)
+
+
+def noise_free_cells(automaton: TaskAutomaton, state: int, cell: int, limit: int) -> list[int]:
+    """The cells (row-major indices) a closed-loop policy of ``automaton`` enters without noise, from its state
+    ``state`` in cell ``cell``: its first moves, until it accepts or has made ``limit`` of them."""
+    nbr = neighbour_table(automaton.grid_size)
+    cells = []
+    while len(cells) < limit and not automaton.accepting[state] and automaton.first_move[state, cell] >= 0:
+        cell = int(nbr[cell, automaton.first_move[state, cell]])
+        state = int(automaton.delta[state, cell])
+        cells.append(cell)
+    return cells

@@ -41,11 +41,15 @@ class Trajectory:
         positions: Agent (x, y) at the start and after every physics step, (samples, 2).
         targets: Cell index of the perturbed start, then of each action's target, (actions + 1,).
         accepted: Each judge's verdict, bool (judges,).
+        commanded: The move the policy commanded before each action, (actions,).
+        executed: The move executed (another one where the action slipped), (actions,).
     """
 
     positions: np.ndarray
     targets: np.ndarray
     accepted: np.ndarray
+    commanded: np.ndarray
+    executed: np.ndarray
 
 
 def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjData) -> Trajectory:
@@ -77,12 +81,13 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
     here = int(cells_of(data.qpos[None, :2], g, size)[0])
     judges = [a.start(here) for a in request.judges]
     own = policy.automaton.start(here) if closed else 0
-    positions, targets = [data.qpos[:2].copy()], [start]
+    positions, targets, moves = [data.qpos[:2].copy()], [start], []
     limit, t = int(request.limits[k]), 0
     while not policy_over(t, limit, closed, closed and bool(policy.automaton.accepting[own])):
         first = int(policy.automaton.first_move[own, here]) if closed else -1
         commanded = command(closed, 0 if closed else policy.actions[t], first)
         move = executed_move(commanded, draws.slip_u[d, t], draws.choice_u[d, t], regime.p_slip)
+        moves.append((commanded, move))
         targets.append(next_target(closed, targets[-1], here, move, g))
         data.ctrl[:2] = physics.centres_xy[targets[-1]]
         push = push_force(draws.push_u[d, t], draws.angle_u[d, t], regime.push_rate, regime.push_newtons)
@@ -101,7 +106,8 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
         t += 1
     check_stable(data, "a rollout stepped one mj_step at a time")
     accepted = np.array([a.accepting[q] for a, q in zip(request.judges, judges)], dtype=bool)
-    return Trajectory(np.array(positions), np.array(targets, dtype=np.int64), accepted)
+    commanded, executed = np.array(moves, dtype=np.int64).reshape(-1, 2).T
+    return Trajectory(np.array(positions), np.array(targets, dtype=np.int64), accepted, commanded, executed)
 
 
 class ReferenceWorldModel:

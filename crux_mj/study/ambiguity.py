@@ -150,9 +150,11 @@ def run_ambiguity_task(cfg: AmbiguityConfig, index: int, world_model: WorldModel
     chosen, episodes = {}, []
     for i, (name, noise) in enumerate(named.items()):
         decisions = {
-            "crux_oracle": crux_decision(scores, chosen_on, i, agent_cfg, "oracle", readings),
-            "crux_belief": crux_decision(scores, chosen_on, i, agent_cfg, "belief", readings),
-            "crux_belief_no_hedge": crux_decision(scores, chosen_on, i, agent_cfg, "belief", readings, allowed=~hedge),
+            "crux_oracle": crux_decision(scores, chosen_on, i, agent_cfg, judged, "oracle", readings),
+            "crux_belief": crux_decision(scores, chosen_on, i, agent_cfg, judged, "belief", readings),
+            "crux_belief_no_hedge": crux_decision(
+                scores, chosen_on, i, agent_cfg, judged, "belief", readings, allowed=~hedge
+            ),
         }
         chosen[name] = {agent: d.chosen_index for agent, d in decisions.items()}
         if recorded and name == "moderate":

@@ -18,7 +18,14 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from ..agents.decision import CandidateScore, crux_candidates, crux_decision, crux_request, decide_baseline
+from ..agents.decision import (
+    CandidateScore,
+    crux_candidates,
+    crux_decision,
+    crux_request,
+    decide_baseline,
+    true_automaton,
+)
 from ..agents.episode import EpisodeResult, execute
 from ..config import (
     MAX_CANDIDATES,
@@ -308,6 +315,7 @@ def run_task(
     physics = Physics(arena, task)
     base_state = physics.get_state()
     baseline = decide_baseline(task, horizon)
+    truth = true_automaton(task)
     scores = crux_candidates(task, agent_cfg, generator(streams, STREAM_CANDIDATES), horizon)
     if scores[0].plan != baseline.chosen.plan:
         raise AssertionError("the base candidate must be the baseline's plan")
@@ -339,7 +347,7 @@ def run_task(
 
     regimes, episodes = {}, []
     for i, (name, noise) in enumerate(named.items()):
-        crux = crux_decision(scores, chosen_on, i, agent_cfg)
+        crux = crux_decision(scores, chosen_on, i, agent_cfg, (truth,))
         regimes[name] = RegimeOutcome(
             baseline_clean=clean_success(baseline.chosen),
             crux_clean=clean_success(crux.chosen),

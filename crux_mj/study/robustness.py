@@ -32,7 +32,7 @@ import numpy as np
 from ..agents.allocation import rollout_scores, successive_elimination, uniform_rollouts
 from ..agents.decision import crux_candidates, crux_decision, crux_request, true_automaton
 from ..agents.receding import closed_loop_candidates, run_receding
-from ..config import NoiseConfig, check_int, noise_preset
+from ..config import MAX_CANDIDATES, NoiseConfig, check_int, noise_preset
 from ..errors import ConfigError
 from ..language.tasks import sample_task
 from ..rollouts.request import ClosedLoop, OpenLoop, RolloutRequest, WorldModel
@@ -162,11 +162,11 @@ def run_robustness_task(cfg: RobustnessConfig, index: int, world_model: WorldMod
     regimes = cfg.regimes()
     out: dict[str, dict[str, dict]] = {name: {} for name in regimes}
     candidates, steps, rollouts = {}, 0, 0
-    decomposing = replace(agent_cfg, decompose=True)
+    decomposing = replace(agent_cfg, decompose=True, max_candidates=MAX_CANDIDATES)  # K interpretations, all decompositions
     for radius in sorted({nz.start_radius for nz in regimes.values()}):
         group = {name: nz for name, nz in regimes.items() if nz.start_radius == radius}
         t0 = time.perf_counter()
-        scores = crux_candidates(task, decomposing, generator(streams, STREAM_CANDIDATES), horizon, (), radius)
+        scores = crux_candidates(task, decomposing, generator(streams, STREAM_CANDIDATES), horizon, (), radius, k)
         candidates[str(radius)] = [s.candidate.origin for s in scores]
         noises = (*group.values(), NoiseConfig())  # and no noise: each candidate's clean success
         chosen_on = world_model.evaluate(crux_request(physics, scores, False, noises, selection, horizon))
@@ -176,16 +176,16 @@ def run_robustness_task(cfg: RobustnessConfig, index: int, world_model: WorldMod
         steps += chosen_on.steps + fresh_run.steps
         rollouts += len(scores) * len(noises) * (n + m)
         shared = (time.perf_counter() - t0) / len(group)
-        interpretations = np.arange(len(scores)) < k
+        interpretations = np.array(["+" not in s.candidate.origin for s in scores])
         for i, (name, noise) in enumerate(group.items()):
-            paper = crux_decision(scores, chosen_on, i, agent_cfg, allowed=interpretations).chosen_index
-            decomposed = crux_decision(scores, chosen_on, i, agent_cfg).chosen_index
+            paper = crux_decision(scores, chosen_on, i, agent_cfg, (truth,), allowed=interpretations).chosen_index
+            decomposed = crux_decision(scores, chosen_on, i, agent_cfg, (truth,)).chosen_index
             t0 = time.perf_counter()
             adaptive = _adaptive(physics, scores, truth, noise, selection_stream, horizon, world_model, cfg)
             spent = time.perf_counter() - t0
             for agent, c, used, wall in (
                 ("baseline", 0, 0, 0.0),
-                ("crux", paper, k * n, shared),
+                ("crux", paper, int(interpretations.sum()) * n, shared),
                 ("crux_decompose", decomposed, len(scores) * n, shared),
                 ("crux_decompose_adaptive", adaptive.chosen, adaptive.rollouts, spent),
             ):
