@@ -30,6 +30,17 @@ def run(*args, cwd=None):
         ["episode", "--agent", "oracle"],
         ["episode", "--p-slip", "abc"],
         ["no-such-command"],
+        ["episode", "--record", ""],
+        ["episode", "--record", "runs.txt"],
+        ["episode", "--record", "/proc/x.rrd"],
+        ["episode", "--record", "/tmp/" + "a" * 300 + ".rrd"],
+        ["reproduce", "--quick", "--out", "/tmp/" + "a" * 300],
+        ["episode", "--objects", "17"],
+        ["episode", "--instruction", "Visit A.", "--goal", "(" * 200 + "F A" + ")" * 200],
+        ["episode", "--instruction", "Visit A.", "--goal", "A & " * 2000 + "A"],
+        ["episode", "--closed-loop", "--decompose"],
+        ["episode", "--layout", "A=0,0 B=0,0"],
+        ["episode", "--start", "9,9"],
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, cli):
@@ -105,3 +116,51 @@ def test_no_library_module_changes_the_environment_on_import():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+def test_a_config_file_that_is_not_utf8_is_bad_input(tmp_path, cli):
+    for name in ("bin.json", "bin.toml"):
+        (tmp_path / name).write_bytes(b"\xff\xfe\x00 tasks = 3")
+    for args in (["reproduce", "--quick", "--config", tmp_path / "bin.json", "--out", tmp_path / "o"], ["run", tmp_path / "bin.toml"]):
+        r = cli(*args)
+        assert r.returncode == 2 and "is not UTF-8" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
+
+
+def test_errors_name_the_flag_the_user_gave(cli):
+    for args, start in (
+        (["episode", "--threads", "0"], "--threads must be at least 1"),
+        (["episode", "--objects", "20"], "--objects must be at most 16"),
+        (["episode", "--horizon", "0"], "--horizon must be at least 1"),
+        (["reproduce", "--quick", "--selection-rollouts", "0"], "--selection-rollouts must be at least 1"),
+        (["robustness", "--quick", "--draws", "0"], "--draws must be at least 1"),
+    ):
+        r = cli(*args)
+        assert r.returncode == 2 and r.stderr.startswith(f"crux-mj: error: {start}"), r.stderr
+
+
+def test_candidates_caps_every_kind_also_with_decompositions(cli):
+    one = json.loads(cli("episode", "--candidates", "1", "--decompose", "--rollouts", "5", "--json").stdout)
+    assert [c["origin"] for c in one["candidates"]] == ["base"]
+    many = json.loads(cli("episode", "--decompose", "--rollouts", "5", "--json").stdout)
+    origins = [c["origin"] for c in many["candidates"]]
+    assert 8 < len(origins) <= 64 and any("+" in o for o in origins) and many["decompose"] is True
+
+
+def test_pinned_layout_and_start_and_a_named_push_regime(cli):
+    r = cli("episode", "--layout", "A=0,5 B=5,0 C=5,5", "--start", "2,2", "--noise", "push", "--rollouts", "5", "--json")
+    s = json.loads(r.stdout)
+    assert s["objects"] == {"A": [0, 5], "B": [5, 0], "C": [5, 5]} and s["start"] == [2, 2]
+    assert s["noise"] == {"p_slip": 0.1, "start_radius": 2, "push_rate": 0.25, "push_newtons": 500.0}
+    assert s["cell_path"][0] == s["executed_start"]
+    assert len(s["commanded"]) == len(s["executed"]) == s["executed_actions"]
+    assert s["slips"] == [t for t, (a, b) in enumerate(zip(s["commanded"], s["executed"])) if a != b]
+
+
+def test_the_true_goal_says_where_it_came_from(cli):
+    r = cli("episode", "--instruction", "A and B, then C.", "--rollouts", "5", "--json")
+    s = json.loads(r.stdout)
+    assert s["true_goal_source"]["kind"] == "reading" and 0 < s["true_goal_source"]["weight"] < 1
+    assert "not certain" in r.stderr and "--goal" in r.stderr
+    r = cli("episode", "--instruction", "A and B, then C.", "--goal", "F(A & F(B & F C))", "--rollouts", "5", "--json")
+    assert json.loads(r.stdout)["true_goal_source"] == {"kind": "given", "weight": None} and r.stderr == ""
+    assert json.loads(cli("episode", "--rollouts", "5", "--json").stdout)["true_goal_source"]["kind"] == "sampled"

@@ -108,3 +108,37 @@ def test_a_bug_is_one_line_and_exit_1_with_the_traceback_under_verbose(tmp_path,
     assert r.stderr.strip() == "crux-mj: run failed: ZeroDivisionError: a bug (-v shows the traceback)"
     r = cli("episode", "--seed", "1", "-v")
     assert r.returncode == 1 and "Traceback" in r.stderr
+
+
+def test_help_shows_the_defaults_and_they_are_the_experiments_own(cli):
+    from crux_mj.cli import _STUDY_FLAGS
+    from crux_mj.study.experiments import experiment
+
+    text = cli("episode", "--help").stdout
+    for shown in ("(default: 0)", "(default: 6)", "(default: 3)", "(default: 200)", "(default: moderate)"):
+        assert shown in " ".join(text.split()), shown
+    for name, flags in _STUDY_FLAGS.items():
+        cls, _ = experiment(name)
+        for flag, field, _, default in flags:
+            assert getattr(cls(), field) == default, (name, flag)
+            assert f"(default {default})" in " ".join(cli(name, "--help").stdout.split())
+
+
+def test_run_takes_the_study_flags_of_its_experiment_only(tmp_path, cli):
+    r = cli("run", EXPERIMENTS / "reproduce.toml", "--draws", "3", "--out", tmp_path / "o")
+    assert r.returncode == 2 and "--draws is not a flag of the reproduce experiment" in r.stderr
+    r = cli("run", EXPERIMENTS / "reproduce.toml", "--quick", "--tasks", "1", "--selection-rollouts", "7",
+            "--set", "episodes_recorded=0", "--out", tmp_path / "r", "-q")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["config"]["selection_rollouts"] == 7
+
+
+def test_force_removes_the_old_results_and_nothing_else(tmp_path, cli):
+    out = tmp_path / "o"
+    args = ("reproduce", "--quick", "--tasks", "1", "--set", "episodes_recorded=1", "--out", out, "-q")
+    assert cli(*args).returncode == 0
+    (out / "notes.txt").write_text("mine")
+    (out / "stale_table.md").write_text("from an older version")
+    assert cli(*args, "--set", "episodes_recorded=0", "--force").returncode == 0
+    assert not (out / "stale_table.md").exists() and not list((out / "episodes").glob("*.rrd"))
+    assert (out / "notes.txt").read_text() == "mine" and (out / "table1.md").exists()
