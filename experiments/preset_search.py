@@ -30,7 +30,7 @@ from crux_mj.config import WORLD_MODELS, ArenaConfig, NoiseConfig, TaskConfig
 from crux_mj.errors import CruxError
 from crux_mj.language.tasks import sample_task
 from crux_mj.rollouts.models import make_world_model
-from crux_mj.study.stats import mean_ci95
+from crux_mj.study.stats import success_ci
 from crux_mj.world.noise import draw_noise_batch
 from crux_mj.world.physics import Physics
 from crux_mj.world.seeding import STREAM_EVALUATION, STREAM_TASK, child, generator, root
@@ -65,7 +65,7 @@ def search(
         sys.stderr.write("\n")
     rows = []
     for nz, w in zip(noises, wins):
-        ci = mean_ci95(w)
+        ci = success_ci(w)
         rows.append(
             {"p_slip": nz.p_slip, "start_radius": nz.start_radius, "robust_success": ci.mean, "ci95": [ci.lo, ci.hi]}
         )

@@ -44,7 +44,7 @@ from .figure import save_png, sweep_panel, two_panels
 from .protocol import StudyConfig, TaskRun, task_setting
 from .report import write_table
 from .runner import Study, run_study
-from .stats import mean_ci95
+from .stats import CI_METHODS, difference_ci, success_ci
 
 #: The agents compared; the baseline is candidate 0 (the base parse) of every task.
 STUDY_AGENTS = ("baseline", "crux_oracle", "crux_belief", "crux_belief_no_hedge")
@@ -189,7 +189,7 @@ def summary_rows(cfg: AmbiguityConfig, rows: list[AmbiguityOutcome]) -> list[dic
         for agent in STUDY_AGENTS:
             picks = [0 if agent == "baseline" else r.chosen[name][agent] for r in rows]
             robust = np.array([r.fresh[name][k] for r, k in zip(rows, picks)]) / m
-            ci, paired = mean_ci95(robust), mean_ci95(robust - base)
+            ci, paired = success_ci(robust), difference_ci(robust - base)
             out.append(
                 {
                     "regime": name,
@@ -220,7 +220,7 @@ def summary_md(cfg: AmbiguityConfig, table: list[dict], rows: list[AmbiguityOutc
         "# Ambiguous instructions: the baseline against CRUX (oracle and belief scoring)",
         "",
         f"{len(rows)} tasks from the speaker model; N = {cfg.selection_rollouts} selection and M = {cfg.eval_rollouts} fresh "
-        "rollouts per candidate; 95 % CIs over tasks. `crux_oracle` scores against the true task (the paper's rule, an oracle).",
+        f"rollouts per candidate; {CI_METHODS}. `crux_oracle` scores against the true task (the paper's rule, an oracle).",
         "",
         "| Regime | Agent | Clean success | Robust success | Paired vs baseline | eps_goal | Hedges chosen |",
         "|---|---|---|---|---|---|---|",

@@ -18,7 +18,7 @@ from ..io.files import dumps, write_atomic
 from ..io.sweep_recording import SweepPoint, record_sweep
 from .figure import PAPER_TABLE2, figure1
 from .protocol import TaskOutcome
-from .stats import MeanCI, mean_ci95
+from .stats import CI_METHODS, MeanCI, difference_ci, success_ci
 
 #: The paper's Table 1: regime -> (baseline robust, CRUX robust); clean success is 1.000 for both.
 PAPER_TABLE1 = {"moderate": (0.032, 0.054), "more": (0.011, 0.019)}
@@ -64,18 +64,18 @@ def summarise(cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSummary]:
             p_slip=noise.p_slip,
             start_radius=noise.start_radius,
             clean={
-                "baseline": mean_ci95([float(p.baseline_clean) for p in per]),
-                "crux": mean_ci95([float(p.crux_clean) for p in per]),
+                "baseline": success_ci([float(p.baseline_clean) for p in per]),
+                "crux": success_ci([float(p.crux_clean) for p in per]),
             },
-            robust={"baseline": mean_ci95(base), "crux": mean_ci95(crux)},
-            paired=mean_ci95(crux - base),
+            robust={"baseline": success_ci(base), "crux": success_ci(crux)},
+            paired=difference_ci(crux - base),
             non_base_rate=float(np.mean(chosen != 0)),
             selection_estimate_chosen=float(sel.mean()),
-            regret=mean_ci95(best - crux),
+            regret=difference_ci(best - crux),
             regret_above_gap=float(np.mean(best - crux > gaps)),
             gap=float(gaps.max()),
             tasks=len(per),
-            closed_loop=None if any(c is None for c in closed) else mean_ci95(np.array(closed) / m),
+            closed_loop=None if any(c is None for c in closed) else success_ci(np.array(closed) / m),
         )
     return out
 
@@ -188,6 +188,7 @@ def extension_md(rows: list[dict]) -> str:
             f"| {regime} | {o['p_slip']}, {o['start_radius']} | {o['robust_success']:.3f} {_ci(o['ci95'])} | "
             f"{c['robust_success']:.3f} {_ci(c['ci95'])} | {cl['robust_success']:.3f} {_ci(cl['ci95'])} |"
         )
+    lines += ["", f"{CI_METHODS}."]
     return "\n".join(lines) + "\n"
 
 
@@ -235,7 +236,7 @@ def table1_md(rows: list[dict], paired: list[dict]) -> str:
             f"{b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
             f"{p['difference']:+.4f} {_ci(p['ci95'], 4)} | {paper_txt} |"
         )
-    lines += ["", f"Tasks per regime: {rows[0]['tasks']}. 95 % CIs: normal approximation over tasks (as in the paper)."]
+    lines += ["", f"Tasks per regime: {rows[0]['tasks']}. {CI_METHODS} (the paper's are normal approximations)."]
     return "\n".join(lines) + "\n"
 
 
@@ -257,7 +258,7 @@ def table2_md(rows: list[dict], paired: list[dict]) -> str:
             f"| {p:g} | {b['robust_success']:.3f} {_ci(b['ci95'])} | {c['robust_success']:.3f} {_ci(c['ci95'])} | "
             f"{d['difference']:+.4f} {_ci(d['ci95'], 4)} | {paper[0]:.3f} | {paper[1]:.3f} |"
         )
-    lines += ["", f"Tasks per point: {rows[0]['tasks']}."]
+    lines += ["", f"Tasks per point: {rows[0]['tasks']}. {CI_METHODS}."]
     return "\n".join(lines) + "\n"
 
 
@@ -275,6 +276,7 @@ def paired_md(paired: list[dict]) -> str:
             f"{p['crux_chose_non_base']:.3f} | {p['selection_estimate_of_chosen']:.4f} | {p['fresh_estimate_of_chosen']:.4f} | "
             f"{p['regret_vs_best_candidate']:.4f} | {p['regret_above_theorem3_gap']:.3f} (gap {p['theorem3_gap']:.3f}) |"
         )
+    lines += ["", f"{CI_METHODS}."]
     return "\n".join(lines) + "\n"
 
 

@@ -43,7 +43,7 @@ from .figure import save_png, sweep_panel, two_panels
 from .protocol import StudyConfig, TaskRun, task_setting
 from .report import write_table
 from .runner import Study, run_study
-from .stats import mean_ci95
+from .stats import CI_METHODS, difference_ci, success_ci
 
 #: Closed-loop CRUX's decision rollouts: one child per action of an evaluation episode.
 STREAM_RECEDING = 5
@@ -283,7 +283,7 @@ def summary_rows(cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[d
             else:
                 mine = [c["successes"] / c["draws"] for c in cells]
                 theirs = [r.regimes[name][against]["successes"] / r.regimes[name][against]["draws"] for r in rows]
-            ci, paired = mean_ci95(mine), mean_ci95(np.subtract(mine, theirs))
+            ci, paired = success_ci(mine), difference_ci(np.subtract(mine, theirs))
             decisions = sum(c["decisions"] for c in cells)
             out.append(
                 {
@@ -343,9 +343,12 @@ def summary_md(cfg: RobustnessConfig, table: list[dict], allocation: list[dict])
         f"{table[0]['tasks']} tasks of the reproduction; K = {cfg.candidates} interpretations, N = {cfg.selection_rollouts} "
         f"selection and M = {cfg.eval_rollouts} fresh rollouts per candidate; closed-loop CRUX on {cfg.closed_draws} "
         f"episodes per task and regime with {cfg.closed_rollouts} rollouts per candidate per decision "
-        f"(adaptive: {cfg.adaptive_draws} episodes, epsilon {cfg.closed_epsilon:g}, delta {cfg.delta:g}); 95 % CIs over tasks. CRUX scores by the "
+        f"(adaptive: {cfg.adaptive_draws} episodes, epsilon {cfg.closed_epsilon:g}, delta {cfg.delta:g}); {CI_METHODS}. CRUX scores by the "
         "true task (oracle): the paper's instructions have one reading. Closed-loop CRUX is paired with "
-        "`baseline_closed` on the same draws, the other agents with `baseline`.",
+        "`baseline_closed` on the same draws, the other agents with `baseline`. `baseline_closed_slack` draws from the "
+        "same evaluation streams with its longer horizon: it shares each draw's start offset and whether each of the "
+        "first actions slips, not which move a slip takes, the pushes or the dynamics, so its difference from "
+        "`baseline_closed` is only partly paired.",
         "",
         "| Regime | Agent | Clean | Robust [95 % CI] | Paired [95 % CI] | Rollouts / decision | Wall s |",
         "|---|---|---|---|---|---|---|",
