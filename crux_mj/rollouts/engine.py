@@ -27,7 +27,7 @@ from ..world.noise import offset_tables
 from ..world.physics import STATE_SPEC, check_stable, clear_instabilities, dynamics_slots
 from . import native
 from .kernel import KernelInputs, run
-from .request import RolloutRequest, RolloutResult, stack_tables
+from .request import MoveTable, Policy, RolloutRequest, RolloutResult, stack_tables
 
 #: Default members (rollouts) per kernel call. Larger requests run in chunks of whole
 #: draws, bounding memory (about 300 bytes a member); rollouts share physics only within
@@ -226,6 +226,7 @@ def _tables(request: RolloutRequest) -> dict:
     if request.closed_loop:
         actions = np.zeros((k, 1), dtype=np.int64)
         own = _automata_tables(tuple(p.automaton for p in request.policies))
+        own = {**own, **_move_tables(request.policies, own["first_move"])}
     else:
         actions = np.zeros((k, max(1, int(request.limits.max()))), dtype=np.int64)
         for i, p in enumerate(request.policies):
@@ -250,7 +251,8 @@ def _tables(request: RolloutRequest) -> dict:
         "own_initial": own["initial"],
         "own_delta": own["delta"],
         "own_accepting": own["accepting"],
-        "own_first": own["first_move"],
+        "own_first": own["moves"],
+        "own_rows": own["rows"],
         "judge_initial": judges["initial"],
         "judge_delta": judges["delta"],
         "judge_accepting": judges["accepting"],
@@ -282,5 +284,22 @@ def _no_automata(k: int) -> dict[str, np.ndarray]:
         "initial": np.zeros(k, dtype=np.int64),
         "delta": zeros,
         "accepting": np.zeros((k, 1), dtype=np.bool_),
-        "first_move": zeros,
+        "moves": zeros[:, None],
+        "rows": np.ones(k, dtype=np.int64),
     }
+
+
+def _move_tables(policies: tuple[Policy, ...], first_moves: np.ndarray) -> dict[str, np.ndarray]:
+    """The closed-loop policies' move tables stacked (K, rows, states, cells), padded, and their rows (K,).
+
+    Where every policy is a :class:`~crux_mj.rollouts.request.ClosedLoop`, that is its automaton's
+    ``first_move`` (``first_moves``, already stacked) as a table of one row, at no cost.
+    """
+    rows = np.array([len(p.moves) for p in policies], dtype=np.int64)
+    if not any(isinstance(p, MoveTable) for p in policies):
+        return {"moves": np.ascontiguousarray(first_moves[:, None]), "rows": rows}
+    moves = np.full((len(policies), int(rows.max()), *first_moves.shape[1:]), -1, dtype=np.int64)
+    for i, p in enumerate(policies):
+        table = p.moves
+        moves[i, : table.shape[0], : table.shape[1]] = table
+    return {"moves": moves, "rows": rows}

@@ -51,11 +51,12 @@ from .rules import (
     settled,
     start_cell,
     start_state,
+    table_row,
     verdicts_final,
 )
 
 #: The kernel's inputs and outputs, one record (shapes: K policies, J judges, R regimes, D draws,
-#: H actions of noise, Q automaton states, C cells, W workers, S state entries).
+#: H actions of noise, Q automaton states, C cells, W workers, S state entries, T move-table rows).
 KernelInputs = namedtuple(
     "KernelInputs",
     [
@@ -91,7 +92,8 @@ KernelInputs = namedtuple(
         "own_initial",
         "own_delta",
         "own_accepting",
-        "own_first",  # closed loop: each policy's own automaton
+        "own_first",  # closed loop: each policy's own automaton, its move table (K, T, Q, C)
+        "own_rows",  # int64 (K,): the rows of each policy's move table (1 for ClosedLoop's first_move)
         "judge_initial",
         "judge_delta",
         "judge_accepting",
@@ -140,6 +142,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
     abstract, closed, early_stop, keep = inp.abstract, inp.closed, inp.early_stop, inp.keep
     g, cell_size, steps, tol = inp.grid_size, inp.cell_size, inp.steps, inp.tolerance
     actions, own_delta, own_accepting, own_first = inp.actions, inp.own_delta, inp.own_accepting, inp.own_first
+    own_rows = inp.own_rows
     jdelta, jaccepting, jsink, jdist = inp.judge_delta, inp.judge_accepting, inp.judge_sink, inp.judge_dist
     slip_u, choice_u, centres, success, paths = inp.slip_u, inp.choice_u, inp.centres, inp.success, inp.paths
     n_judges = jdelta.shape[0]
@@ -239,7 +242,7 @@ def _worker(w, inp, ctl, nodes, perm, cmd, tmp, tmp_cmd, mem, m_pslip, states, a
                         continue
                     # still running: its executed move at action t
                     if closed:
-                        c = command(True, 0, own_first[k, mem[m, _M_OWN], here])
+                        c = command(True, 0, own_first[k, table_row(t, own_rows[k]), mem[m, _M_OWN], here])
                     else:
                         c = command(False, actions[k, t], -1)
                     c = executed_move(c, slip_u[d, t], choice_u[d, t], m_pslip[m])

@@ -19,7 +19,7 @@ from ..config import DYNAMICS_FIELDS
 from ..world.grid import cells_of
 from ..world.noise import l1_offsets
 from ..world.physics import STATE_SPEC, check_stable, clear_instabilities, with_dynamics
-from .request import ClosedLoop, RolloutRequest, RolloutResult
+from .request import OpenLoop, RolloutRequest, RolloutResult
 from .rules import (
     command,
     dynamics_factor,
@@ -30,6 +30,7 @@ from .rules import (
     push_start,
     start_cell,
     start_state,
+    table_row,
 )
 
 
@@ -73,14 +74,14 @@ def simulate(request: RolloutRequest, k: int, rho: int, d: int, data: mujoco.MjD
     clear_instabilities(data)
     mujoco.mj_setState(model, data, state, STATE_SPEC)
     mujoco.mj_forward(model, data)
-    closed = isinstance(policy, ClosedLoop)
+    closed = not isinstance(policy, OpenLoop)
     here = int(cells_of(data.qpos[None, :2], g, size)[0])
     judges = [a.start(here) for a in request.judges]
     own = policy.automaton.start(here) if closed else 0
     positions, targets = [data.qpos[:2].copy()], [start]
     limit, t = int(request.limits[k]), 0
     while not policy_over(t, limit, closed, closed and bool(policy.automaton.accepting[own])):
-        first = int(policy.automaton.first_move[own, here]) if closed else -1
+        first = int(policy.moves[table_row(t, len(policy.moves)), own, here]) if closed else -1
         commanded = command(closed, 0 if closed else policy.actions[t], first)
         move = executed_move(commanded, draws.slip_u[d, t], draws.choice_u[d, t], regime.p_slip)
         targets.append(next_target(closed, targets[-1], here, move, g))

@@ -39,12 +39,57 @@ class OpenLoop:
 
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
-    """Before each action, command the first move towards acceptance of ``automaton`` from the agent's physical cell."""
+    """Before each action, command the first move towards acceptance of ``automaton`` from the agent's physical cell.
+
+    The policy ends when ``automaton`` accepts, or at the horizon.
+    """
 
     automaton: TaskAutomaton
 
+    @property
+    def moves(self) -> np.ndarray:
+        """Its move table (1, states, cells): the automaton's ``first_move``, one row for every action."""
+        return self.automaton.first_move[None]
 
-Policy = OpenLoop | ClosedLoop
+
+@dataclass(frozen=True, eq=False)
+class MoveTable:
+    """A time-indexed closed-loop policy: before action t, command ``moves[t, q, cell]`` from the agent's physical
+    cell, ``q`` the state ``automaton`` has reached on the cells the agent passed through.
+
+    Like :class:`ClosedLoop`, which is the table of one row ``automaton.first_move``, the policy ends when
+    ``automaton`` accepts, or at the horizon. Beyond its last row the last row holds
+    (:func:`~crux_mj.rollouts.rules.table_row`); an entry of -1 commands UP (:func:`~crux_mj.rollouts.rules.command`).
+
+    Attributes:
+        automaton: The policy's own task automaton: what it reads, and when it stops.
+        moves: int64 (rows, automaton states, cells), each entry a move 0 .. 3 or -1; stored read-only.
+
+    Raises:
+        ConfigError: If the table's shape does not fit the automaton, or an entry is not -1 .. 3.
+    """
+
+    automaton: TaskAutomaton
+    moves: np.ndarray
+
+    def __post_init__(self) -> None:
+        a, given = self.automaton, np.asarray(self.moves)
+        want = (a.n_states, a.grid_size * a.grid_size)
+        if given.ndim != 3 or given.shape[0] < 1 or given.shape[1:] != want or given.dtype.kind not in "iu":
+            raise ConfigError(
+                f"a move table for this automaton needs integers of shape (rows >= 1, {want[0]}, {want[1]}), "
+                f"got {given.dtype} {given.shape}"
+            )
+        moves = np.array(given, dtype=np.int64)  # a copy the caller cannot change afterwards
+        if not ((moves >= -1) & (moves < 4)).all():
+            raise ConfigError("a move table's entries must be moves 0 .. 3, or -1 for none")
+        moves.setflags(write=False)
+        object.__setattr__(self, "moves", moves)
+
+
+Policy = OpenLoop | ClosedLoop | MoveTable
+#: The closed-loop policy kinds: a move table read from the agent's physical cell (they may share a request).
+CLOSED_LOOP = (ClosedLoop, MoveTable)
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +99,8 @@ class RolloutRequest:
     Attributes:
         physics: The live simulation: its arena, task and rollout model.
         base_state: The live state every rollout starts from (before its start perturbation).
-        policies: One per candidate, all open loop or all closed loop.
+        policies: One per candidate, all open loop (:class:`OpenLoop`) or all closed loop
+            (:class:`ClosedLoop` and :class:`MoveTable`, which may be mixed).
         judges: The task automata each rollout's trace is judged against.
         regimes: The noise regimes.
         draws: The noise draws, one per rollout of each (policy, regime).
@@ -80,8 +126,12 @@ class RolloutRequest:
         for name in ("policies", "judges", "regimes"):
             if not isinstance(getattr(self, name), tuple) or not getattr(self, name):
                 raise ConfigError(f"a rollout request needs a non-empty tuple of {name}")
-        if len({type(p) for p in self.policies}) != 1 or not isinstance(self.policies[0], (OpenLoop, ClosedLoop)):
-            raise ConfigError("a rollout request's policies must be all OpenLoop or all ClosedLoop")
+        open_loop = [isinstance(p, OpenLoop) for p in self.policies]
+        if not all(isinstance(p, (OpenLoop, *CLOSED_LOOP)) for p in self.policies) or len(set(open_loop)) != 1:
+            raise ConfigError(
+                "a rollout request's policies must be all OpenLoop or all ClosedLoop (ClosedLoop and MoveTable, "
+                "both closed loop, may be mixed)"
+            )
         if self.draws.horizon < self.horizon:
             raise ConfigError(
                 f"the noise draws cover {self.draws.horizon} actions, fewer than the horizon {self.horizon}"
@@ -90,7 +140,7 @@ class RolloutRequest:
         if longest > self.horizon:
             raise ConfigError(f"a plan of {longest} actions does not fit the horizon of {self.horizon}")
         g = self.physics.arena.grid_size
-        automata = self.judges + tuple(p.automaton for p in self.policies if isinstance(p, ClosedLoop))
+        automata = self.judges + tuple(p.automaton for p in self.policies if isinstance(p, CLOSED_LOOP))
         if any(a.grid_size != g for a in automata):
             raise ConfigError(f"every task automaton must be compiled for the {g}x{g} grid of the arena")
         if np.shape(self.base_state) != (self.physics.state_size(),):
@@ -101,7 +151,7 @@ class RolloutRequest:
     @property
     def closed_loop(self) -> bool:
         """Whether the policies are closed loop."""
-        return isinstance(self.policies[0], ClosedLoop)
+        return isinstance(self.policies[0], CLOSED_LOOP)
 
     @functools.cached_property
     def limits(self) -> np.ndarray:

@@ -17,8 +17,10 @@ A rollout, per draw of the noise (:class:`~crux_mj.world.noise.NoiseBatch`) and 
 1. it starts in the nominal start cell moved by the draw's offset (:func:`start_cell`),
    its MuJoCo state the live one with the agent moved by whole cells (:func:`start_state`);
 2. before action t the policy commands a move (:func:`command`): open loop, the plan's
-   action t; closed loop, the first move towards acceptance of its own task automaton from
-   the agent's cell;
+   action t; closed loop, the move its table gives for its own task automaton's state and
+   the agent's cell, in the table's row for action t (:func:`table_row`): the automaton's
+   first move towards acceptance (:class:`~crux_mj.rollouts.request.ClosedLoop`, a table of
+   one row), or a time-indexed table (:class:`~crux_mj.rollouts.request.MoveTable`);
 3. with probability p_slip the executed move is another one (:func:`executed_move`), and
    with probability push_rate a push acts on the agent for ``push_steps`` physics steps from
    a uniformly drawn step of the action, cut at its end (:func:`push_force`, :func:`push_start`);
@@ -68,9 +70,16 @@ def start_state(base_state: np.ndarray, centres: np.ndarray, nominal: int, cell:
 
 
 @numba.njit(cache=True, inline="always")
+def table_row(t: int, rows: int) -> int:
+    """The row of a closed-loop policy's move table of ``rows`` rows read before action ``t``: row ``t``, and the
+    last row from there on (so a table of one row, a closed-loop automaton's ``first_move``, holds throughout)."""
+    return t if t < rows else rows - 1
+
+
+@numba.njit(cache=True, inline="always")
 def command(closed: bool, plan_action: int, first_move: int) -> int:
-    """The commanded move: the plan's action open loop; closed loop the automaton's first move, UP where it has
-    none (an automaton that accepts ends the policy first, so only a task that cannot be met gets it)."""
+    """The commanded move: the plan's action open loop; closed loop the move table's entry (``first_move``), UP
+    where it has none (an automaton that accepts ends the policy first, so only a task that cannot be met gets it)."""
     if not closed:
         return plan_action
     return first_move if first_move >= 0 else 0
