@@ -3,7 +3,8 @@
 Each case draws a random arena (grids of 2-8 cells, short actions that may not settle), a
 random live state (sometimes off the cell centre and moving), random policies (CRUX's
 candidates, truncated plans, random action sequences, empty plans, duplicates; open or
-closed loop), regimes that push the agent (``xfrc_applied``) and draw its servo gain, mass and
+closed loop, closed loop an automaton's first moves, or a time-indexed move table: the optimal
+policy of the abstract model, or random entries with -1 among them and any number of rows), regimes that push the agent (``xfrc_applied``) and draw its servo gain, mass and
 damping as well as slip, one to three judged task automata (ordered visits, or random LTLf formulas with
 avoidance, alternatives, until and negation), up to five noise regimes (duplicates, p_slip
 0 and 1) and up to 40 draws with uniforms placed on the slip and choice thresholds. It then
@@ -13,9 +14,11 @@ the kept paths when early stopping is off.
 
 Usage: python experiments/differential_review.py START COUNT [--verbose]
 
-Case i is fully determined by ``np.random.default_rng(1000 + i)`` (and its formulas by
-``np.random.default_rng(1_000_000 + i)``). Prints one summary line:
-cases run, mismatches (their numbers), and how many were closed loop. Exits 1 on a mismatch.
+Case i is fully determined by ``np.random.default_rng(1000 + i)`` (its formulas by
+``np.random.default_rng(1_000_000 + i)``, its move tables by ``np.random.default_rng(2_000_000 + i)``,
+so that the cases are otherwise those of the review before move tables). Prints one summary line:
+cases run, mismatches (their numbers), how many were closed loop and how many had move tables.
+Exits 1 on a mismatch.
 """
 
 from __future__ import annotations
@@ -33,9 +36,10 @@ from crux_mj.errors import UnsatisfiableTaskError
 from crux_mj.language.tasks import sample_task
 from crux_mj.logic.automata import compile_task
 from crux_mj.logic.formulas import Always, And, Eventually, Not, Or, Prop, Until, ordered_visit
+from crux_mj.rollouts.abstract_model import AbstractModel, optimal_policy
 from crux_mj.rollouts.engine import MujocoEngine
 from crux_mj.rollouts.reference import ReferenceWorldModel
-from crux_mj.rollouts.request import ClosedLoop, OpenLoop, RolloutRequest
+from crux_mj.rollouts.request import ClosedLoop, MoveTable, OpenLoop, RolloutRequest
 from crux_mj.world.noise import NoiseBatch, draw_noise_batch
 from crux_mj.world.physics import Physics
 
@@ -79,9 +83,20 @@ def _task_automaton(rng, frng, task, g):
     return compile_task(ordered_visit(order), task.objects, g)
 
 
+def _move_table(mrng, automaton, physics, horizon):
+    """A move table for ``automaton``: the abstract model's optimal policy for a random regime, or random entries."""
+    g = automaton.grid_size
+    if mrng.random() < 0.5:
+        model = AbstractModel(g, physics.start_index, float(mrng.choice(P_POOL)), int(mrng.choice(R_POOL)))
+        return optimal_policy(model, automaton, horizon).table
+    rows = int(mrng.choice([1, 2, max(1, horizon), horizon + 3]))
+    return MoveTable(automaton, mrng.integers(-1, 4, (rows, automaton.n_states, g * g)))
+
+
 def make_case(i: int) -> tuple[RolloutRequest, dict]:
     """Case ``i``: a request, and the engine settings to run it with."""
     rng, frng = np.random.default_rng(1000 + i), np.random.default_rng(1_000_000 + i)
+    mrng = np.random.default_rng(2_000_000 + i)
     g = int(rng.choice([2, 3, 4, 5, 6, 6, 8]))
     arena = ArenaConfig(
         grid_size=g, action_duration_s=float(rng.choice([0.24, 0.24, 0.1, 0.06]))
@@ -100,7 +115,9 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
     policies = []
     for _ in range(int(rng.choice([1, 1, 2, 3, 5, 8, 13]))):
         if closed:
-            policies.append(ClosedLoop(_task_automaton(rng, frng, task, g)))
+            automaton = _task_automaton(rng, frng, task, g)
+            tabled = mrng.random() < 0.5
+            policies.append(_move_table(mrng, automaton, physics, horizon) if tabled else ClosedLoop(automaton))
         elif rng.random() < 0.5:
             actions = scores[int(rng.integers(len(scores)))].plan.actions
             policies.append(
@@ -148,8 +165,8 @@ def make_case(i: int) -> tuple[RolloutRequest, dict]:
     return request, settings
 
 
-def run_case(i: int, verbose: bool = False) -> tuple[bool, bool]:
-    """Whether case ``i`` agrees on every path, and whether it was closed loop."""
+def run_case(i: int, verbose: bool = False) -> tuple[bool, bool, bool]:
+    """Whether case ``i`` agrees on every path, whether it was closed loop, and whether it had a move table."""
     request, settings = make_case(i)
     ref = ReferenceWorldModel().evaluate(request)
     ok = True
@@ -168,7 +185,7 @@ def run_case(i: int, verbose: bool = False) -> tuple[bool, bool]:
             "closed" if request.closed_loop else "open",
             flush=True,
         )
-    return ok, request.closed_loop
+    return ok, request.closed_loop, any(isinstance(p, MoveTable) for p in request.policies)
 
 
 def main() -> int:
@@ -178,14 +195,16 @@ def main() -> int:
     verbose = "--verbose" in sys.argv
     print("package:", crux_mj.__file__, flush=True)
     t0 = time.time()
-    bad, closed = [], 0
+    bad, closed, tabled = [], 0, 0
     for i in range(start, start + count):
-        ok, was_closed = run_case(i, verbose)
+        ok, was_closed, had_table = run_case(i, verbose)
         closed += was_closed
+        tabled += had_table
         if not ok:
             bad.append(i)
     print(
-        f"cases {start}..{start + count - 1}: {count} run, {len(bad)} mismatches {bad}, {closed} closed loop, "
+        f"cases {start}..{start + count - 1}: {count} run, {len(bad)} mismatches {bad}, {closed} closed loop "
+        f"({tabled} with move tables), "
         f"{time.time() - t0:.0f}s",
         flush=True,
     )

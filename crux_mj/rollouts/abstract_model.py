@@ -149,12 +149,13 @@ def product_successors(automata: Sequence[TaskAutomaton]) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def advance(mu: np.ndarray, dest: np.ndarray, entries: np.ndarray, closed: bool, moves: np.ndarray) -> np.ndarray:
-    """The distribution after one action from ``mu`` (states,): state ``s`` commands
+def advance_into(out: np.ndarray, mu: np.ndarray, dest: np.ndarray, entries: np.ndarray, closed: bool,
+                 moves: np.ndarray) -> None:
+    """Write into ``out`` the distribution after one action from ``mu`` (states,): state ``s`` commands
     ``command(closed, entries[s], entries[s])`` (a plan's action, or a move table's entry) and executes move
     ``m`` with probability ``moves[commanded, m]``, to ``dest[s, m]``. States in index order, moves in order,
     so the sums are the same on every run."""
-    out = np.zeros_like(mu)
+    out[:] = 0.0
     for s in range(mu.shape[0]):
         w = mu[s]
         if w == 0.0:
@@ -162,6 +163,12 @@ def advance(mu: np.ndarray, dest: np.ndarray, entries: np.ndarray, closed: bool,
         a = command(closed, entries[s], entries[s])
         for m in range(4):
             out[dest[s, m]] += w * moves[a, m]
+
+
+def advance(mu: np.ndarray, dest: np.ndarray, entries: np.ndarray, closed: bool, moves: np.ndarray) -> np.ndarray:
+    """The distribution after one action from ``mu`` (:func:`advance_into`)."""
+    out = np.empty_like(mu)
+    advance_into(out, mu, dest, np.ascontiguousarray(entries, dtype=np.int64), closed, moves)
     return out
 
 
