@@ -7,11 +7,12 @@ exact distribution over (automaton state, cell) in the abstract model
 whose success is the accepted mass of its distribution; the best few distinct ones found
 are kept.
 
-Two bounds prune it. No completion of a sequence, open loop or not, can do better than the
-optimal closed-loop value of the steps left from where it stands (V* of
+One bound prunes it: no completion of a sequence, open loop or not, can do better than the
+optimal closed-loop value of the actions left from where it stands (V* of
 :func:`~crux_mj.rollouts.abstract_model.optimal_policy`, averaged over its distribution), so a
 sequence whose bound is below the worst of the plans kept is dropped. Of the others, the
-``width`` most promising go on to the next round, ranked by :data:`RANKINGS`.
+``width`` most promising go on to the next round, ranked by the same V* with ``slack`` actions
+fewer: a sequence ahead of time first.
 
 The search is deterministic: sequences are expanded in a fixed order, ties in a ranking go
 to the sequence first made (the earlier beam entry, then UP, DOWN, LEFT, RIGHT), and equal
@@ -27,15 +28,9 @@ import numba
 import numpy as np
 
 from ..config import check_int
-from ..errors import ConfigError
 from ..logic.automata import TaskAutomaton
 from .abstract_model import AbstractModel, exact_success, optimal_policy, product_successors
 from .request import OpenLoop
-
-#: How the beam ranks the sequences it keeps: ``bound``, the V* bound itself; ``value``, the plan's own
-#: success so far, the bound breaking ties.
-RANKINGS = ("bound", "value", "mixed")
-
 
 @dataclass(frozen=True)
 class SearchedPlan:
@@ -52,12 +47,13 @@ class SearchedPlan:
 
 
 @numba.njit(cache=True)
-def _expand(mus, dest, moves, accepting, bound, values, bounds, children):
-    """Every beam entry's four children (one action more each): their distributions, successes and bounds.
+def _expand(mus, dest, moves, accepting, bound, ahead, children, values, bounds, ranks):
+    """Every beam entry's four children (one action more each): their distributions, successes, bounds
+    (the mass-weighted ``bound``) and ranks (the same of ``ahead``).
 
     Each entry's mass is moved once by each executed move (the images), and the child commanding ``a``
     mixes the images by ``moves[a]``: the distribution :func:`~crux_mj.rollouts.abstract_model.advance`
-    gives, summed in another order.
+    gives, summed in another order. Every sum runs in a fixed order, so the results are the same on every run.
     """
     n = mus.shape[1]
     image = np.empty((4, n))
@@ -70,7 +66,7 @@ def _expand(mus, dest, moves, accepting, bound, values, bounds, children):
                     image[m, dest[s, m]] += w
         for a in range(4):
             i = b * 4 + a
-            v, u = 0.0, 0.0
+            v, u, r = 0.0, 0.0, 0.0
             for s in range(n):
                 x = moves[a, 0] * image[0, s] + moves[a, 1] * image[1, s] + moves[a, 2] * image[2, s]
                 x += moves[a, 3] * image[3, s]
@@ -78,7 +74,8 @@ def _expand(mus, dest, moves, accepting, bound, values, bounds, children):
                 if accepting[s]:
                     v += x
                 u += x * bound[s]
-            values[i], bounds[i] = v, u
+                r += x * ahead[s]
+            values[i], bounds[i], ranks[i] = v, u, r
 
 
 def search_plans(
@@ -88,25 +85,28 @@ def search_plans(
     width: int = 64,
     best: int = 4,
     seeds: Sequence[Sequence[int]] = (),
-    ranking: str = "bound",
+    slack: int = 2,
 ) -> tuple[SearchedPlan, ...]:
-    """The ``best`` plans of highest exact success for ``automaton`` within ``horizon`` actions that a beam of
-    ``width`` finds in ``model``, best first (module docstring).
+    """The ``best`` distinct plans of highest exact success for ``automaton`` within ``horizon`` actions that a
+    beam of ``width`` finds in ``model``, best first (module docstring).
 
     Args:
+        width: Sequences carried from one round to the next; the time taken grows in proportion.
+        best: Plans returned (fewer where fewer exist).
         seeds: Plans to start from (say the shortest plan and its decompositions): they count among the
             plans found, so the best returned is at least as good as the best of them.
-        ranking: How the beam ranks sequences (:data:`RANKINGS`).
+        slack: The beam ranks a sequence by V* with ``slack`` actions fewer than it has left, the bound
+            itself breaking ties: a sequence ahead of time ranks first. (On 20 sampled tasks, at p_slip
+            0.2, 0.3 and 0.4, 2 reached higher values than 0, 3 or 4 at every width tried.)
 
     Raises:
-        ConfigError: If ``width`` or ``best`` is below 1, ``ranking`` is unknown, a seed does not fit the
+        ConfigError: If ``width`` or ``best`` is below 1, ``slack`` below 0, a seed does not fit the
             horizon, or the automaton reads another grid.
     """
     check_int("horizon", horizon, 0)
     check_int("width", width, 1)
     check_int("best", best, 1)
-    if ranking not in RANKINGS:
-        raise ConfigError(f"unknown ranking {ranking!r}; choose one of: {', '.join(RANKINGS)}")
+    check_int("slack", slack, 0)
     optimal = optimal_policy(model, automaton, horizon)  # checks the grid
     dest, moves = product_successors((automaton,)), model.move_distribution()
     accepting = np.repeat(automaton.accepting, model.n_cells)
@@ -121,28 +121,26 @@ def search_plans(
         kept.offer(exact_success(model, OpenLoop(plan), automaton, horizon), plan)
     kept.offer(float(beam[0][accepting].sum()), ())
     for t in range(horizon):
-        bound = np.ascontiguousarray(optimal.values[horizon - t - 1].reshape(-1))
+        left = horizon - t - 1  # actions left after the children's last
+        bound = np.ascontiguousarray(optimal.values[left].reshape(-1))
+        ahead = np.ascontiguousarray(optimal.values[max(left - slack, 0)].reshape(-1))
         k = len(plans)
         children = np.empty((4 * k, beam.shape[1]))
-        values, bounds = np.empty(4 * k), np.empty(4 * k)
-        _expand(beam, dest, moves, accepting, bound, values, bounds, children)
+        values, bounds, ranks = np.empty(4 * k), np.empty(4 * k), np.empty(4 * k)
+        _expand(beam, dest, moves, accepting, bound, ahead, children, values, bounds, ranks)
         child_plans = np.concatenate([np.repeat(plans, 4, axis=0), np.tile(np.arange(4), k)[:, None]], axis=1)
         better = np.flatnonzero(values > kept.floor)
         for i in better[np.lexsort((better, -values[better]))][:best]:
             kept.offer(float(values[i]), tuple(int(a) for a in child_plans[i]))
-        # a child whose bound is below the worst plan kept has no completion worth keeping
+        # no completion of a child whose bound is below the worst plan kept can be kept
         alive = np.flatnonzero(bounds >= kept.floor)
         if not len(alive):
             break
-        keys = {
-            "bound": [-bounds[alive]],
-            "value": [-values[alive], -bounds[alive]],
-            "mixed": [-(values[alive] + bounds[alive])],
-        }[ranking]
-        order = alive[np.lexsort((alive, *reversed(keys)))][:width]  # the first key decides, the index last
+        order = alive[np.lexsort((alive, -bounds[alive], -ranks[alive]))][:width]  # rank, bound, then first made
         beam, plans = children[order], child_plans[order]
-    # the values reported are exact_success's own, to the last bit
-    return tuple(SearchedPlan(p, exact_success(model, OpenLoop(p), automaton, horizon)) for _, p in kept.plans)
+    # the values reported are exact_success's own, to the last bit (the beam sums in another order)
+    out = [SearchedPlan(p, exact_success(model, OpenLoop(p), automaton, horizon)) for _, p in kept.plans]
+    return tuple(sorted(out, key=lambda sp: -sp.value))  # stable: equal values keep the order found
 
 
 class _Kept:
