@@ -32,7 +32,6 @@ bound with, never a stand-in for MuJoCo's own outcomes.
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
@@ -136,16 +135,19 @@ def successors(automaton: TaskAutomaton) -> np.ndarray:
     return out
 
 
-def product_successors(automata: Sequence[TaskAutomaton]) -> np.ndarray:
+@functools.lru_cache(maxsize=64)
+def product_successors(automata: tuple[TaskAutomaton, ...]) -> np.ndarray:
     """``dest[s, m]`` (states, 4) over the product of ``automata`` and the cells, a state ``s`` numbered
-    ``(q_1, ..., q_n, c)`` row-major: the state after executing move ``m``."""
+    ``(q_1, ..., q_n, c)`` row-major: the state after executing move ``m``. Made once per tuple."""
     g = automata[0].grid_size
     nbr = neighbour_table(g)
     shape = tuple(a.n_states for a in automata) + (g * g,)
     index = np.indices(shape).reshape(len(shape), -1)  # (q_1 .. q_n, c) of every product state
     cells = index[-1]
     parts = [successors(a)[index[i][:, None], cells[:, None], np.arange(4)] for i, a in enumerate(automata)]
-    return np.ravel_multi_index((*parts, nbr[cells]), shape)
+    dest = np.ravel_multi_index((*parts, nbr[cells]), shape)
+    dest.setflags(write=False)
+    return dest
 
 
 @numba.njit(cache=True)
