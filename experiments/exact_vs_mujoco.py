@@ -81,11 +81,15 @@ def main() -> int:
             models = [AbstractModel.of(arena.grid_size, task.start, nz) for nz in regimes]
             searched = search_plans(models[0], truth, horizon, width=args.width, best=1)[0].actions
             kinds = {
-                "open": (("baseline", OpenLoop(decide_baseline(task, horizon).chosen.plan.actions)),
-                         ("searched", OpenLoop(searched))),
+                "open": (
+                    ("baseline", OpenLoop(decide_baseline(task, horizon).chosen.plan.actions)),
+                    ("searched", OpenLoop(searched)),
+                ),
                 "closed": (("closed_loop", ClosedLoop(truth)),),
-                "optimal": tuple((f"optimal@{n}", optimal_policy(m, truth, horizon).table) for n, m in zip(names, models)),
-            }  # fmt: skip
+                "optimal": tuple(
+                    (f"optimal@{n}", optimal_policy(m, truth, horizon).table) for n, m in zip(names, models)
+                ),
+            }
             for kind, named in kinds.items():
                 policies = tuple(p for _, p in named)
                 request = RolloutRequest(physics, physics.get_state(), policies, (truth,), regimes, draws, horizon)
@@ -96,9 +100,17 @@ def main() -> int:
                     for r in range(len(regimes)):
                         s = int(real[k, r].sum())
                         rows.append(
-                            (names[r], kind, index, label, float(exact[k, r]), s, z_score(s, args.draws, exact[k, r]),
-                             int((real[k, r] != abstract[k, r]).sum()))
-                        )  # fmt: skip
+                            (
+                                names[r],
+                                kind,
+                                index,
+                                label,
+                                float(exact[k, r]),
+                                s,
+                                z_score(s, args.draws, exact[k, r]),
+                                int((real[k, r] != abstract[k, r]).sum()),
+                            )
+                        )
             print(f"task {index}: done, {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
     out = {
         "tasks": args.tasks,
@@ -128,10 +140,15 @@ def main() -> int:
                     "bonferroni_z": round(_bonferroni(len(sel)), 3),
                     "draws_mujoco_differs_from_grid": int(sum(row[7] for row in sel)),
                     "worst": [
-                        {"task": row[2], "policy": row[3], "exact": round(row[4], 5),
-                         "mujoco": round(row[5] / args.draws, 5), "z": round(row[6], 3)}
+                        {
+                            "task": row[2],
+                            "policy": row[3],
+                            "exact": round(row[4], 5),
+                            "mujoco": round(row[5] / args.draws, 5),
+                            "z": round(row[6], 3),
+                        }
                         for row in worst
-                    ],  # fmt: skip
+                    ],
                 }
             )
     print(json.dumps(out, indent=1))

@@ -102,10 +102,13 @@ def main() -> int:
                 for w in widths
             },
             "tasks": [
-                {k: (round(v, 4) if isinstance(v, float) and not k.startswith("time") else v)
-                 for k, v in r.items() if not k.startswith("time") and not k.startswith("length")}
+                {
+                    k: (round(v, 4) if isinstance(v, float) and not k.startswith("time") else v)
+                    for k, v in r.items()
+                    if not k.startswith("time") and not k.startswith("length")
+                }
                 for r in per_task
-            ],  # fmt: skip
+            ],
         }
         print(f"{name}: done", file=sys.stderr, flush=True)
     print(json.dumps(out, indent=1))

@@ -13,7 +13,7 @@ from crux_mj.logic.automata import compile_task
 from crux_mj.logic.decompose import decompositions
 from crux_mj.logic.formulas import Always, And, Eventually, Not, Prop, Until, ordered_visit
 from crux_mj.rollouts.abstract_model import AbstractModel, exact_success, exact_successes, optimal_policy
-from crux_mj.rollouts.engine import GridWorldModel, MujocoEngine
+from crux_mj.rollouts.engine import GridWorldModel
 from crux_mj.rollouts.request import ClosedLoop, MoveTable, OpenLoop, RolloutRequest
 from crux_mj.world.grid import Cell, cell_index
 from crux_mj.world.noise import NoiseBatch, draw_noise_batch
@@ -57,7 +57,7 @@ def brute_success(policy, judge, g, start, p, r, horizon):
             return float(judge.accepting[q_judge])
         if closed:
             a = int(policy.moves[min(t, len(policy.moves) - 1), q_own, c])
-            a = 0 if a < 0 else a
+            a = max(a, 0)  # an entry of -1 commands UP
         else:
             a = policy.actions[t]
         total = 0.0
@@ -172,8 +172,11 @@ def test_the_world_models_on_every_draw_weighted_are_the_exact_value(world, engi
     rng = np.random.default_rng(3)
     policy_sets = [
         tuple(OpenLoop(tuple(int(a) for a in rng.integers(0, 4, n))) for n in (0, 2, 4, 4)),
-        (ClosedLoop(judges[0]), _random_table(rng, judges[0], 3), optimal_policy(
-            AbstractModel(3, physics.start_index, 0.2, r), judges[0], horizon).table),
+        (
+            ClosedLoop(judges[0]),
+            _random_table(rng, judges[0], 3),
+            optimal_policy(AbstractModel(3, physics.start_index, 0.2, r), judges[0], horizon).table,
+        ),
     ]
     model = GridWorldModel(nthread=2) if world == "grid" else engine
     for policies in policy_sets:
@@ -261,7 +264,10 @@ def test_mujoco_monte_carlo_agrees_with_the_exact_values(engine):
         physics, truth = Physics(arena, task), true_automaton(task)
         draws = draw_noise_batch(np.random.SeedSequence(seed), n, horizon)
         opt = optimal_policy(AbstractModel.of(6, task.start, regimes[0]), truth, horizon)
-        for policies in ((OpenLoop(decide_baseline(task, horizon).chosen.plan.actions),), (ClosedLoop(truth), opt.table)):
+        for policies in (
+            (OpenLoop(decide_baseline(task, horizon).chosen.plan.actions),),
+            (ClosedLoop(truth), opt.table),
+        ):
             request = RolloutRequest(physics, physics.get_state(), policies, (truth,), regimes, draws, horizon)
             successes = engine.evaluate(request).successes()
             exact = exact_successes(request)

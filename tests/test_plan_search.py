@@ -26,10 +26,13 @@ def test_a_beam_holding_every_sequence_finds_the_best_plans_of_all(p, r, horizon
     for formula in (ordered_visit(("A", "B")), And(Eventually(Prop("C")), Always(Not(Prop("B"))))):
         automaton = compile_task(formula, LAYOUT, 3)
         every = sorted(
-            (exact_success(model, OpenLoop(plan), automaton, horizon)
-             for n in range(horizon + 1) for plan in itertools.product(range(4), repeat=n)),
+            (
+                exact_success(model, OpenLoop(plan), automaton, horizon)
+                for n in range(horizon + 1)
+                for plan in itertools.product(range(4), repeat=n)
+            ),
             reverse=True,
-        )  # fmt: skip
+        )
         found = search_plans(model, automaton, horizon, width=4**horizon, best=5)
         assert np.allclose([f.value for f in found], every[:5], rtol=0, atol=1e-12)
         for f in found:

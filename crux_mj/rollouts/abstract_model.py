@@ -42,7 +42,7 @@ from ..errors import ConfigError
 from ..logic.automata import TaskAutomaton
 from ..world.grid import Cell, cell_index, neighbour_table
 from ..world.noise import l1_offsets
-from .request import CLOSED_LOOP, MoveTable, OpenLoop, Policy, RolloutRequest
+from .request import CLOSED_LOOP, MoveTable, Policy, RolloutRequest
 from .rules import command, executed_move, start_cell, table_row
 
 #: Values closer than this are a tie in :func:`optimal_policy`, broken by the stated order: float sums of
@@ -151,8 +151,9 @@ def product_successors(automata: tuple[TaskAutomaton, ...]) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def advance_into(out: np.ndarray, mu: np.ndarray, dest: np.ndarray, entries: np.ndarray, closed: bool,
-                 moves: np.ndarray) -> None:
+def advance_into(
+    out: np.ndarray, mu: np.ndarray, dest: np.ndarray, entries: np.ndarray, closed: bool, moves: np.ndarray
+) -> None:
     """Write into ``out`` the distribution after one action from ``mu`` (states,): state ``s`` commands
     ``command(closed, entries[s], entries[s])`` (a plan's action, or a move table's entry) and executes move
     ``m`` with probability ``moves[commanded, m]``, to ``dest[s, m]``. States in index order, moves in order,

@@ -32,6 +32,7 @@ from ..logic.automata import TaskAutomaton
 from .abstract_model import AbstractModel, exact_success, optimal_policy, product_successors
 from .request import OpenLoop
 
+
 @dataclass(frozen=True)
 class SearchedPlan:
     """A plan the search found, with its exact success in the abstract model.
@@ -162,5 +163,3 @@ class _Kept:
         at = next((i for i, (v, _) in enumerate(self.plans) if value > v), len(self.plans))
         self.plans.insert(at, (value, plan))
         del self.plans[self.size :]
-
-
