@@ -93,7 +93,7 @@ def wilson(mean: float, n: int) -> tuple[float, float]:
     z2 = Z95 * Z95
     centre = (mean + z2 / (2 * n)) / (1 + z2 / n)
     half = Z95 * math.sqrt(mean * (1 - mean) / n + z2 / (4 * n * n)) / (1 + z2 / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return max(0.0, min(centre - half, mean)), min(1.0, max(centre + half, mean))  # exact at 0 and 1
 
 
 def _t_interval(x: np.ndarray, low: float, high: float) -> MeanCI:
