@@ -79,6 +79,15 @@ class Rrd:
     def status(self):
         return self.column("/__properties/status", "status")[-1][0]
 
+    def blueprint_column(self, name) -> list:
+        """Every value of a column of the file's blueprint, in file order."""
+        out = []
+        for c in self.blueprint_chunks:
+            rb = c.to_record_batch()
+            if name in rb.schema.names:
+                out += rb.column(name).to_pylist()
+        return out
+
     def view_classes(self) -> list[str]:
         classes = []
         for c in self.blueprint_chunks:
@@ -351,6 +360,14 @@ def test_sweep_recording_has_the_series(tmp_path):
             got = [v[0] for v in rrd.column(entity, "Scalars:scalars", static=False)]
             assert np.allclose(got, [getattr(p, field) for p in mine])
     assert "crux" in rrd.column("/info/table", "TextDocument:text")[0][0]
+    assert rrd.blueprint_column("ScalarAxis:range") == [[[0.0, pytest.approx(1.0)]]]  # 0.95 + 0.05, with no room left
+
+
+def test_the_sweep_y_axis_runs_from_0_to_a_little_above_the_largest_upper_bound(tmp_path):
+    points = [SweepPoint(p, "baseline", v, v - 0.004, v + 0.006) for p, v in ((0.0, 0.03), (0.2, 0.012), (0.4, 0.005))]
+    (axis,) = Rrd(record_sweep(tmp_path / "sweep.rrd", points)).blueprint_column("ScalarAxis:range")
+    low, high = axis[0]
+    assert low == 0.0 and 0.036 < high <= 0.036 * 1.2  # the points fill the plot, not its top tenth
 
 
 def test_sweep_rejects_bad_points(tmp_path):

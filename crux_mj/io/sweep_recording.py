@@ -59,11 +59,22 @@ def p_slip_percent(p_slip: float) -> int:
     return int(pct)
 
 
-def sweep_blueprint(has_figure: bool) -> rrb.Blueprint:
-    """The sweep layout: the series over p_slip and the table, beside Figure 1."""
+#: Head room above the largest upper bound on the sweep's y axis, as a share of it.
+Y_HEADROOM = 0.1
+
+
+def sweep_y_range(points: Sequence[SweepPoint]) -> tuple[float, float]:
+    """The sweep's y axis: from 0 to a little above the largest upper bound, so the points and their CIs fill it."""
+    top = max(max(p.ci_hi, p.robust_success) for p in points)
+    return 0.0, min(1.0, top * (1.0 + Y_HEADROOM)) if top > 0 else 1.0
+
+
+def sweep_blueprint(has_figure: bool, y_range: tuple[float, float] = (0.0, 1.0)) -> rrb.Blueprint:
+    """The sweep layout: the series over p_slip, its y axis over ``y_range``, and the table, beside Figure 1."""
     series = rrb.TimeSeriesView(
         origin="sweep",
         name="Robust success (y) against p_slip in percent (x); faint: 95 % CI",
+        axis_y=rrb.archetypes.ScalarAxis(range=y_range, zoom_lock=False),
         plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop, visible=True),
     )
     left = rrb.Vertical(series, rrb.TextDocumentView(origin="info/table", name="Sweep"), row_shares=[3, 2])
@@ -95,7 +106,8 @@ def record_sweep(path: Path, points: Sequence[SweepPoint], figure_png: bytes | N
     times = {p.p_slip: p_slip_percent(p.p_slip) for p in points}
     agents = list(dict.fromkeys(p.agent for p in points))
     table = ["| agent | p_slip | robust success | 95 % CI |", "|---|---|---|---|"]
-    with Recorder(path, "crux_mj sweep", sweep_blueprint(figure_png is not None), APPLICATION_ID) as rec:
+    blueprint = sweep_blueprint(figure_png is not None, sweep_y_range(points))
+    with Recorder(path, "crux_mj sweep", blueprint, APPLICATION_ID) as rec:
         for a, agent in enumerate(agents):
             mine = sorted((p for p in points if p.agent == agent), key=lambda p: p.p_slip)
             rgb = SWEEP_RGB[a % len(SWEEP_RGB)]
