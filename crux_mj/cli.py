@@ -40,6 +40,16 @@ EXIT_CODES = (
 )
 
 
+#: The formula syntax, for ``--help`` (crux_mj.logic.formulas has the reference).
+FORMULA_GRAMMAR = """formulas (LTLf over the objects the agent visits, read on finite traces of cells):
+  atoms    A .. Z (the agent is at that object), true, false
+  unary    !f (not), F f (eventually), G f (always)
+  binary   f U g (until), f & g (and), f | g (or), f -> g (implies)
+  binding  tightest first: ! F G, then U (right-assoc.), &, |, -> (right-assoc.); ( ) group
+  idioms   A then B: F(A & F B);  A and B in any order: F A & F B;  never C: G !C
+There is no Next (X): the tasks are stutter-invariant, so a trace can be read per cell change."""
+
+
 class _Help(argparse.RawDescriptionHelpFormatter):
     """Help with the example kept as written, and every option's default where it has one."""
 
@@ -243,6 +253,49 @@ def _cmd_interpret(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_task(args: argparse.Namespace) -> int:
+    from .errors import UnsatisfiableTaskError
+    from .language.tasks import pinned, sample_task
+    from .logic.automata import UNREACHABLE, compile_task, to_dot
+    from .logic.formulas import parse_formula
+    from .logic.planner import plan
+    from .world.grid import cell_index
+    from .world.seeding import STREAM_TASK, generator, root
+
+    arena = replace(ArenaConfig(), grid_size=args.grid_size)
+    sampled = sample_task(arena, TaskConfig(n_objects=args.objects), generator(root(args.seed), STREAM_TASK))
+    task = pinned(sampled, _layout(args.layout), None if args.start is None else _rowcol(args.start, "--start is ROW,COL"))
+    formula = parse_formula(args.formula)
+    out = {"formula": str(formula), "objects": {label: list(cell) for label, cell in task.objects}, "start": list(task.start)}
+    try:
+        automaton = compile_task(formula, task.objects, arena.grid_size)
+    except UnsatisfiableTaskError as exc:
+        out.update(satisfiable=False, reason=str(exc))
+    else:
+        here = cell_index(task.start, arena.grid_size)
+        reachable = int(automaton.dist[automaton.start(here), here]) < UNREACHABLE
+        out.update(
+            satisfiable=True,
+            states=automaton.n_states,
+            accepting=int(automaton.accepting.sum()),
+            sinks=int(automaton.sink.sum()),
+            met_from_start=reachable,
+            shortest_plan=plan(automaton, task.start).length if reachable else None,
+        )
+        if args.dot:
+            from .io.files import check_output_file, write_atomic
+
+            write_atomic(check_output_file(args.dot, ".dot", overwrite=args.force), to_dot(automaton, task.objects))
+            out["dot"] = str(args.dot)
+    if args.json:
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        for key, value in out.items():
+            print(f"{key:>15}: {value}")
+    return 0
+
+
 def _layout(text: str | None):
     """``--layout 'A=1,4 B=1,1'``: objects at (row, col) cells (checked against the grid by ``pinned``)."""
     if text is None:
@@ -438,6 +491,24 @@ def build_parser() -> argparse.ArgumentParser:
     it.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects (default 3)")
     it.add_argument("--json", action="store_true", help="print one JSON object")
     it.set_defaults(func=_cmd_interpret)
+
+    tk = _sub(
+        sub,
+        "task",
+        "a formula's task automaton on a layout: its size, and whether the task can be met",
+        "crux-mj task 'F(A & F B) & G !C' --layout 'A=0,5 B=5,0 C=2,2' --dot task.dot",
+    )
+    tk.description += "\n\n" + FORMULA_GRAMMAR
+    tk.add_argument("formula", help="an LTLf formula over the objects, e.g. 'F(A & F B) & G !C'")
+    tk.add_argument("--seed", type=int, default=0, help="the episode whose layout and start are used")
+    tk.add_argument("--layout", default=None, help="objects at cells instead, e.g. 'A=1,4 B=1,1 C=4,3'")
+    tk.add_argument("--start", default=None, help="the start cell ROW,COL instead")
+    tk.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side")
+    tk.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects")
+    tk.add_argument("--dot", default=None, help="also write the automaton as a Graphviz .dot file here")
+    tk.add_argument("--force", action="store_true", help="overwrite an existing .dot file")
+    tk.add_argument("--json", action="store_true", help="print one JSON object")
+    tk.set_defaults(func=_cmd_task)
 
     for name, text, default, example in (
         ("reproduce", "reproduce the paper's Table 1, Table 2 and Figure 1", "500", "crux-mj reproduce --out results/"),

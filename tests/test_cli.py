@@ -164,3 +164,23 @@ def test_the_true_goal_says_where_it_came_from(cli):
     r = cli("episode", "--instruction", "A and B, then C.", "--goal", "F(A & F(B & F C))", "--rollouts", "5", "--json")
     assert json.loads(r.stdout)["true_goal_source"] == {"kind": "given", "weight": None} and r.stderr == ""
     assert json.loads(cli("episode", "--rollouts", "5", "--json").stdout)["true_goal_source"]["kind"] == "sampled"
+
+
+def test_task_shows_the_automaton_and_exports_it_as_dot(tmp_path, cli):
+    dot = tmp_path / "t.dot"
+    r = cli("task", "F(A & F B) & G !C", "--layout", "A=0,5 B=5,0 C=2,2", "--start", "0,0", "--dot", dot, "--json")
+    s = json.loads(r.stdout)
+    assert s["satisfiable"] and s["met_from_start"] and s["states"] == 4 and s["accepting"] == 1 and s["sinks"] == 0
+    assert s["shortest_plan"] == 15  # (0,0) -> (0,5) -> (5,0) around C's cell or not: 5 + 10 moves
+    text = dot.read_text()
+    assert text.startswith('digraph "F(A & F B) & G !C"') and text.count("doublecircle") == 1
+    edges = [line for line in text.splitlines() if "->" in line and "start" not in line]
+    letters = {}
+    for line in edges:  # each state reads each letter (A, B, C, none) exactly once: delta is a function
+        q = line.split()[0]
+        letters.setdefault(q, []).extend(line.split('label="')[1].rstrip('"];').split(", "))
+    assert all(sorted(v) == ["A", "B", "C", "none"] for v in letters.values()) and len(letters) == 4
+    assert cli("task", "F A", "--dot", dot).returncode == 2  # the file exists: not overwritten without --force
+    s = json.loads(cli("task", "F A & G !A", "--json").stdout)
+    assert s["satisfiable"] is False and "contradicts itself" in s["reason"]
+    assert "no Next" in cli("task", "--help").stdout

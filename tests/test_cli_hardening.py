@@ -19,7 +19,7 @@ def one_error_line(r, code=2, start="crux-mj: error:"):
 
 
 @pytest.mark.parametrize(
-    "command", ["episode", "interpret", "reproduce", "ambiguity", "robustness", "run", "view", "bench"]
+    "command", ["episode", "interpret", "task", "reproduce", "ambiguity", "robustness", "run", "view", "bench"]
 )
 def test_every_command_has_help_with_an_example_and_the_exit_codes(command, cli):
     r = cli(command, "--help")

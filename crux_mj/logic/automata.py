@@ -307,3 +307,25 @@ def _reaches(delta: np.ndarray, accepting: np.ndarray, start: int) -> bool:
                 seen.add(nxt)
                 stack.append(nxt)
     return False
+
+
+def to_dot(automaton: TaskAutomaton, layout: Layout) -> str:
+    """The automaton as a Graphviz DOT graph over the layout's letters: an edge per (state, label) read, the
+    labels being the objects and ``none`` for a cell without one; accepting states doubly circled, sinks noted."""
+    g = automaton.grid_size
+    cells = {label: cell_index(cell, g) for label, cell in layout}
+    empty = next((c for c in range(g * g) if c not in cells.values()), None)
+    letters = list(cells.items()) + ([("none", empty)] if empty is not None else [])
+    lines = [f'digraph "{automaton.name}" {{', "  rankdir=LR;", '  start [shape=point];']
+    for q in range(automaton.n_states):
+        shape = "doublecircle" if automaton.accepting[q] else "circle"
+        note = " (sink)" if automaton.sink[q] else ""
+        lines.append(f'  q{q} [shape={shape}, label="q{q}{note}"];')
+    lines.append(f"  start -> q{automaton.initial};")
+    for q in range(automaton.n_states):
+        by_target: dict[int, list[str]] = {}
+        for label, c in letters:
+            by_target.setdefault(int(automaton.delta[q, c]), []).append(label)
+        for r, labels in by_target.items():
+            lines.append(f'  q{q} -> q{r} [label="{", ".join(labels)}"];')
+    return "\n".join(lines) + "\n}\n"
