@@ -1,139 +1,44 @@
-"""Reading an instruction: a small grammar of visit instructions, and the weighted formulas it may mean.
+"""Reading an instruction: the weighted formulas it may mean, and which words said what.
 
-The grammar (hand-written; any letter case; several sentences; punctuation ``, ; . ! ?``):
+The words become relations (:mod:`crux_mj.language.relations`: visits, the order between them,
+avoidances, until-constraints), and the relations compose into an LTLf task:
 
-* a *visit* verb is optional: visit, go to, reach, stop by, head for, head to, swing by, make
-  your way to, get to, move to, touch, and their -ing forms; other words are skipped;
-* a *group* of objects: ``A``; ``A and B``; ``both A and B``; ``A, B and C``; ``A or B``;
-  ``either A or B``; with ``in any order`` / ``in that order`` / ``or both`` / ``but not both``;
-* steps follow each other in the order written, separated by commas, ``then``, ``and then``,
-  ``after that``, ``next`` ...; ``first`` / ``start with`` puts a step first, ``finally`` /
-  ``lastly`` last; a sentence's steps follow those of the sentence before;
-* ``after B`` / ``before B`` behind a step orders B before / after it; in front of one
-  (``before C, go to A``, ``having passed A, go to B``, ``once you have visited A, ...``) it
-  orders B against the step that follows;
-* ``never touch C``, ``avoiding C``, ``without touching C``, ``stay away from C`` forbid C.
+* the steps, in written order, with those marked *first* at the front and *last* at the back of
+  the whole instruction; a relation's new target goes next to its anchor; a relation between two
+  steps orders them, moving a step as little as the orders allow (the closest order, counted in
+  swapped pairs, that meets every relation);
+* that order is a chain of *places*; a place holds one node or several visited in any order; a
+  node is an object or alternatives (``A | B``, one of them only when exclusive). The formula is
+  the conjunction, over every way of picking one node per place, of the ordered visit of those
+  nodes, with ``!(F A & F B)`` for each exclusive alternative, ``!X U Y`` for "not X until Y",
+  ``!F(Y & F X)`` for "not X after Y", ``G !X`` for each forbidden object, and the alternatives
+  of a clause-level "or".
 
 Three constructions are ambiguous, and each reading gets the posterior weight of the speaker
 model (:func:`crux_mj.language.speaker.construction_weights`): an *and* without ``both`` or an
 order (ordered, or in any order); an *or* without ``or both`` / ``but not both`` (inclusive,
-or exclusive); and ``after`` / ``before`` behind a step that is not the first / the last (it
-attaches to that step, or to the whole sentence). The readings are every combination of
-choices, merged where they give the same formula; :func:`read_instruction` returns them
-heaviest first.
-
-A reading is an order of *places*; a place holds one node or several visited in any order;
-a node is an object or alternatives (``A | B``, one of them only when exclusive). The formula
-is the conjunction, over every way of picking one node per place, of the ordered visit of
-those nodes, with ``!(F A & F B)`` for each exclusive alternative and ``G !C`` for each
-forbidden object.
+or exclusive); and ``after`` / ``before`` behind a step that is not the first / the last of its
+sentence (it attaches to that step, or to the whole sentence). The readings are every
+combination of choices, merged where they give the same formula; :func:`read_instruction`
+returns them heaviest first.
 """
 
 from __future__ import annotations
 
 import itertools
-import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from ..errors import InstructionError
-from ..logic.formulas import Always, And, Eventually, Formula, Not, Or, Prop, conjunction
-from .speaker import construction_weights
+from ..logic.formulas import Always, And, Eventually, Formula, Not, Or, Prop, Until, conjunction
+from .relations import Node, Structure, relate
 
 #: Longest instruction read; longer text is refused with a clear message.
 MAX_INSTRUCTION_CHARS = 2000
 #: Most ambiguous constructions in one instruction (2**n combinations are read).
 MAX_AMBIGUITIES = 8
-
-_KINDS = {
-    "VISIT": (
-        "visit",
-        "visiting",
-        "go to",
-        "going to",
-        "go",
-        "reach",
-        "reaching",
-        "stop by",
-        "stopping by",
-        "stop at",
-        "head for",
-        "head to",
-        "head over to",
-        "heading to",
-        "swing by",
-        "swinging by",
-        "make your way to",
-        "get to",
-        "getting to",
-        "move to",
-        "touch",
-        "touching",
-        "enter",
-        "entering",
-        "pass by",
-        "come to",
-    ),
-    "SEQ": (
-        "then",
-        "and then",
-        "after that",
-        "and after that",
-        "afterwards",
-        "afterward",
-        "next",
-        "later",
-        "subsequently",
-    ),
-    "FIRST": ("first", "firstly", "first of all", "start with", "start at", "start by", "begin with", "begin at"),
-    "LAST": (
-        "finally",
-        "and finally",
-        "lastly",
-        "last",
-        "end with",
-        "end at",
-        "finish with",
-        "finish at",
-        "at the end",
-    ),
-    "AFTER": ("after",),
-    "BEFORE": ("before",),
-    "HAVING": (
-        "having passed",
-        "having visited",
-        "having reached",
-        "once you have visited",
-        "once you've visited",
-        "once you have reached",
-        "once you've reached",
-        "when you have visited",
-        "when you've visited",
-    ),
-    "NEVER": (
-        "never",
-        "avoid",
-        "avoiding",
-        "do not",
-        "don't",
-        "dont",
-        "without",
-        "stay away from",
-        "keep away from",
-        "steer clear of",
-    ),
-    "BOTH": ("both",),
-    "EITHER": ("either",),
-    "AND": ("and", "as well as", "plus"),
-    "OR": ("or",),
-    "ANY_ORDER": ("in any order", "in either order", "in no particular order", "in whatever order"),
-    "IN_ORDER": ("in that order", "in this order", "in order"),
-    "OR_BOTH": ("or both",),
-    "NOT_BOTH": ("but not both", "not both", "and not both"),
-}
-_PHRASES = {phrase: kind for kind, phrases in _KINDS.items() for phrase in phrases}
-_LONGEST = max(len(p.split()) for p in _PHRASES)
-_WORD = re.compile(r"[^\W\d_]+(?:'[^\W\d_]+)?|[,;.!?]")
+#: Most steps whose order is searched exactly when relations move one; beyond, a greedy order.
+_EXACT_ORDER_STEPS = 14
 
 
 @dataclass(frozen=True)
@@ -144,223 +49,186 @@ class Reading:
     weight: float
 
 
-@dataclass
-class _Step:
-    """A step as written: its objects, how they combine, and the relations written around it.
+@dataclass(frozen=True)
+class Explanation:
+    """Which words of an instruction made which relation, and which words said nothing.
 
-    ``combine`` is ``one``, ``and`` or ``or``. ``and_choice`` / ``or_choice`` index the
-    ambiguous construction deciding it (None when the words decide: ``ordered`` / ``exclusive``).
-    ``relations`` are ``(kind, objects, choice)`` with ``kind`` ``after`` or ``before`` and
-    ``choice`` the attachment's ambiguity, None for the nearest step.
+    Attributes:
+        relations: ``(relation, words)`` pairs, e.g. ``("A before B", "visit B after A")``, in written order.
+        ignored: The words the reader skipped (fillers, and words it does not know away from any object).
     """
 
-    objects: tuple[str, ...]
-    combine: str = "one"
-    ordered: bool = True
-    and_choice: int | None = None
-    exclusive: bool = False
-    or_choice: int | None = None
-    first: bool = False
-    last: bool = False
-    relations: list[tuple[str, tuple[str, ...], int | None]] = field(default_factory=list)
+    relations: tuple[tuple[str, str], ...]
+    ignored: tuple[str, ...]
 
 
 def read_instruction(instruction: str, labels: Sequence[str]) -> list[Reading]:
     """The formulas ``instruction`` may mean over objects ``labels``, heaviest first, weights summing to 1.
 
     Raises:
-        InstructionError: If the text is empty or too long, names no object or an object not
-            in the arena, leaves a word like ``after`` without its object, or asks to visit an
-            object it also forbids; the message quotes the offending words.
+        InstructionError: If the text is empty or too long, names no object or an object not in the
+            arena, puts a word the reader does not know next to an object, leaves a word like ``after``
+            without its object, orders steps in a circle, or asks to visit an object it also forbids;
+            the message quotes the offending words.
     """
+    structure = _structure(instruction, labels)
+    if len(structure.choices) > MAX_AMBIGUITIES:
+        raise InstructionError(
+            f"the instruction has {len(structure.choices)} ambiguous phrasings; at most {MAX_AMBIGUITIES} are weighed"
+        )
+    merged: dict[Formula, float] = {}
+    for combo in itertools.product(*(list(c.items()) for c in structure.choices)):
+        weight = 1.0
+        for _, w in combo:
+            weight *= w
+        goal = _formula(structure, [name for name, _ in combo])
+        merged[goal] = merged.get(goal, 0.0) + weight
+    total = sum(merged.values())
+    return sorted((Reading(g, w / total) for g, w in merged.items()), key=lambda r: -r.weight)
+
+
+def explain_instruction(instruction: str, labels: Sequence[str]) -> Explanation:
+    """Which words of ``instruction`` made which relation, and which were ignored (for ``interpret --explain``).
+
+    Raises:
+        InstructionError: As :func:`read_instruction`.
+    """
+    structure = _structure(instruction, labels)
+    return Explanation(tuple(structure.explanation), tuple(structure.ignored))
+
+
+def _structure(instruction: str, labels: Sequence[str]) -> Structure:
     if not isinstance(instruction, str) or not instruction.strip():
         raise InstructionError("the instruction is empty; name the objects to visit, e.g. 'Please visit A, then B.'")
     if len(instruction) > MAX_INSTRUCTION_CHARS:
         raise InstructionError(
             f"the instruction has {len(instruction)} characters; at most {MAX_INSTRUCTION_CHARS} are read"
         )
-    choices: list[dict[str, float]] = []
-    sentences, avoided = _parse(_tokenize(instruction, tuple(labels)), choices)
-    visited = {o for steps in sentences for s in steps for o in s.objects + tuple(x for r in s.relations for x in r[1])}
-    if not visited:
+    structure = relate(instruction, labels)
+    if not (any(structure.sentences) or structure.alternatives or structure.avoided or structure.untils):
         raise InstructionError(
             f"the instruction {instruction!r} asks to visit no object; the arena has {', '.join(labels)}"
         )
-    both = sorted(visited & set(avoided))
-    if both:
-        raise InstructionError(f"the instruction is contradictory: it asks to visit {both[0]!r} and never to touch it")
-    if len(choices) > MAX_AMBIGUITIES:
-        raise InstructionError(
-            f"the instruction has {len(choices)} ambiguous phrasings; at most {MAX_AMBIGUITIES} are weighed"
-        )
-    merged: dict[Formula, float] = {}
-    for combo in itertools.product(*(list(c.items()) for c in choices)):
-        weight = 1.0
-        for _, w in combo:
-            weight *= w
-        goal = _formula(sentences, [name for name, _ in combo], avoided)
-        merged[goal] = merged.get(goal, 0.0) + weight
-    total = sum(merged.values())
-    return sorted((Reading(g, w / total) for g, w in merged.items()), key=lambda r: -r.weight)
+    return structure
 
 
-# ---- words to tokens ----------------------------------------------------------------------
-def _tokenize(text: str, labels: tuple[str, ...]) -> list[tuple[str, str]]:
-    """(kind, word) tokens: objects (``OBJ``), the phrase kinds above, ``COMMA``, ``STOP``; other words are dropped."""
-    known = {label.lower(): label for label in labels}
-    words = _WORD.findall(text)
-    out: list[tuple[str, str]] = []
-    i = 0
-    while i < len(words):
-        word = words[i]
-        if word in ",;":
-            out.append(("COMMA", word))
-        elif word in ".!?":
-            out.append(("STOP", word))
-        elif len(word) == 1 and (word.lower() in known or ("A" <= word <= "Z" and word != "I")):
-            if word.lower() not in known:
-                raise InstructionError(
-                    f"the instruction names object {word!r}, but the arena has only {', '.join(labels)}"
-                )
-            out.append(("OBJ", known[word.lower()]))
+# ---- relations to a chain of places ----------------------------------------------------------------------
+def _chain(structure: Structure, combo: list[str]) -> list[Node]:
+    """The steps in order: first / unmarked / last, relations' new targets next to their anchors, then the
+    closest order that meets every relation (module docstring)."""
+    sentences = [[(0 if n.first else 2 if n.last else 1, n) for g in range(3) for n in s if (0 if n.first else 2 if n.last else 1) == g] for s in structure.sentences]  # fmt: skip
+    edges: list[tuple[Node, Node]] = []
+    for r in structure.relations:
+        edges.append((r.target, r.anchor) if r.kind == "after" else (r.anchor, r.target))
+        if not r.new:
+            continue
+        units = next((u for u in sentences if any(n is r.anchor for _, n in u)), None)
+        if units is None:  # the anchor is no step (a part of a group in any order): a place of its own
+            sentences.append([(1, r.target)])
+            continue
+        whole = r.choice is not None and combo[r.choice] == "whole"
+        at = next(i for i, (_, n) in enumerate(units) if n is r.anchor)
+        if r.kind == "after":
+            where, anchor = (0 if whole else at), units[0 if whole else at]
         else:
-            for n in range(min(_LONGEST, len(words) - i), 0, -1):
-                phrase = " ".join(w.lower() for w in words[i : i + n])
-                if phrase in _PHRASES:
-                    out.append((_PHRASES[phrase], phrase))
-                    i += n - 1
-                    break
-        i += 1
+            where, anchor = (len(units) if whole else at + 1), units[-1 if whole else at]
+        units.insert(where, (anchor[0], r.target))
+    order = [n for g in range(3) for units in sentences for gn, n in units if gn == g]
+    return _closest_order(order, edges)
+
+
+def _closest_order(order: list[Node], edges: list[tuple[Node, Node]]) -> list[Node]:
+    """``order`` if it meets every edge (a before b); else the order that does with the fewest pairs swapped."""
+    index = {id(n): i for i, n in enumerate(order)}
+    pairs = {(index[id(a)], index[id(b)]) for a, b in edges if id(a) in index and id(b) in index and a is not b}
+    if all(i < j for i, j in pairs):
+        return order
+    n = len(order)
+    preds = [0] * n
+    for i, j in pairs:
+        preds[j] |= 1 << i
+    if n > _EXACT_ORDER_STEPS:  # greedy: the earliest step whose predecessors are all placed
+        placed, out = 0, []
+        while len(out) < n:
+            nxt = next((x for x in range(n) if not placed >> x & 1 and preds[x] & ~placed == 0), None)
+            if nxt is None:
+                raise InstructionError(_circle_message(order, pairs))
+            placed |= 1 << nxt
+            out.append(order[nxt])
+        return out
+    full = (1 << n) - 1
+    best: dict[int, float] = {full: 0}
+
+    def cost(mask: int) -> float:
+        # the fewest swapped pairs to place the steps not in mask, after those in mask
+        if mask in best:
+            return best[mask]
+        value = float("inf")
+        for x in range(n):
+            if mask >> x & 1 or preds[x] & ~mask:
+                continue
+            later_before = sum(1 for y in range(x) if not mask >> y & 1)  # steps written before x placed after it
+            value = min(value, later_before + cost(mask | 1 << x))
+        best[mask] = value
+        return value
+
+    if cost(0) == float("inf"):
+        raise InstructionError(_circle_message(order, pairs))
+    mask, out = 0, []
+    while mask != full:
+        for x in range(n):
+            if mask >> x & 1 or preds[x] & ~mask:
+                continue
+            if sum(1 for y in range(x) if not mask >> y & 1) + cost(mask | 1 << x) == cost(mask):
+                out.append(order[x])
+                mask |= 1 << x
+                break
     return out
 
 
-# ---- tokens to steps --------------------------------------------------------------------------
-_SEPARATORS = ("COMMA", "SEQ", "FIRST", "LAST")
-_MODIFIERS = {"IN_ORDER", "ANY_ORDER", "OR_BOTH", "NOT_BOTH", "VISIT", "AND"}
+def _circle_message(order: list[Node], pairs: set[tuple[int, int]]) -> str:
+    i, j = next((i, j) for i, j in sorted(pairs) if (j, i) in pairs or True)
+    a, b = ("/".join(order[i].objects) or "a step"), ("/".join(order[j].objects) or "a step")
+    return f"the instruction's orders cannot all hold: they put {a} and {b} in a circle; say the order once"
 
 
-def _parse(tokens: list[tuple[str, str]], choices: list[dict[str, float]]) -> tuple[list[list[_Step]], list[str]]:
-    """The steps of each sentence in written order, and the forbidden objects."""
-    sentences, avoided = [], []
-    for sentence in _split(tokens, "STOP"):
-        pieces: list[tuple[str, list[tuple[str, str]]]] = []  # (the separator in front, tokens)
-        lead, piece = "", []
-        for kind, word in sentence + [("COMMA", "")]:
-            if kind not in _SEPARATORS:
-                piece.append((kind, word))
-                continue
-            if piece and pieces and not any(k == "OBJ" for k, _ in piece) and {k for k, _ in piece} <= _MODIFIERS:
-                pieces[-1][1].extend(piece)  # ", or both", ", in that order": they qualify the piece before
-            elif piece:
-                pieces.append((lead, piece))
-            if piece:
-                lead = ""
-            if kind in ("FIRST", "LAST") or (kind == "SEQ" and not lead):
-                lead = kind
-            piece = []
-        steps: list[_Step] = []
-        pending: list[tuple[str, tuple[str, ...]]] = []  # relations in front of the next step
-        for lead, piece in pieces:
-            step = _piece(piece, lead, pending, avoided)
-            if step is not None:
-                steps.append(step)
-        if pending:
-            raise InstructionError(f"'{pending[-1][0]} {' '.join(pending[-1][1])}' is not followed by a step")
-        for k, step in enumerate(steps):  # the ambiguities, in order of appearance
-            if step.combine == "or" and step.or_choice == -1:
-                step.or_choice = _ambiguity(choices, "or")
-            if step.combine == "and" and step.and_choice == -1:
-                step.and_choice = _ambiguity(choices, "and")
-            for i, (kind, objects, choice) in enumerate(step.relations):
-                inner = (kind == "after" and k > 0) or (kind == "before" and k < len(steps) - 1)
-                if choice == -1:  # written behind the step: the nearest step, or the whole sentence?
-                    step.relations[i] = (kind, objects, _ambiguity(choices, "after") if inner else None)
-        if steps:
-            sentences.append(steps)
-    return sentences, avoided
+def _places(node: Node, combo: list[str]) -> list[list[tuple[tuple[str, ...], bool]]]:
+    """A node's places: an *or* one place of alternatives, an unordered *and* or a ``par`` one place, else one per object."""
+    if node.combine == "par":
+        return [[entry for part in node.parts for place in _places(part, combo) for entry in place]]
+    if node.combine == "or":
+        exclusive = node.exclusive if node.or_choice is None else combo[node.or_choice] == "exclusive"
+        return [[(node.objects, bool(exclusive))]]
+    if node.combine == "and" and not (node.ordered if node.and_choice is None else combo[node.and_choice] == "ordered"):
+        return [[((o,), False) for o in node.objects]]
+    return [[((o,), False)] for o in node.objects]
 
 
-def _split(tokens: list[tuple[str, str]], kind: str) -> list[list[tuple[str, str]]]:
-    out, current = [], []
-    for tok in tokens:
-        if tok[0] == kind:
-            out.append(current)
-            current = []
-        else:
-            current.append(tok)
-    return [part for part in out + [current] if part]
-
-
-def _piece(piece, lead, pending, avoided) -> _Step | None:
-    """One piece between separators: a prohibition, a relation in front of the next step, or a step.
-
-    Ambiguities the words do not settle are marked -1 here and numbered by :func:`_parse`.
-    """
-    if piece[0][0] == "AND":  # "..., and never touch C": here the conjunction joins clauses
-        piece = piece[1:]
-    kinds = [k for k, _ in piece]
-    objects = tuple(w for k, w in piece if k == "OBJ")
-    text = " ".join(w for _, w in piece)
-    if not kinds or set(kinds) <= _MODIFIERS:
-        return None
-    if kinds[0] == "NEVER":
-        if not objects:
-            raise InstructionError(f"'{text}' names no object to avoid")
-        avoided.extend(objects)
-        return None
-    if kinds[0] in ("AFTER", "BEFORE", "HAVING"):
-        if not objects:
-            raise InstructionError(f"'{text}' names no object")
-        pending.append(("before" if kinds[0] == "BEFORE" else "after", objects))
-        return None
-    cut = next((i for i, k in enumerate(kinds) if k in ("AFTER", "BEFORE", "NEVER")), len(kinds))
-    head = set(kinds[:cut])
-    group = tuple(w for k, w in piece[:cut] if k == "OBJ")
-    if not group:
-        raise InstructionError(f"'{text}' names no object to visit")
-    step = _Step(group, first=lead == "FIRST", last=lead == "LAST")
-    if len(group) > 1 and "OR" in head:
-        step.combine = "or"
-        if "OR_BOTH" in head or "NOT_BOTH" in head:
-            step.exclusive = "NOT_BOTH" in head
-        else:
-            step.or_choice = -1
-    elif len(group) > 1:
-        step.combine = "and"
-        if "BOTH" in head or "ANY_ORDER" in head:
-            step.ordered = False
-        elif "IN_ORDER" not in head:
-            step.and_choice = -1
-    step.relations = [(kind, objs, None) for kind, objs in pending]  # in front: the step that follows
-    pending.clear()
-    rest = piece[cut:]
-    while rest:
-        j = next((i for i in range(1, len(rest)) if rest[i][0] in ("AFTER", "BEFORE", "NEVER")), len(rest))
-        objs = tuple(w for k, w in rest[:j] if k == "OBJ")
-        if not objs:
-            raise InstructionError(f"'{rest[0][1]}' is not followed by an object")
-        if rest[0][0] == "NEVER":
-            avoided.extend(objs)
-        else:
-            step.relations.append((rest[0][0].lower(), objs, -1))
-        rest = rest[j:]
-    return step
-
-
-def _ambiguity(choices: list[dict[str, float]], construction: str) -> int:
-    choices.append(construction_weights()[construction])
-    return len(choices) - 1
-
-
-# ---- steps to a formula ---------------------------------------------------------------------------
-def _formula(sentences: list[list[_Step]], combo: list[str], avoided: list[str]) -> Formula:
+# ---- places to a formula ---------------------------------------------------------------------------------
+def _formula(structure: Structure, combo: list[str]) -> Formula:
     """The formula of one combination of choices (module docstring)."""
-    groups: list[list[list[tuple[tuple[str, ...], bool]]]] = [[], [], []]  # first, unmarked, last
-    for steps in sentences:
-        for group, unit in _units(steps, combo):
-            groups[group] += _unit_places(unit, combo)
-    places = groups[0] + groups[1] + groups[2]
-    chains = [_ordered(chain) for chain in itertools.product(*places)]
+    places = [p for n in _chain(structure, combo) for p in _places(n, combo)]
+    chains, exclusive = _visits(places)
+    alternatives = []
+    for branches in structure.alternatives:
+        options = []
+        for branch in branches:
+            branch_chains, branch_exclusive = _visits([p for n in branch for p in _places(n, combo)])
+            options.append(conjunction(branch_chains + branch_exclusive))
+        alternative = options[0]
+        for option in options[1:]:
+            alternative = Or(alternative, option)
+        alternatives.append(alternative)
+    untils = [Until(Not(Prop(x)), _node_formula(n)) for x, n in structure.untils for _ in [0] if n.combine != "and"]
+    untils += [Until(Not(Prop(x)), Prop(o)) for x, n in structure.untils if n.combine == "and" for o in n.objects]
+    not_after = [Not(Eventually(And(_node_formula(n), Eventually(Prop(x))))) for x, n in structure.not_after]
+    forbidden = [Always(Not(Prop(o))) for o in dict.fromkeys(structure.avoided)]
+    return conjunction(list(dict.fromkeys(chains + exclusive + alternatives + untils + not_after + forbidden)))
+
+
+def _visits(places: list[list[tuple[tuple[str, ...], bool]]]) -> tuple[list[Formula], list[Formula]]:
+    """The ordered visits of a chain of places, and the exclusions of its exclusive alternatives."""
+    chains = [_ordered(chain) for chain in itertools.product(*places)] if places else []
     exclusive = [
         Not(And(Eventually(Prop(a)), Eventually(Prop(b))))
         for place in places
@@ -368,38 +236,16 @@ def _formula(sentences: list[list[_Step]], combo: list[str], avoided: list[str])
         if ex
         for a, b in itertools.combinations(objs, 2)
     ]
-    forbidden = [Always(Not(Prop(o))) for o in dict.fromkeys(avoided)]
-    return conjunction(list(dict.fromkeys(chains + exclusive + forbidden)))
+    return chains, exclusive
 
 
-def _units(steps: list[_Step], combo: list[str]) -> list[tuple[int, _Step]]:
-    """A sentence's steps in order, each with its group (0 first, 1 unmarked, 2 last): the steps marked first
-    and last go to the front and the back of the whole instruction, and the relations become steps of
-    their own, in the group of the step they are placed against."""
-    group = [0 if s.first else 2 if s.last else 1 for s in steps]
-    units = [(g, s) for g in range(3) for s, gs in zip(steps, group) if gs == g]
-    for _, step in list(units):
-        for kind, objects, choice in step.relations:
-            whole = choice is not None and combo[choice] == "whole"  # None: the nearest step
-            new = _Step(objects, combine="and" if len(objects) > 1 else "one", ordered=True)
-            at = next(i for i, (_, s) in enumerate(units) if s is step)
-            if kind == "after":
-                where = 0 if whole else at
-            else:
-                where = len(units) if whole else at + 1
-            anchor = units[0 if whole else at] if kind == "after" else units[-1 if whole else at]
-            units.insert(where, (anchor[0], new))
-    return units
-
-
-def _unit_places(unit: _Step, combo: list[str]) -> list[list[tuple[tuple[str, ...], bool]]]:
-    """A unit's places: an *or* one place of alternatives, an unordered *and* one place, else one per object."""
-    if unit.combine == "or":
-        exclusive = unit.exclusive if unit.or_choice is None else combo[unit.or_choice] == "exclusive"
-        return [[(unit.objects, exclusive)]]
-    if unit.combine == "and" and not (unit.ordered if unit.and_choice is None else combo[unit.and_choice] == "ordered"):
-        return [[((o,), False) for o in unit.objects]]
-    return [[((o,), False)] for o in unit.objects]
+def _node_formula(node: Node) -> Formula:
+    """A node as a state formula: the object, or its alternatives (``A | B``)."""
+    objects = node.objects or tuple(o for p in node.parts for o in p.objects)
+    out: Formula = Prop(objects[0])
+    for o in objects[1:]:
+        out = Or(out, Prop(o))
+    return out
 
 
 def _ordered(chain: Sequence[tuple[tuple[str, ...], bool]]) -> Formula:

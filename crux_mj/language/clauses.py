@@ -1,0 +1,219 @@
+"""From text to phrases: tokens, groups of objects, and the words in front of and behind each group.
+
+A *group* is the objects a stretch of text names together: ``A``; ``A, B and C``; ``either A or
+B``; a quantifier (``every object``, ``nothing else``, ``any room``); or a pronoun (``it``,
+``there``) standing for the group named before it. Objects join one group when only list words
+lie between them (commas, and, or, nor, the) or the same verb or preposition again ("to A and to
+B", "through A or through B").
+
+A *phrase* is a group with the words in front of it since the group before (``prefix``) and the
+words right behind it that can only be about it (``post``: "first", "in any order", "is off
+limits", "if you like" ...). :mod:`crux_mj.language.relations` reads what a phrase says.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from .lexicon import Token, is_enumerator, phrase_at, split_words, word_kind
+from .objects import find_objects
+
+#: Kinds that end the words about one group and start those about the next.
+RESETS = frozenset(("BREAK", "NUM", "SEQ", "ORDINAL"))
+#: Kinds that may stand right behind a group and be about it.
+_POST = frozenset(
+    ("FILLER", "UNKNOWN", "COPULA", "FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH",
+     "OPTIONAL", "PERMIT", "SEPARATELY", "ONLY")
+)  # fmt: skip
+#: Kinds that, behind a group and after a copula ("A is off limits", "A must be reached"), are about it.
+_AFTER_COPULA = frozenset(("NEG", "VISIT", "PATH", "ANY"))
+#: Kinds that, at the very end of a sentence with nothing after them, are about the group before ("C comes after").
+_DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ"))
+#: Words that repeated between two objects keep them in one group ("to A and to B").
+_GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
+_QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
+#: Negations that are a copula and a negation in one ("is not", "must not", "can't").
+_COPULAS = frozenset(
+    "is isn't isnt are aren't arent must mustn't mustnt should shouldn't shouldnt may cannot can't cant can will won't".split()
+)
+
+
+@dataclass
+class Group:
+    """Objects named together.
+
+    Attributes:
+        objects: The labels, in the order written (empty for a quantifier or a pronoun).
+        joins: The list words between them: kinds among ``COMMA``, ``AND``, ``OR``, ``NOR``.
+        quantifier: ``ALL``, ``REST``, ``NONE`` or ``ANY`` for a quantifier group, else "".
+        pronoun: The pronoun's token for a pronoun group, else None.
+        tokens: The group's tokens.
+    """
+
+    objects: tuple[str, ...]
+    joins: frozenset[str] = frozenset()
+    quantifier: str = ""
+    pronoun: Token | None = None
+    tokens: list[Token] = field(default_factory=list)
+
+
+@dataclass
+class Phrase:
+    """A group with the words in front of it (since the group before) and those behind it about it."""
+
+    prefix: list[Token]
+    group: Group
+    post: list[Token]
+    sentence: int
+
+
+@dataclass
+class Sentence:
+    """A sentence's phrases, and the words after its last phrase that are about no group in particular."""
+
+    phrases: list[Phrase]
+    trailing: list[Token]
+
+
+def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
+    """The tokens of ``text``: objects (``OBJ``, via :func:`~crux_mj.language.objects.find_objects`), known phrases
+    (longest first), punctuation, list numbers, and ``UNKNOWN`` words.
+
+    Raises:
+        InstructionError: If a word names an object the arena does not have.
+    """
+    words = split_words(text)
+    objects = find_objects(words, labels)
+    tokens: list[Token] = []
+    i = 0
+    while i < len(words):
+        if i in objects:
+            tokens.append(Token("OBJ", words[i], i, i + 1, objects[i]))
+            i += 1
+            continue
+        if is_enumerator(words, i):
+            tokens.append(Token("NUM", words[i], i, i + 1))
+            i += 1
+            continue
+        kind = word_kind(words[i])
+        if kind in ("COMMA", "BREAK", "STOP", "NUM"):
+            tokens.append(Token(kind, words[i], i, i + 1))
+            i += 1
+            continue
+        kind, n = phrase_at(words, i, set(objects))
+        tokens.append(Token(kind, " ".join(words[i : i + n]), i, i + n))
+        i += n
+    return tokens
+
+
+def split_sentences(tokens: list[Token]) -> list[Sentence]:
+    """The sentences of ``tokens`` with their phrases (module docstring), those without a group included."""
+    out: list[Sentence] = []
+    current: list[Token] = []
+    for tok in tokens + [Token("STOP", "", -1, -1)]:
+        if tok.kind != "STOP":
+            current.append(tok)
+            continue
+        if current:
+            out.append(_phrases(current, len(out)))
+        current = []
+    return out
+
+
+def _phrases(tokens: list[Token], index: int) -> Sentence:
+    phrases: list[Phrase] = []
+    between: list[Token] = []
+    i = 0
+    while i < len(tokens):
+        if _starts_group(tokens, i):
+            group, i = _group(tokens, i, between)
+            if phrases:
+                post, between = _split_between(between)
+                phrases[-1].post = post
+            phrases.append(Phrase(between, group, [], index))
+            between = []
+        else:
+            between.append(tokens[i])
+            i += 1
+    trailing = between
+    if phrases:
+        post, trailing = _split_between(between, last=True)
+        phrases[-1].post = post
+    return Sentence(phrases, trailing)
+
+
+def _starts_group(tokens: list[Token], i: int) -> bool:
+    kind = tokens[i].kind
+    if kind in ("OBJ", "PRON", "REST", "NONE"):
+        return not (kind == "PRON" and _subject_pronoun(tokens, i))
+    if kind in ("ALL", "ANY"):  # "every object", "any room": a quantifier unless objects follow ("one of A and B")
+        return _next_object(tokens, i + 1) is None
+    return False
+
+
+def _subject_pronoun(tokens: list[Token], i: int) -> bool:
+    """Whether the pronoun at ``i`` is a clause's subject ("it needs to visit A", "it is closed"): not an object."""
+    if tokens[i].text.lower() not in ("it", "they", "this", "that", "these", "those", "there", "which"):
+        return False
+    before = tokens[i - 1].kind if i > 0 else "BREAK"
+    after = tokens[i + 1].kind if i + 1 < len(tokens) else "BREAK"
+    if tokens[i].text.lower() == "which":  # a relative pronoun only after a comma: ", which you must not touch"
+        return before != "COMMA"
+    at_start = before in ("BREAK", "COMMA", "NUM", "SEQ", "AND") or i == 0
+    return at_start and after not in ("BREAK", "COMMA", "STOP")
+
+
+def _next_object(tokens: list[Token], i: int) -> int | None:
+    """The index of the object at ``i``, past fillers, or None."""
+    while i < len(tokens) and tokens[i].kind == "FILLER":
+        i += 1
+    return i if i < len(tokens) and tokens[i].kind == "OBJ" else None
+
+
+def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int]:
+    """The group starting at ``tokens[i]``, and the index after it."""
+    tok = tokens[i]
+    if tok.kind == "PRON":
+        return Group((), pronoun=tok, tokens=[tok]), i + 1
+    if tok.kind in _QUANTIFIERS:
+        return Group((), quantifier=tok.kind, tokens=[tok]), i + 1
+    role = next((t.text.lower() for t in reversed(prefix) if t.kind in ("VISIT", "PATH", "NEG", "FIRST", "LAST")), "")
+    repeats = {role, role.split()[-1]} if role else set()  # "go to A and to B": the verb, or its preposition
+    objects, joins, used = [tok.label], set(), [tok]
+    i += 1
+    while i < len(tokens):
+        j, seen = i, []
+        while j < len(tokens) and (
+            tokens[j].kind in _GLUE or tokens[j].kind in ("FILLER", "EITHER", "BOTH") or tokens[j].text.lower() in repeats
+        ):
+            seen.append(tokens[j])
+            j += 1
+        if j >= len(tokens) or tokens[j].kind != "OBJ":
+            break
+        if seen and not any(t.kind in _GLUE for t in seen):
+            break  # "A the B": objects with no list word between are joined only directly ("A B C")
+        if any(t.text.lower() in repeats for t in seen) and not any(t.kind in ("AND", "OR", "NOR") for t in seen):
+            break  # "visit B, visit C": a verb again after a comma alone starts a clause
+        if len(objects) == 1 and seen and seen[0].kind == "COMMA" and any(t.kind in ("AND", "OR") for t in seen):
+            break  # "after A, and C after B": a comma and a conjunction after one object start a clause
+        joins.update(t.kind for t in seen if t.kind in _GLUE)
+        objects.append(tokens[j].label)
+        used += seen + [tokens[j]]
+        i = j + 1
+    return Group(tuple(objects), frozenset(joins), tokens=used), i
+
+
+def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token], list[Token]]:
+    """The words between two groups: those about the group before (post), and the rest (the next prefix)."""
+    cut, copula = 0, False
+    while cut < len(tokens):
+        kind = tokens[cut].kind
+        copula = copula or kind == "COPULA" or (kind == "NEG" and tokens[cut].text.lower().split()[0] in _COPULAS)
+        if kind in _POST or (copula and kind in _AFTER_COPULA):
+            cut += 1
+        elif last and kind in _DANGLING and all(t.kind in _POST for t in tokens[cut + 1 :]):
+            cut += 1  # "C comes after.": about C, with nothing after it
+        else:
+            break
+    return tokens[:cut], tokens[cut:]

@@ -1,0 +1,296 @@
+"""The reader's words: each known word or phrase has one kind, and the text becomes a list of tokens.
+
+A kind says what a word does to the objects near it (:mod:`crux_mj.language.grammar` reads them):
+
+* roles: ``VISIT`` (go to, reach, touch ...), ``PATH`` (through, via: a waypoint on the way to
+  the goal), ``NEG`` (never, avoid, without, off limits ...), ``POSTPONE`` (hold off on, wait
+  to: not yet, but later), ``OPTIONAL`` (if you like), ``PERMIT`` (is fine to);
+* order: ``SEQ`` (then, after that), ``FIRST``, ``LAST``, ``ORDINAL`` (second, third),
+  ``AFTER`` / ``BEFORE`` / ``UNTIL`` with an object, ``PRE`` (before that), ``ONLY`` (strict
+  "only after"), ``ANY_ORDER``, ``IN_ORDER``, ``SEPARATELY``;
+* groups: ``AND``, ``OR``, ``NOR``, ``EITHER``, ``BOTH``, ``NEITHER``, ``OR_BOTH``,
+  ``NOT_BOTH``; quantifiers ``ALL`` (every object), ``REST`` (the others), ``NONE`` (nothing
+  else), ``ANY`` (one of); ``PRON`` (it, them, there: the group named before);
+* ``COPULA`` (is, must be: a negation after it applies to the object before it);
+* punctuation: ``COMMA``, ``BREAK`` (; : - and brackets), ``STOP`` (. ! ?), ``NUM`` (list
+  numbers: 1), (ii), b));
+* ``FILLER``: known words that change nothing (the, please, robot ...). Every other word is
+  ``UNKNOWN``; the grammar never lets an unknown word next to an object decide its role.
+
+Phrases are matched longest first, so "stay away from" is one ``NEG`` and "after that" one ``SEQ``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+
+def _words(text: str) -> tuple[str, ...]:
+    return tuple(p.strip() for p in text.split("|") if p.strip())
+
+
+_KINDS: dict[str, tuple[str, ...]] = {
+    "VISIT": _words(
+        """visit | visits | visited | visiting | go | goes | going | gone | went | go to | go over to | go on to
+        | go into | go in to | get | gets | got | getting | get to | get over to | get into | reach | reaches
+        | reached | reaching | enter | enters | entered | entering | touch | touches | touched | touching | tap | tag
+        | hit | see | seen | check | check out | arrive | arrives | arrived | arriving | head | heads
+        | heading | headed | move | moves | moving | moved | move on to | travel | travels | travelling
+        | traveling | travelled | traveled | proceed | proceeds | proceeding | walk | walks | walking | drive
+        | drives | driving | navigate | navigates | navigating | come | comes | coming | came | come by
+        | stop at | stop by | stopping by | stopped by | stops at | swing by | swing over to | swinging by
+        | drop by | drop in at | pop over to | pop by | make your way | make your way to | make your way over to
+        | make it to | make for | be at | been to | been at | pay a visit to | a visit to | visit to
+        | visits to | call at | set foot on | set foot in | setting foot on | setting foot in | step on
+        | step into | land on | continue | continues | continuing | continue to | keep going | carry on
+        | return to | go back to | back to | come back to | to | into | in to | towards | toward | onto
+        | destination | target | goal | approach | arrival at | arrive in | go near | going near | near | find | lead | leads
+        | reaching for | navigate to | stop in | gain access to | access | progress | progress to
+        | on the way to | on your way to | en route to | when proceeding to | while proceeding to
+        | when going to | while going to | while heading to | when heading to | in going towards
+        | in going to | on its way to | on the way into | up to | over to | down to | on to | trip to
+        | a trip to | a stop at | stop off at | hop over to | run to | roll to | roll over to""",
+    ),
+    "PATH": _words(
+        """through | thru | throught | via | by way of | pass through | passes through | passing through
+        | passed through | passed | pass | passes | passing | pass by | passing by | cross | crosses | crossing
+        | crossed | across | use | uses | using | used | take | takes | taking | took | traverse | traversing
+        | from | starting from | route through | by going through | by passing through | by using
+        | by taking | go through | goes through | going through | went through | travel through
+        | move through | moving through | walk through | drive through | in from | out of""",
+    ),
+    "NEG": _words(
+        """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't
+        | isnt | aren't | arent | is not | are not | must not | mustn't | mustnt | should not | shouldn't
+        | shouldnt | may not | cannot | can't | cant | can not | won't | wont | will not | without | avoid
+        | avoids | avoided | avoiding | except | excepting | excluding | exclude | but not | other than
+        | rather than | instead of | opposite of | the opposite of | non | none of | skip | skips | skipping
+        | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
+        | goes around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
+        | forget | forgetting | ignore | ignoring | omit | omitting | leave out | steer clear of
+        | steering clear of | steers clear of | stay clear of | staying clear of | keep clear of
+        | keeping clear of | clear of | stay away from | staying away from | stays away from
+        | keep away from | keeping away from | away from | stay out of | staying out of | keep out of
+        | keeping out of | stay off | keep off | keeping off | off | refrain from | abstain from
+        | under no circumstances | at no point | at no time | in no case | off limits | forbidden
+        | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
+        | unvisited | left alone | leave alone | leave it alone | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
+        | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
+        | out of the question | nor | keep your distance from | at a distance from | far from""",
+    ),
+    "POSTPONE": _words("hold off on | hold off | wait to | wait before | postpone | delay | put off"),
+    "OPTIONAL": _words(
+        "if you like | if you want | if you wish | if you feel like it | optionally | optional | is optional"
+    ),
+    "PERMIT": _words("fine to | ok to | okay to | allowed to | free to | permitted to"),
+    "SEQ": _words(
+        """then | and then | after that | and after that | afterwards | afterward | and afterwards | next
+        | and next | later | later on | subsequently | followed by | thereafter | from there | after this
+        | after which | once there | once done | when done | stop when | stop once | stop after
+        | and stop when | then stop once | from here | and then to | after that to | move on | go on
+        | come next | comes next""",
+    ),
+    "FIRST": _words(
+        """first | firstly | first of all | at first | initially | to begin | to begin with | to start
+        | to start with | begin | begins | begin with | begin at | begin by | start | starts | start with
+        | start at | start by | start off at | start off by | starting with | starting at | kick off
+        | kick off at | kick things off | kick things off at | as a first step | first step | first stop
+        | the first stop | step one | 1st | before anything else | first thing | the first thing
+        | first object | the first object | your first stop | first destination""",
+    ),
+    "LAST": _words(
+        """last | lastly | finally | and finally | last of all | at last | at the end | in the end | end | ends
+        | end at | end with | end by | end up | end up at | end up in | end up on | ends up in | ends up at
+        | ending at | ending with | ending up at | ends at | finish | finish at | finish with | finish by
+        | finish up at | finishing at | finishing with | final | final stop | final destination | the final stop
+        | last stop | the last stop | last thing | the last thing | last object | the last object | wrap up
+        | wrap up at | wrap up with | wrap things up at | terminate | terminate at | terminating at | conclude
+        | conclude at | conclude with | ultimately | as a last step | last step | end your route at""",
+    ),
+    "ORDINAL": _words(
+        """second | secondly | third | thirdly | fourth | fourthly | 2nd | 3rd | 4th | 5th | step two
+        | step three | step four | as a second step | as a third step | second stop | third stop
+        | fourth stop""",
+    ),
+    "AFTER": _words(
+        """after | once | when | having | having first | following | upon | as soon as | later than
+        | comes after | come after | follows | follow | after visiting | only when | provided""",
+    ),
+    "BEFORE": _words(
+        """before | prior to | ahead of | earlier than | precedes | precede | preceding | comes before
+        | come before | sooner than | in advance of | previous to""",
+    ),
+    "PRE": _words("before that | before this | before doing so | beforehand | prior to that | before then"),
+    "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
+    "ONLY": _words("only | only ever | solely | strictly only"),
+    "AND": _words("and | as well as | plus | along with | together with | and also | & | in addition to"),
+    "OR": _words("or | or else | alternatively | or otherwise"),
+    "EITHER": _words("either"),
+    "BOTH": _words("both"),
+    "NEITHER": _words("neither"),
+    "OR_BOTH": _words("or both | or even both | possibly both | or maybe both | and or"),
+    "NOT_BOTH": _words(
+        "but not both | not both | and not both | never both | but never both | only one of them | just one of them"
+    ),
+    "ALL": _words(
+        """every object | every one | everything | all objects | all the objects | all of the objects
+        | all three | all four | all three objects | all four objects | each object | all | every | each
+        | everywhere | each one | every single object | all of them"""
+    ),
+    "REST": _words(
+        "the rest | the others | the remaining objects | the remaining ones | the other objects | all the others"
+    ),
+    "NONE": _words(
+        """nothing | nowhere | nothing else | nowhere else | no other object | no other objects | no other place
+        | no other places | none else | no where else | nothing but | no other"""
+    ),
+    "ANY": _words(
+        """any one of | one of | any of | either of | at least one of | one of the following | any single one
+        | any one | whichever one | any | some | just one of | only one of | a single one of | either one"""
+    ),
+    "PRON": _words(
+        """it | them | those | these | there | doing so | do so | that one | this one | both of those
+        | both of them | either of them | one of them | each of them | which | that is done | that's done
+        | this is done | that is finished | it is done | that place | that object | the latter"""
+    ),
+    "SEPARATELY": _words("separately | independently"),
+    "ANY_ORDER": _words(
+        """in any order | in either order | in no particular order | no particular order | in whatever order
+        | in whichever order | any order | either order | whatever order | whichever order | order does not matter
+        | order doesn't matter | the order does not matter | the order doesn't matter | regardless of order
+        | order irrelevant | in any sequence | either one first | whichever first | either first | in random order
+        | any sequence"""
+    ),
+    "IN_ORDER": _words(
+        """in that order | in this order | in order | in the order given | in the order listed | in sequence
+        | one after the other | one after another | respectively | in turn | sequentially | consecutively
+        | in the given order | in the stated order | in the same order | in the order written"""
+    ),
+    "COPULA": _words(
+        """is | are | be | being | was | were | must | should | may | might | can | could | will | would | shall
+        | has to be | have to be | needs to be | need to be | remain | remains | stay | stays | is to be | are to be
+        | must be | should be | must remain | should remain | gets | 's | is being | are being | has been | have been"""
+    ),
+    "FILLER": _words(
+        """the | a | an | please | kindly | pls | robot | robots | you | your | yours | you're | youre | you've
+        | you'll | you'd | yourself | we | we're | i | i'm | i'd | i've | me | my | us | our | let | let's | lets
+        | of | on | in | at | for | with | by | up | down | over | about | its | it's | their | they | they're
+        | that | this | these ones | so | and so | such | as | if | if you could | if you can | if possible
+        | whatever happens | no matter what | oh | okay | ok | well | now | here | here's | here is
+        | right | right away | straight | straight away | straightaway | directly | immediately | quickly
+        | slowly | carefully | safely | also | too | as well | again | just | simply | really | actually
+        | eventually | sometime | some time | at some point | somewhere | in between | in the middle
+        | the middle | middle | between | sure | make sure | ensure | be sure | be careful | careful | want
+        | wants | wanted | need | needs | needed | like | would like | love | have | has | had | do | does | did
+        | doing | done | finished | complete | completed | try | tries | attempt | aim | plan | plans | task
+        | tasks | job | mission | route | routes | path | paths | way | ways | trip | journey | itinerary | tour
+        | look | a look | room | rooms | rom | area | areas | box | square | squares | rectangle | rectangular
+        | rectanglular | place | places | spot | spots | space | spaces | region | zone | zones | door | doors
+        | hallway | passage | side | object | objects | thing | things | item | items | one | ones | point
+        | points | stop | stops | step | steps | location | locations | position | cell | cells | landmark
+        | landmarks | other | another | else | same | different | opposite | own | colour | color | white
+        | black | large | small | big | little | whole | entire | time | times | entire time | whole time
+        | the whole time | the entire time | throughout | at any time | at all times | at all | entirely
+        | completely | totally | altogether | ever | even | at any point | under any circumstances
+        | in any case | whatsoever | anywhere | anywhere near | close to | next to | by the way | order
+        | sequence | matter | matters | irrelevant | up to you | your choice | choose | chooses | pick | picks
+        | decide | whichever | whatever | either way | suits | suit | fine | ok | okay | good | nice | great
+        | enough | will do | would do | is all | that's all | all i ask | works | work | can do | able
+        | allowed | permitted | rule | rules | only rule | goal is | target is | leave | leaves | leaving
+        | exit | exits | exiting | stay on | remain on | wait | waiting | following | given | listed | below
+        | above | these | tasks are | then it | ready | go ahead | start moving | following ones | each of
+        | closer | closest | nearer | nearest | shortest | quickest | fastest | far | away | today
+        | tomorrow | testing | test | new | old | think | guess | suppose | because | since | due to | so that
+        | in order to | though | although | however | but | yet | while | whilst | meanwhile | along | along the way
+        | on the way | on your way | on the route | en route | at the same time | keep | keeps | keeping
+        | make | makes | making | made | give | gives | giving | pay | paying | set | sets | be | being
+        | wheels | foot | feet | hand | hands | floor | ground | inside | outside | within | in there
+        | go in | head in | get in | come in | enter it | one square | first square | square you end up on
+        | which leads | leads to | that leads | it takes | takes you | while being | being sure | sure to
+        | stepping | instead | them all | both | either one | a single | single | any single | at least
+        | at one point | at first glance | as you please | as you like
+        | choice | your pick | options | option | possible | possibly | maybe | perhaps | probably | than
+        | gain | only task | only thing | only place | only one | moment | second time | twice
+        | once more | another time | route should | your route | the route | the path | the robot | i want | i need | i think | ask | asks | asked | tell | telling | told | there is | there are
+        | there's | is there | hello | hi | thanks | thank you | cheers | dear | sir | madam""",
+    ),
+}
+
+#: Kinds that are punctuation rather than words.
+PUNCTUATION = {",": "COMMA", ";": "BREAK", ":": "BREAK", "-": "BREAK", "(": "BREAK", ")": "BREAK",
+               ".": "STOP", "!": "STOP", "?": "STOP"}
+
+_PHRASES: dict[tuple[str, ...], str] = {}
+for _kind, _phrases in _KINDS.items():
+    for _phrase in _phrases:
+        _PHRASES.setdefault(tuple(_phrase.split()), _kind)  # the first kind listed wins a clash
+_LONGEST = max(len(p) for p in _PHRASES)
+
+_ROMAN = re.compile(r"^(i{1,3}|iv|v|vi{0,3}|ix|x)$")
+_TOKEN = re.compile(r"\d+(?:st|nd|rd|th)\b|\d+|[^\W\d_]+(?:'[^\W\d_]+)*|'[^\W\d_]+|[,;:.!?()\-&]")
+
+
+@dataclass(frozen=True)
+class Token:
+    """One token: its kind, its words as written, and where they are in the list of words (``start`` to ``end``).
+
+    For an object, ``kind`` is ``OBJ`` and ``label`` the object's label.
+    """
+
+    kind: str
+    text: str
+    start: int
+    end: int
+    label: str = ""
+
+
+def normalise(text: str) -> str:
+    """The text with typographic quotes and dashes made plain, and words joined by hyphens split.
+
+    "Don’t" is "Don't"; a dash between spaces is a break; "no-go" is "no go"; "A/B" is "A or B".
+    """
+    text = text.replace("\u2019", "'").replace("\u2018", "'").replace("\u02bc", "'")
+    text = re.sub(r"[\u201c\u201d\"`]", " ", text)
+    text = re.sub(r"[\u2010-\u2015\u2212]", " - ", text)
+    text = re.sub(r"(?<=[^\W\d_])-(?=[^\W\d_])", " ", text)
+    text = re.sub(r"\band\s*/\s*or\b", " or both ", text, flags=re.IGNORECASE)
+    return re.sub(r"(?<=\w)\s*/\s*(?=\w)", " or ", text)
+
+
+def split_words(text: str) -> list[str]:
+    """The words and punctuation marks of (normalised) ``text``, in order."""
+    return _TOKEN.findall(normalise(text))
+
+
+def word_kind(word: str) -> str:
+    """The kind of one word on its own (punctuation, or its one-word phrase), ``UNKNOWN`` if none."""
+    if word in PUNCTUATION:
+        return PUNCTUATION[word]
+    if word.isdigit():
+        return "NUM"
+    return _PHRASES.get((word.lower(),), "UNKNOWN")
+
+
+def phrase_at(words: list[str], i: int, stop: set[int]) -> tuple[str, int]:
+    """The longest known phrase starting at ``words[i]`` (not running into an index of ``stop``): (kind, length).
+
+    Returns ``("UNKNOWN", 1)`` when no phrase starts there.
+    """
+    for n in range(min(_LONGEST, len(words) - i), 0, -1):
+        if any(j in stop for j in range(i, i + n)):
+            continue
+        kind = _PHRASES.get(tuple(w.lower() for w in words[i : i + n]))
+        if kind is not None:
+            return kind, n
+    return "UNKNOWN", 1
+
+
+def is_enumerator(words: list[str], i: int) -> bool:
+    """Whether ``words[i]`` numbers a list item: a number (``1)``, ``2.``, ``step 3``), or a small letter or
+    roman numeral before a closing bracket (``b)``, ``(ii)``)."""
+    word = words[i]
+    if word.isdigit():
+        return True
+    after = words[i + 1] if i + 1 < len(words) else ""
+    return after == ")" and (len(word) == 1 and word.islower() or bool(_ROMAN.match(word)))

@@ -1,0 +1,850 @@
+"""What the phrases say: visits, the order between them, and what is forbidden (the reader's few rules).
+
+Each phrase (:mod:`crux_mj.language.clauses`) is read by the same rules:
+
+1. **Polarity.** The negations in front of a group, since the last break, are counted, with one
+   behind it after a copula ("A is off limits", "Touching A is prohibited"): an odd count forbids
+   the group ("never go to C", "keep clear of C"), an even count visits it ("don't miss B", "never
+   forget to touch C"). A negation stated before a comma carries over it only when nothing but
+   emphasis stands with it ("Never, ever visit B"). "Hold off on / wait to X until Y" postpones X.
+   "if you like" makes a group optional; "is fine to touch" permits without asking.
+2. **Relations.** ``after`` / ``before`` / ``until`` (and their synonyms: once, having, prior to,
+   ahead of, later than, precedes ...) make a group a *target* that is ordered against an
+   *anchor*: the steps that follow when the relation is stated first ("Before C, go to A"), the
+   relation before it in a chain ("A after B after C"), else the step before it ("Go to C, but
+   only after A"). Against a forbidden anchor, ``until`` / ``before`` keep it away only until
+   the target ("avoid C until A": ``!C U A``) and ``after`` forbids it after ("!F(A & F C)").
+   "only after" / "not before" also keep the anchor away until the target. "before that" / "before
+   doing so" order a clause's steps before the step said just before it. A target that is
+   already a step is the same visit, so relations may anchor a middle step from both sides.
+3. **Order.** Otherwise steps follow each other as written; ``first`` / ``last`` (start with,
+   end at, final stop ...) put a step at the front or the back; "through X" / "via X" behind a
+   goal puts X before it; "in any order", "order does not matter" (and the like) let a group,
+   or the steps before, be visited in any order; "separately" lets two steps be.
+4. **Groups.** "A and B" and "A or B" follow the speaker model's ambiguities; "both", "in any
+   order", "or both", "but not both", "one of" settle them. A clause-level "or" ("Go to A then
+   B, or go to B then C") makes alternatives. Quantifiers: "every object" (all not forbidden),
+   "the others", "nothing except X" / "nowhere else" (X, and no other object), "any room".
+5. **Pronouns** ("it", "there", "them", "doing so") stand for the group named before, so a
+   label before a colon takes what is said of it ("A: avoid it").
+
+A word the reader does not know, in the clause of an object whose role it could decide, is
+refused with its name (:class:`~crux_mj.errors.InstructionError`): it never silently becomes a
+visit.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from ..errors import InstructionError
+from .clauses import RESETS, Group, Phrase, Sentence, split_sentences, tokenize
+from .lexicon import Token
+from .speaker import construction_weights
+
+#: Fillers that may stand with a negation before a comma and let it carry over ("Never, ever ...").
+_EMPHASIS = frozenset(
+    (
+        "ever", "at all", "under any circumstances", "whatever happens", "no matter what", "at any time",
+        "please", "but", "and", "so", "whatsoever", "really", "absolutely", "and please", "again",
+    )
+)  # fmt: skip
+#: Negations that, right after a quantifier, name its exception ("every object except C").
+_EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not", "rather than"))
+#: Separators that end a clause for a relation's anchor, and a pronoun's search.
+_CLAUSE_END = frozenset(("BREAK", "NUM"))
+_MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
+_ORDER_WORDS = (
+    "any", "whatever", "whichever", "either", "no ", "not", "matter", "irrelevant", "pick", "choose", "choice",
+    "up to you", "free", "flexible", "random", "like", "please", "want",
+)  # fmt: skip
+
+
+@dataclass(eq=False)
+class Node:
+    """One visit: a group of objects and how they combine.
+
+    ``combine`` is ``one``, ``and``, ``or`` or ``par`` (``parts`` visited in any order).
+    ``ordered`` (an *and*) and ``exclusive`` (an *or*) are None until an ambiguity decides them,
+    and ``and_choice`` / ``or_choice`` then index that ambiguity. ``first`` / ``last`` put the
+    visit at the front or the back of the instruction.
+    """
+
+    objects: tuple[str, ...]
+    combine: str = "one"
+    ordered: bool | None = True
+    exclusive: bool | None = False
+    and_choice: int | None = None
+    or_choice: int | None = None
+    first: bool = False
+    last: bool = False
+    parts: tuple[Node, ...] = ()
+    words: str = ""
+    seq: bool = False  # an explicit sequence word ("then", "2)") was written in front of it
+    any_order_run: bool = False  # "the order is up to you" said behind it: it and the steps before, any order
+
+
+@dataclass(eq=False)
+class Relation:
+    """An order between two visits.
+
+    Attributes:
+        kind: ``after`` (the target comes before the anchor) or ``before`` (after it).
+        anchor: The visit the relation is stated of.
+        target: The visit it orders against the anchor.
+        choice: For a new target behind a step in the middle of its sentence, the index of the
+            ambiguity "the nearest step, or the whole sentence"; None: next to the anchor.
+        new: The target is a visit of its own, placed next to the anchor; False: it is also a
+            step, and the relation only orders the two.
+    """
+
+    kind: str
+    anchor: Node
+    target: Node
+    choice: int | None
+    new: bool
+    inner: bool = False  # behind a step in the middle of its sentence: "nearest or whole" is ambiguous
+
+
+@dataclass
+class Structure:
+    """Everything an instruction says, before its ambiguities are decided.
+
+    Attributes:
+        sentences: Each sentence's steps in written order.
+        relations: The orders stated between visits, in written order.
+        avoided: Objects never to touch.
+        untils: ``(X, node)``: X is not touched until the node's visit (``!X U node``).
+        not_after: ``(X, node)``: X is not touched after the node's visit.
+        alternatives: Clause-level "or": each entry is the branches, each a chain of steps.
+        choices: Each ambiguity's readings and their weights (the speaker model's posterior).
+        explanation: ``(what, words)``: which words said what.
+        ignored: Words that said nothing.
+    """
+
+    sentences: list[list[Node]] = field(default_factory=list)
+    relations: list[Relation] = field(default_factory=list)
+    avoided: list[str] = field(default_factory=list)
+    untils: list[tuple[str, Node]] = field(default_factory=list)
+    not_after: list[tuple[str, Node]] = field(default_factory=list)
+    alternatives: list[list[list[Node]]] = field(default_factory=list)
+    choices: list[dict[str, float]] = field(default_factory=list)
+    explanation: list[tuple[str, str]] = field(default_factory=list)
+    ignored: list[str] = field(default_factory=list)
+
+
+@dataclass(eq=False)
+class _Said:
+    """What one phrase says (rule 1), before relations and pronouns are resolved."""
+
+    phrase: Phrase
+    polarity: str  # visit, avoid, postpone, optional, mention
+    role: str  # goal, path, bare
+    relation: str | None  # after, before, until
+    strict: bool
+    first: bool
+    last: bool
+    seq: bool  # an explicit sequence word in front of it
+    alt: bool  # a clause-level "or" in front of it
+    separately: bool
+    pre: bool  # "before that" about it
+    clause_start: bool  # a break or a comma in front of it (or the sentence's start)
+    own: list[Token]
+    modifiers: list[Token]
+    back_modifiers: list[Token]
+    exception: bool = False  # "except X" right after a quantifier
+    ref: _Said | None = None  # a pronoun's group
+    node: Node | None = None
+    avoid_others: bool = False
+    dropped: bool = False
+    topic: bool = False  # a label said before what is said of it ("A: avoid it")
+    anchors: list[_Said] = field(default_factory=list)
+    front: bool = False
+    new: bool = True
+
+
+def relate(instruction: str, labels: Sequence[str]) -> Structure:
+    """The structure of ``instruction`` over objects ``labels`` (module docstring).
+
+    Raises:
+        InstructionError: For an object not in the arena, a word the reader does not know next to an
+            object, a relation without its object, contradictory orders, or a visit to a forbidden object.
+    """
+    labels = tuple(labels)
+    tokens = _order_words(tokenize(instruction, labels))
+    sentences = split_sentences(tokens)
+    out = Structure()
+    said = [[_analyse(p, i, sentence) for i, p in enumerate(sentence.phrases)] for sentence in sentences]
+    _apply_modifiers(sentences, said)
+    everything = [s for ss in said for s in ss]
+    _resolve_pronouns(everything)
+    _appositions(said)
+    _exceptions(said)
+    _check_unknown(everything)
+    for sentence_said in said:
+        if sentence_said:
+            _sentence(sentence_said, out)
+    _merge_any_order(out)
+    _identities(out)
+    _quantifiers(everything, out, labels)
+    _ambiguities(out)
+    out.ignored = [t.text for t in tokens if t.kind in ("FILLER", "UNKNOWN")]
+    return out
+
+
+# ---- rule 1: what a phrase says ---------------------------------------------------------------------
+def _order_words(tokens: list[Token]) -> list[Token]:
+    """A clause without objects that speaks of the order ("the order is up to you") lets it be any, or keeps it."""
+    out = list(tokens)
+    start = 0
+    for end in range(len(out) + 1):
+        if end < len(out) and out[end].kind not in ("COMMA", "BREAK", "STOP", "NUM", "SEQ"):
+            continue
+        run = out[start:end]
+        words = {t.text.lower() for t in run}
+        text = " " + " ".join(t.text.lower() for t in run) + " "
+        if (
+            run
+            and {"order", "sequence"} & words
+            and not any(t.kind in ("ANY_ORDER", "IN_ORDER", "OBJ") for t in run)
+        ):
+            permissive = any(w in text for w in _ORDER_WORDS) or any(t.kind == "NEG" for t in run)
+            kind = "ANY_ORDER" if permissive else "IN_ORDER"
+            i = next(i for i in range(start, end) if out[i].text.lower() in ("order", "sequence"))
+            out[i] = Token(kind, out[i].text, out[i].start, out[i].end)
+        start = end + 1
+    return out
+
+
+def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
+    prefix = phrase.prefix
+    reset = max((i for i, t in enumerate(prefix) if t.kind in RESETS), default=-1)
+    seq = any(t.kind in ("SEQ", "ORDINAL", "NUM") for t in prefix)
+    active = prefix[reset + 1 :]
+    parts: list[list[Token]] = [[]]
+    for t in active:
+        if t.kind == "COMMA":
+            parts.append([])
+        else:
+            parts[-1].append(t)
+    own = parts[-1]
+    carried: list[Token] = []
+    for part in parts[:-1]:
+        kinds = {t.kind for t in part}
+        if "UNKNOWN" in kinds or "VISIT" in kinds or "PATH" in kinds:
+            continue
+        emphatic = all(t.kind in ("NEG", "AND") or t.text.lower() in _EMPHASIS for t in part)
+        carried += [t for t in part if t.kind in ("FIRST", "LAST", "ORDINAL", "PRE", "ONLY", "POSTPONE")]
+        carried += [t for t in part if t.kind == "NEG" and emphatic]
+    markers = carried + own
+    # relations: the last relation word in the phrase's own clause; "only" / "not" before it make it strict
+    relation, strict, flipped = None, False, -1
+    for i, t in enumerate(own):
+        if t.kind in ("AFTER", "BEFORE", "UNTIL"):
+            relation = t.kind.lower()
+            strict = any(u.kind == "ONLY" for u in own[:i])
+            if i > 0 and own[i - 1].kind == "NEG":  # "not before B" is "only after B"; "not after B" is "before B"
+                flipped = markers.index(own[i - 1])
+                relation = {"before": "after", "until": "after", "after": "before"}[relation]
+                strict = relation == "after"
+    negations = sum(1 for i, t in enumerate(markers) if t.kind == "NEG" and i != flipped)
+    negations += sum(1 for t in markers if t.kind == "NEITHER")
+    negations += _negations_behind(phrase.post)
+    kinds = {t.kind for t in markers} | {t.kind for t in phrase.post}
+    if phrase.group.quantifier == "NONE":
+        polarity = "visit"  # "nothing else", "nowhere else": read by the quantifier rule
+    elif "POSTPONE" in kinds and negations % 2 == 0:
+        polarity = "postpone"
+    elif negations % 2:
+        polarity = "avoid"
+    elif "OPTIONAL" in kinds or "PERMIT" in kinds:
+        polarity = "optional"
+    else:
+        polarity = "visit"
+    roles = [t for t in markers + _behind_copula(phrase.post) if t.kind in ("VISIT", "PATH", "FIRST", "LAST")]
+    role = "bare" if not roles else ("path" if roles[-1].kind == "PATH" else "goal")
+    if phrase.group.quantifier in ("ALL", "REST") and role == "bare" and polarity == "visit":
+        polarity = "mention"  # "Everything except C is fine": a statement, not a task
+    in_relation = relation is not None
+    first = not in_relation and any(t.kind == "FIRST" for t in markers + phrase.post)
+    last = not in_relation and any(t.kind == "LAST" for t in markers + phrase.post)
+    if first and last:  # "first ... last" in one phrase: the later word wins
+        position = [t for t in markers + phrase.post if t.kind in ("FIRST", "LAST")][-1].kind
+        first, last = position == "FIRST", position == "LAST"
+    split = max((i for i, t in enumerate(prefix) if t.kind in RESETS | {"COMMA"}), default=-1)
+    back = [t for t in prefix[: split + 1] if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
+    mods = [t for t in prefix[split + 1 :] + phrase.post if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
+    if index == 0:  # nothing before it in the sentence: "NO PARTICULAR ORDER: C, A, D." is about what follows
+        mods, back = back + mods, []
+    return _Said(
+        phrase=phrase,
+        polarity=polarity,
+        role=role,
+        relation=relation,
+        strict=strict,
+        first=first,
+        last=last,
+        seq=seq,
+        alt=any(t.kind == "OR" for t in own),
+        separately=any(t.kind == "SEPARATELY" for t in markers),
+        pre=any(t.kind == "PRE" for t in markers) or any(t.kind == "PRE" for t in phrase.post),
+        clause_start=index == 0 or split >= 0,
+        own=own,
+        modifiers=mods,
+        back_modifiers=back,
+    )
+
+
+def _negations_behind(post: list[Token]) -> int:
+    """Negations behind a group after a copula ("A is not to be visited", "A and C are forbidden")."""
+    return sum(1 for t in _behind_copula(post) if t.kind == "NEG")
+
+
+def _behind_copula(post: list[Token]) -> list[Token]:
+    for i, t in enumerate(post):
+        if t.kind == "COPULA":
+            return post[i + 1 :]
+        if t.kind == "NEG":  # a negation that is its own copula: "is not", "must not"
+            return post[i:]
+    return []
+
+
+# ---- order modifiers, pronouns, appositions, exceptions ------------------------------------------------------
+def _apply_modifiers(sentences: list[Sentence], said: list[list[_Said]]) -> None:
+    """Attach "in any order", "or both", "any single one will do" ... to the group they are about: the one before
+    them in their sentence, or the last one of the sentence before ("Go to A. Also go to C. Any order works.")."""
+    last: _Said | None = None
+    for sentence, sentence_said in zip(sentences, said):
+        for k, s in enumerate(sentence_said):
+            if s.back_modifiers and k > 0:
+                sentence_said[k - 1].modifiers += s.back_modifiers
+            s.back_modifiers = []
+        trailing = [t for t in sentence.trailing if t.kind in _MODIFIERS]
+        holder = sentence_said[-1] if sentence_said else last
+        if holder is not None:
+            holder.modifiers += trailing
+        if sentence_said:
+            last = sentence_said[-1]
+
+
+def _resolve_pronouns(everything: list[_Said]) -> None:
+    """Each pronoun stands for the group named before it. A relation behind a step is not about that step
+    ("C before it": "it" is not C), nor about another such step ("C before it, B after it")."""
+    for k, s in enumerate(everything):
+        if s.phrase.group.pronoun is None:
+            continue
+        for j in range(k - 1, -1, -1):
+            candidate = everything[j]
+            nxt = everything[j + 1]
+            satellite = nxt.phrase.group.pronoun is not None and nxt.relation is not None and not nxt.clause_start
+            if satellite:
+                continue
+            if candidate.phrase.group.pronoun is None:
+                s.ref = candidate
+                break
+            if candidate.ref is not None:
+                s.ref = candidate.ref
+                break
+        if s.ref is None:  # "Do these in order: ...": a pronoun that points ahead names nothing here
+            s.dropped = True
+
+
+def _appositions(said: list[list[_Said]]) -> None:
+    """ "every object - A, B, C and D -", "one of the following: A, D": the list is the quantifier's."""
+    for sentence_said in said:
+        for a, b in zip(sentence_said, sentence_said[1:]):
+            q = a.phrase.group.quantifier
+            if q in ("ALL", "ANY") and not a.phrase.group.objects and b.role == "bare" and b.relation is None:
+                if any(t.kind not in ("BREAK", "COMMA", "FILLER") for t in b.phrase.prefix):
+                    continue
+                b.polarity, b.role, b.first, b.last = a.polarity, a.role, a.first, a.last
+                b.modifiers = a.modifiers + b.modifiers + [Token(q, a.phrase.group.tokens[0].text, -1, -1)]
+                a.dropped = True
+
+
+def _exceptions(said: list[list[_Said]]) -> None:
+    """ "nothing except C": C is visited and no other object; "every object except C": C is not."""
+    for sentence_said in said:
+        for a, b in zip(sentence_said, sentence_said[1:]):
+            if not a.phrase.group.quantifier or not b.own or b.own[0].text.lower() not in _EXCEPT:
+                continue
+            b.exception = True
+            if a.phrase.group.quantifier == "NONE":
+                b.polarity = "visit"
+                a.avoid_others = True
+
+
+def _check_unknown(everything: list[_Said]) -> None:
+    """A word the reader does not know, in the clause of an object it could decide, is refused."""
+    for s in everything:
+        if s.dropped or s.polarity == "optional":
+            continue
+        unknown = [t for t in s.own + s.phrase.post if t.kind == "UNKNOWN"]
+        if unknown:
+            names = _names(s.phrase.group)
+            raise InstructionError(
+                f"the reader does not know the word {unknown[0].text!r} next to {names}, so it cannot tell whether "
+                f"to visit or to avoid it; say it with known words, e.g. 'visit {names}' or 'never touch {names}'"
+            )
+
+
+def _names(group: Group) -> str:
+    if group.objects:
+        return " and ".join(group.objects)
+    return (group.pronoun or group.tokens[0]).text
+
+
+# ---- rules 2 and 3: a sentence's steps, relations and avoidances ------------------------------------------------
+def _sentence(said: list[_Said], out: Structure) -> None:
+    """Read one sentence's phrases into ``out``: its steps in written order, its relations and avoidances."""
+    live = [s for s in said if not s.dropped]
+    for s in live:  # "A: avoid it": the label was the topic of what follows, not a visit
+        ref = s.ref
+        if ref is not None and s.polarity == "avoid" and ref.role == "bare" and ref.relation is None:
+            ref.topic = True
+    steps: list[_Said] = []
+    for s in live:
+        if s.relation is not None:
+            known = s.ref.node if s.ref is not None else None
+            s.node, s.new = (known, False) if known is not None else (_node(s), True)
+            if s.new:
+                s.node.first = s.node.last = False
+        elif s.polarity == "avoid" or s.topic:
+            continue
+        elif s.ref is not None:
+            if _pronoun(s, out):
+                steps.append(s)
+        elif s.polarity in ("visit", "postpone"):
+            s.node = _node(s)
+            steps.append(s)
+            _explain(out, f"visit {_describe(s.node)}" + _place(s.node), s)
+        else:
+            _explain(out, f"{_names(s.phrase.group)} is not required", s)
+    for k, s in enumerate(live):
+        if s.relation is not None:
+            _anchor(live, k, s)
+    anchored = {id(a) for s in live if s.relation is not None for a in s.anchors}
+    for s in live:  # an avoidance qualified by a relation ("avoid C until A") is not for the whole episode
+        if s.polarity == "avoid" and s.relation is None and id(s) not in anchored:
+            _avoid(s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects, s, out)
+    for s in live:
+        if s.relation is not None:
+            _relate(s, steps, out)
+    breaks = sorted(t.start for x in live for t in x.phrase.prefix + x.phrase.post if t.kind in ("BREAK", "COMMA", "NUM"))
+    for s in live:
+        if s.pre and s.node is not None:
+            _pre(s, steps, breaks, out)
+    for s in steps:
+        _dangling(s, steps, out)
+    _waypoints(live, steps, out)
+    _separately(steps)
+    nodes = [s.node for s in steps]
+    for r in out.relations:  # a new target behind a step in the middle of its sentence: nearest, or the whole?
+        if r.inner and r.anchor in nodes:
+            k = nodes.index(r.anchor)
+            r.inner = (r.kind == "after" and k > 0) or (r.kind == "before" and k < len(nodes) - 1)
+    _alternatives(steps, out)
+
+
+def _pronoun(s: _Said, out: Structure) -> bool:
+    """A pronoun that is not a relation's target: "avoid it", "go there", "do it after B". Returns whether it
+    is a visit of its own (its referent was only a topic, or only mentioned)."""
+    ref = s.ref
+    if s.polarity == "avoid":
+        _avoid(ref.phrase.group.objects, s, out)
+        return False
+    if s.polarity not in ("visit", "postpone"):
+        return False
+    if ref.topic or ref.node is None:  # "B: go there": the topic is visited; so is a group only mentioned
+        if ref.polarity == "avoid":
+            raise InstructionError(
+                f"the instruction says to avoid {_names(ref.phrase.group)} and then to visit {s.phrase.group.pronoun.text!r}"
+            )
+        ref.topic = False
+        s.node = _node(ref)
+        s.node.first, s.node.last = s.first, s.last
+        s.node.seq = s.seq
+        ref.node = s.node
+        _explain(out, f"visit {_describe(s.node)}", s)
+        return True
+    ref.node.first = ref.node.first or s.first
+    ref.node.last = ref.node.last or s.last
+    s.node = ref.node
+    return False
+
+
+def _node(s: _Said) -> Node:
+    """The visit a phrase names, with its group's combination and its place (first / last)."""
+    group = s.phrase.group
+    kinds = {t.kind for t in s.own} | {t.kind for t in s.modifiers} | {t.kind for t in s.phrase.prefix if t.kind == "BOTH"}
+    node = Node(group.objects, first=s.first, last=s.last, words=_words_of(s), seq=s.seq)
+    node.any_order_run = "ANY_ORDER" in kinds and len(group.objects) == 1
+    if group.quantifier:
+        node.combine = group.quantifier.lower()  # expanded by _quantifiers
+        node.ordered = "IN_ORDER" in kinds
+        return node
+    if len(group.objects) == 1:
+        return node
+    if "OR" in group.joins or "NOR" in group.joins or "ANY" in kinds:
+        node.combine = "or"
+        node.exclusive = True if "NOT_BOTH" in kinds else False if ("ANY" in kinds or "OR_BOTH" in kinds) else None
+        return node
+    node.combine = "and"
+    if "IN_ORDER" in kinds:
+        node.ordered = True
+    elif "BOTH" in kinds or "ANY_ORDER" in kinds or "ALL" in kinds:
+        node.ordered = False
+    else:
+        node.ordered = None
+    return node
+
+
+def _words_of(s: _Said) -> str:
+    tokens = [t for t in s.own + s.phrase.group.tokens + s.phrase.post if t.start >= 0]
+    return " ".join(t.text for t in sorted(tokens, key=lambda t: t.start) if t.kind not in ("COMMA", "BREAK"))
+
+
+def _describe(node: Node) -> str:
+    if node.combine == "par":
+        return "(" + ", ".join(_describe(p) for p in node.parts) + ") in any order"
+    if node.combine in ("all", "rest", "none", "any"):
+        return {"all": "every object", "rest": "the others", "none": "nothing", "any": "any object"}[node.combine]
+    if node.combine == "or":
+        return " or ".join(node.objects)
+    if node.combine == "and":
+        order = {True: ", in that order", False: " in any order", None: ""}[node.ordered]
+        return " and ".join(node.objects) + order
+    return node.objects[0]
+
+
+def _place(node: Node) -> str:
+    return " first" if node.first else " last" if node.last else ""
+
+
+def _explain(out: Structure, what: str, s: _Said) -> None:
+    out.explanation.append((what, _words_of(s)))
+
+
+def _avoid(objects: tuple[str, ...], s: _Said, out: Structure) -> None:
+    if not objects:
+        return
+    out.avoided.extend(objects)
+    _explain(out, "never " + " and never ".join(objects), s)
+
+
+def _anchor(live: list[_Said], k: int, s: _Said) -> None:
+    """What a relation phrase qualifies (rule 2): the steps after it, the relation before it, or the step before."""
+    previous = live[k - 1] if k > 0 else None
+    if (
+        previous is not None
+        and previous.relation is not None
+        and not s.clause_start
+        and all(t.kind in ("AFTER", "BEFORE", "UNTIL", "FILLER", "VISIT", "ONLY") for t in s.own)
+    ):
+        s.anchors = [previous]  # "A after B after C": C is before B
+        return
+    later = [x for x in live[k + 1 :] if x.relation is None]
+    if s.clause_start and later and _opens_clause(live, later[0]):
+        s.front = True
+        first = live.index(later[0])
+        for x in live[first:]:
+            if x.relation is not None or x.pre or (x is not later[0] and _opens_new_clause(x)):
+                break
+            if x.node is not None or x.polarity == "avoid":
+                s.anchors.append(x)
+        return
+    before = [x for x in live[:k] if x.relation is None and (x.node is not None or x.polarity == "avoid")]
+    if before:
+        s.anchors = [before[-1]]
+
+
+def _opens_clause(live: list[_Said], x: _Said) -> bool:
+    """Whether ``x`` can be the step a relation stated in front of it qualifies ("Before C, go to A"): no
+    conjunction or sequence word joins it to what came before."""
+    return not any(t.kind in ("AND", "OR", "SEQ", "ORDINAL", "NUM") or t.text.lower() in ("but", "and") for t in x.phrase.prefix)
+
+
+def _opens_new_clause(x: _Said) -> bool:
+    return any(t.kind in ("BREAK", "NUM") for t in x.phrase.prefix)
+
+
+def _relate(s: _Said, steps: list[_Said], out: Structure) -> None:
+    """Record what a relation phrase says of its anchors (rule 2)."""
+    target = s.node
+    if not s.anchors:  # "Until you reach C.": nothing to qualify, its object is simply a visit
+        steps.insert(_position(steps, s), s)
+        _explain(out, f"visit {_describe(target)}", s)
+        return
+    visits = [a for a in s.anchors if a.node is not None and a.polarity != "postpone"]
+    if any(a.polarity == "avoid" for a in s.anchors):
+        for a in s.anchors:
+            if a.polarity != "avoid":
+                continue
+            objects = (a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects)
+            if s.relation in ("until", "before"):
+                out.untils += [(x, target) for x in objects]
+                _explain(out, f"not {' or '.join(objects)} until {_describe(target)}", s)
+            else:
+                out.not_after += [(x, target) for x in objects]
+                _explain(out, f"not {' or '.join(objects)} after {_describe(target)}", s)
+        if s.new and (s.relation in ("until", "before") or not visits):
+            steps.insert(_position(steps, s), s)  # "avoid C until A": A is a visit, where it is written
+        if not visits and not any(a.polarity == "postpone" for a in s.anchors):
+            return
+    for a in s.anchors:
+        if a.polarity == "postpone":  # "hold off on D until A": D after A, and not before it
+            out.untils += [(x, target) for x in a.node.objects]
+            visits_after = Relation("after", a.node, target, None, s.new)
+            out.relations.append(visits_after)
+            _explain(out, f"{_describe(target)} before {_describe(a.node)}, not {_describe(a.node)} before it", s)
+    visits = [a for a in visits if a.polarity != "postpone"]
+    if not visits:
+        return
+    kind = "after" if s.relation == "after" else "before"  # "after": the target comes first
+    anchor = visits[0] if kind == "after" else visits[-1]
+    behind = not s.front and len(s.anchors) == 1 and s.anchors[0].relation is None
+    out.relations.append(Relation(kind, anchor.node, target, None, s.new, inner=behind and s.new))
+    for a in visits:
+        if a is not anchor:
+            out.relations.append(Relation(kind, a.node, target, None, False))
+    if kind == "after":
+        _explain(out, f"{_describe(target)} before {_describe(anchor.node)}", s)
+    else:
+        _explain(out, f"{_describe(anchor.node)} before {_describe(target)}", s)
+    if s.strict:  # "only after B": not before it either
+        for a in visits:
+            out.untils += [(x, target) for x in a.node.objects]
+        _explain(out, f"not {_describe(anchor.node)} until {_describe(target)}", s)
+
+
+def _position(steps: list[_Said], s: _Said) -> int:
+    """Where ``s`` goes among ``steps`` to keep the written order."""
+    start = s.phrase.group.tokens[0].start
+    return sum(1 for x in steps if x.phrase.group.tokens[0].start < start)
+
+
+def _pre(s: _Said, steps: list[_Said], breaks: list[int], out: Structure) -> None:
+    """ "Before that, go to C" / "C before doing so": the clause's steps before the step said before the clause."""
+
+    def start(x: _Said) -> int:
+        return x.phrase.group.tokens[0].start
+
+    def same_clause(x: _Said) -> bool:
+        a, b = sorted((start(x), start(s)))
+        return not any(a < p < b for p in breaks)
+
+    clause = [x for x in steps if same_clause(x)] or [s]
+    earlier = [x for x in steps if x not in clause and start(x) < start(s)]
+    if earlier:
+        target = earlier[-1].node
+    elif out.sentences and out.sentences[-1]:
+        target = out.sentences[-1][-1]
+    else:
+        raise InstructionError(f"'{_words_of(s)}' says 'before that', but no step is said before it")
+    for x in clause:
+        out.relations.append(Relation("before", x.node, target, None, False))
+    _explain(out, f"{', '.join(_describe(x.node) for x in clause)} before {_describe(target)}", s)
+
+
+def _dangling(s: _Said, steps: list[_Said], out: Structure) -> None:
+    """ "C comes after.": a relation word with no object of its own is about the step said before."""
+    word = next((t for t in s.phrase.post if t.kind in ("AFTER", "BEFORE")), None)
+    if word is None:
+        return
+    earlier = steps[: steps.index(s)]
+    previous = earlier[-1].node if earlier else out.sentences[-1][-1] if out.sentences and out.sentences[-1] else None
+    if previous is None:
+        raise InstructionError(f"'{word.text}' is not followed by an object, and no step is said before it")
+    out.relations.append(Relation(word.kind.lower(), s.node, previous, None, False))
+    _explain(out, f"{_describe(previous)} before {_describe(s.node)}" if word.kind == "AFTER" else f"{_describe(s.node)} before {_describe(previous)}", s)
+
+
+def _waypoints(live: list[_Said], steps: list[_Said], out: Structure) -> None:
+    """ "Go to C through D": a waypoint said behind its goal, with no "then" between, comes before the goal."""
+    for k, s in enumerate(live):
+        if s.role != "path" or s not in steps or s.seq or k == 0:
+            continue
+        goal = live[k - 1]
+        if goal not in steps or goal.role == "path":
+            continue
+        following = live[k + 1] if k + 1 < len(live) else None
+        if following is not None and following in steps and following.role != "path" and not following.seq:
+            continue  # "through D to C": the goal follows
+        steps.remove(s)
+        out.relations.append(Relation("after", goal.node, s.node, None, True))
+        _explain(out, f"{_describe(s.node)} on the way to {_describe(goal.node)}", s)
+
+
+def _separately(steps: list[_Said]) -> None:
+    """ "Touch A or B, and separately touch C": the two steps in any order."""
+    for k in range(len(steps) - 1, 0, -1):
+        s = steps[k]
+        if not s.separately:
+            continue
+        previous = steps[k - 1]
+        merged = Node((), combine="par", parts=(previous.node, s.node), seq=previous.node.seq)
+        previous.node = merged
+        del steps[k]
+
+
+def _alternatives(steps: list[_Said], out: Structure) -> None:
+    """A clause-level "or" between steps: one step each side is one alternative group; longer ones are branches."""
+    branches: list[list[_Said]] = [[]]
+    for s in steps:
+        if s.alt and branches[-1]:
+            branches.append([])
+        branches[-1].append(s)
+    if len(branches) == 1:
+        out.sentences.append([s.node for s in steps])
+        return
+    if all(len(b) == 1 and b[0].node.combine in ("one", "or") for b in branches):
+        objects = tuple(o for b in branches for o in b[0].node.objects)
+        node = Node(objects, combine="or", exclusive=None, first=branches[0][0].node.first, seq=branches[0][0].node.seq)
+        out.sentences.append([node])
+        return
+    out.alternatives.append([[s.node for s in b] for b in branches])
+    out.sentences.append([])
+
+
+# ---- across sentences: any order, the same visit, quantifiers, ambiguities ----------------------------------------------
+def _merge_any_order(out: Structure) -> None:
+    """ "Go to A. Also go to C. The order is up to you.": the steps back to the last sequence word, in any order."""
+    flat = [(i, j) for i, sentence in enumerate(out.sentences) for j in range(len(sentence))]
+    for pos, (i, j) in enumerate(flat):
+        node = out.sentences[i][j]
+        if not node.any_order_run:
+            continue
+        run = [(i, j)]
+        for q in range(pos - 1, -1, -1):
+            if out.sentences[run[-1][0]][run[-1][1]].seq:
+                break
+            run.append(flat[q])
+        if len(run) < 2:
+            continue
+        run.reverse()
+        parts = tuple(out.sentences[a][b] for a, b in run)
+        merged = Node((), combine="par", parts=parts, seq=parts[0].seq, first=parts[0].first)
+        for r in out.relations:
+            if r.anchor in parts:
+                r.anchor = merged
+            if r.target in parts:
+                r.target = merged
+        a0, b0 = run[0]
+        out.sentences[a0][b0] = merged
+        for a, b in sorted(run[1:], reverse=True):
+            out.sentences[a][b] = None
+    out.sentences = [[n for n in sentence if n is not None] for sentence in out.sentences]
+
+
+def _identities(out: Structure) -> None:
+    """A relation's target that is also a step, or an earlier relation's target, is the same visit: the relation
+    only orders the two ("After B go to C; before B go to A")."""
+    placed = [n for sentence in out.sentences for n in sentence]
+    for r in out.relations:
+        if not r.new:
+            continue
+        same = [
+            n
+            for n in placed
+            if n is not r.anchor and n is not r.target and n.combine == r.target.combine
+            and set(n.objects) == set(r.target.objects) and n.objects
+        ]
+        if not same:
+            placed.append(r.target)
+            continue
+        old = r.target
+        r.target, r.new, r.inner = same[0], False, False
+        for other in out.relations:
+            if other.anchor is old:
+                other.anchor = same[0]
+            if other.target is old:
+                other.target = same[0]
+        out.untils = [(x, same[0] if n is old else n) for x, n in out.untils]
+        out.not_after = [(x, same[0] if n is old else n) for x, n in out.not_after]
+
+
+def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...]) -> None:
+    """Expand "every object", "the others", "any room", "nothing else"; drop forbidden alternatives; refuse a
+    visit to a forbidden object."""
+    avoided = set(out.avoided)
+    nodes = _all_nodes(out)
+    named = {o for n in nodes for o in n.objects}
+    for n in nodes:
+        if n.combine == "all":
+            n.objects, n.combine = tuple(o for o in labels if o not in avoided), "and"
+        elif n.combine == "rest":
+            n.objects, n.combine = tuple(o for o in labels if o not in avoided and o not in named), "and"
+        elif n.combine == "any":
+            n.objects, n.combine, n.exclusive = tuple(o for o in labels if o not in avoided), "or", False
+        elif n.combine == "none":
+            n.objects = ()
+        if n.combine == "and" and n.ordered is False and len(n.objects) == 1:
+            n.combine = "one"
+    if any(s.avoid_others or (s.phrase.group.quantifier == "NONE" and s.polarity == "visit") for s in everything):
+        visited = {o for n in _all_nodes(out) for o in n.objects}
+        out.avoided += [o for o in labels if o not in visited and o not in avoided]
+        avoided = set(out.avoided)
+    for n in _all_nodes(out):
+        if n.combine == "or" and avoided & set(n.objects):
+            n.objects = tuple(o for o in n.objects if o not in avoided)
+            if len(n.objects) == 1:
+                n.combine = "one"
+        both = sorted(avoided & set(n.objects))
+        if both:
+            raise InstructionError(f"the instruction is contradictory: it asks to visit {both[0]!r} and never to touch it")
+    out.sentences = [[n for n in sentence if n.objects or n.parts] for sentence in out.sentences]
+    out.relations = [r for r in out.relations if (r.target.objects or r.target.parts) and (r.anchor.objects or r.anchor.parts)]
+
+
+def _all_nodes(out: Structure) -> list[Node]:
+    seen: dict[int, Node] = {}
+
+    def add(n: Node) -> None:
+        seen.setdefault(id(n), n)
+        for p in n.parts:
+            add(p)
+
+    for sentence in out.sentences:
+        for n in sentence:
+            add(n)
+    for r in out.relations:
+        add(r.anchor)
+        add(r.target)
+    for alternative in out.alternatives:
+        for branch in alternative:
+            for n in branch:
+                add(n)
+    for _, n in out.untils + out.not_after:
+        add(n)
+    return list(seen.values())
+
+
+def _ambiguities(out: Structure) -> None:
+    """Number the ambiguities in order of appearance: each step's *or* and *and*, then its relations' attachments."""
+    weights = construction_weights()
+
+    def choose(construction: str) -> int:
+        out.choices.append(weights[construction])
+        return len(out.choices) - 1
+
+    def node(n: Node) -> None:
+        if n.combine == "or" and n.exclusive is None and n.or_choice is None:
+            n.or_choice = choose("or")
+        if n.combine == "and" and n.ordered is None and n.and_choice is None:
+            n.and_choice = choose("and")
+        for p in n.parts:
+            node(p)
+
+    done: set[int] = set()
+    for sentence in out.sentences:
+        for n in sentence:
+            node(n)
+            for r in out.relations:
+                if r.anchor is n and id(r) not in done:
+                    done.add(id(r))
+                    if r.inner and r.new:
+                        r.choice = choose("after")
+    for n in _all_nodes(out):
+        node(n)
