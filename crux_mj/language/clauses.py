@@ -26,12 +26,15 @@ _POST = frozenset(
     ("FILLER", "UNKNOWN", "COPULA", "FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH",
      "OPTIONAL", "PERMIT", "SEPARATELY", "ONLY")
 )  # fmt: skip
+#: Kinds that right behind a group are about it even when the next group's words follow without a joint.
+_ADJACENT = frozenset(("FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY"))
 #: Kinds that, behind a group and after a copula ("A is off limits", "A must be reached"), are about it.
 _AFTER_COPULA = frozenset(("NEG", "VISIT", "PATH", "ANY"))
 #: Kinds that, at the very end of a sentence with nothing after them, are about the group before ("C comes after").
 _DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ"))
 #: Words that repeated between two objects keep them in one group ("to A and to B").
 _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
+_BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "rooms", "places", "three", "four"))
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
 _COPULAS = frozenset(
@@ -165,8 +168,8 @@ def _subject_pronoun(tokens: list[Token], i: int) -> bool:
 
 
 def _next_object(tokens: list[Token], i: int) -> int | None:
-    """The index of the object at ``i``, past fillers, or None."""
-    while i < len(tokens) and tokens[i].kind == "FILLER":
+    """The index of the object at ``i``, past words like "of the" ("all of A, B"), or None."""
+    while i < len(tokens) and tokens[i].kind == "FILLER" and tokens[i].text.lower() in _BEFORE_LIST:
         i += 1
     return i if i < len(tokens) and tokens[i].kind == "OBJ" else None
 
@@ -207,7 +210,16 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
 def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token], list[Token]]:
     """The words between two groups: those about the group before (post), and the rest (the next prefix)."""
     cut, copula = 0, False
-    while cut < len(tokens):
+    if not last:  # the words after the last conjunction or break introduce the next group ("a room that isn't D")
+        joints = [i for i, t in enumerate(tokens) if t.kind in ("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "ORDINAL")]
+        if joints:
+            tokens_about = tokens[: joints[-1]]
+        else:  # no joint: only the order words right behind the group are about it ("B first which leads to C")
+            n = next((i for i, t in enumerate(tokens) if t.kind not in _ADJACENT), len(tokens))
+            tokens_about = tokens[:n]
+    else:
+        tokens_about = tokens
+    while cut < len(tokens_about):
         kind = tokens[cut].kind
         copula = copula or kind == "COPULA" or (kind == "NEG" and tokens[cut].text.lower().split()[0] in _COPULAS)
         if kind in _POST or (copula and kind in _AFTER_COPULA):

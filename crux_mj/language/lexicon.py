@@ -58,7 +58,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | crossed | across | use | uses | using | used | take | takes | taking | took | traverse | traversing
         | from | starting from | route through | by going through | by passing through | by using
         | by taking | go through | goes through | going through | went through | travel through
-        | move through | moving through | walk through | drive through | in from | out of""",
+        | move through | moving through | walk through | drive through | in from | out of | by | follow | follows the path
+        | follow the path""",
     ),
     "NEG": _words(
         """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't
@@ -115,7 +116,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "AFTER": _words(
         """after | once | when | having | having first | following | upon | as soon as | later than
-        | comes after | come after | follows | follow | after visiting | only when | provided""",
+        | comes after | come after | follows | after visiting | only when | provided""",
     ),
     "BEFORE": _words(
         """before | prior to | ahead of | earlier than | precedes | precede | preceding | comes before
@@ -213,7 +214,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | choice | your pick | options | option | possible | possibly | maybe | perhaps | probably | than
         | gain | only task | only thing | only place | only one | moment | second time | twice
         | once more | another time | route should | your route | the route | the path | the robot | i want | i need | i think | ask | asks | asked | tell | telling | told | there is | there are
-        | there's | is there | hello | hi | thanks | thank you | cheers | dear | sir | madam""",
+        | there's | is there | always | out | hello | hi | thanks | thank you | cheers | dear | sir | madam""",
     ),
 }
 

@@ -52,7 +52,7 @@ _EMPHASIS = frozenset(
     )
 )  # fmt: skip
 #: Negations that, right after a quantifier, name its exception ("every object except C").
-_EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not", "rather than"))
+_EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not", "rather than", "but", "apart from", "save for"))
 #: Separators that end a clause for a relation's anchor, and a pronoun's search.
 _CLAUSE_END = frozenset(("BREAK", "NUM"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
@@ -119,6 +119,7 @@ class Structure:
         untils: ``(X, node)``: X is not touched until the node's visit (``!X U node``).
         not_after: ``(X, node)``: X is not touched after the node's visit.
         alternatives: Clause-level "or": each entry is the branches, each a chain of steps.
+        allowed: Objects excepted from "avoid all but ...": neither asked for nor forbidden.
         choices: Each ambiguity's readings and their weights (the speaker model's posterior).
         explanation: ``(what, words)``: which words said what.
         ignored: Words that said nothing.
@@ -130,6 +131,7 @@ class Structure:
     untils: list[tuple[str, Node]] = field(default_factory=list)
     not_after: list[tuple[str, Node]] = field(default_factory=list)
     alternatives: list[list[list[Node]]] = field(default_factory=list)
+    allowed: list[str] = field(default_factory=list)
     choices: list[dict[str, float]] = field(default_factory=list)
     explanation: list[tuple[str, str]] = field(default_factory=list)
     ignored: list[str] = field(default_factory=list)
@@ -180,6 +182,7 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     _apply_modifiers(sentences, said)
     everything = [s for ss in said for s in ss]
     _resolve_pronouns(everything)
+    _manner(said)
     _appositions(said)
     _exceptions(said)
     _check_unknown(everything)
@@ -245,13 +248,20 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         if t.kind in ("AFTER", "BEFORE", "UNTIL"):
             relation = t.kind.lower()
             strict = any(u.kind == "ONLY" for u in own[:i])
-            if i > 0 and own[i - 1].kind == "NEG":  # "not before B" is "only after B"; "not after B" is "before B"
+            if i > 0 and own[i - 1].text.lower() in ("not", "never", "but not", "and not"):
+                # "not before B" is "only after B"; "not after B" is "before B"
                 flipped = markers.index(own[i - 1])
                 relation = {"before": "after", "until": "after", "after": "before"}[relation]
                 strict = relation == "after"
     negations = sum(1 for i, t in enumerate(markers) if t.kind == "NEG" and i != flipped)
     negations += sum(1 for t in markers if t.kind == "NEITHER")
     negations += _negations_behind(phrase.post)
+    if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
+        words = " ".join(t.text for t in own + phrase.group.tokens)
+        raise InstructionError(
+            f"in '{words}' the reader cannot tell what the negation forbids; say the order and what to avoid apart, "
+            "e.g. 'visit A after B' and 'never touch C'"
+        )
     kinds = {t.kind for t in markers} | {t.kind for t in phrase.post}
     if phrase.group.quantifier == "NONE":
         polarity = "visit"  # "nothing else", "nowhere else": read by the quantifier rule
@@ -339,8 +349,8 @@ def _resolve_pronouns(everything: list[_Said]) -> None:
             candidate = everything[j]
             nxt = everything[j + 1]
             satellite = nxt.phrase.group.pronoun is not None and nxt.relation is not None and not nxt.clause_start
-            if satellite:
-                continue
+            if satellite or (candidate.polarity == "avoid" and s.polarity == "visit" and s.relation is None):
+                continue  # "go to B but do not use D to get there": where to go is not what to avoid
             if candidate.phrase.group.pronoun is None:
                 s.ref = candidate
                 break
@@ -349,6 +359,16 @@ def _resolve_pronouns(everything: list[_Said]) -> None:
                 break
         if s.ref is None:  # "Do these in order: ...": a pronoun that points ahead names nothing here
             s.dropped = True
+
+
+def _manner(said: list[list[_Said]]) -> None:
+    """ "Do not enter D through C": a negated goal with its waypoint forbids the way, not the goal."""
+    for sentence_said in said:
+        for a, b in zip(sentence_said, sentence_said[1:]):
+            joined = not any(t.kind in ("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "NEG") for t in b.phrase.prefix)
+            if a.polarity == "avoid" and a.role == "goal" and a.relation is None and a.ref is None and joined:
+                if b.role == "path" and b.polarity == "visit" and b.relation is None:
+                    a.polarity, b.polarity = "visit", "avoid"
 
 
 def _appositions(said: list[list[_Said]]) -> None:
@@ -373,6 +393,9 @@ def _exceptions(said: list[list[_Said]]) -> None:
             b.exception = True
             if a.phrase.group.quantifier == "NONE":
                 b.polarity = "visit"
+                a.avoid_others = True
+            elif a.polarity == "avoid":  # "avoid all but C": C is allowed, the others are not
+                b.polarity = "allowed"
                 a.avoid_others = True
 
 
@@ -420,6 +443,9 @@ def _sentence(said: list[_Said], out: Structure) -> None:
             s.node = _node(s)
             steps.append(s)
             _explain(out, f"visit {_describe(s.node)}" + _place(s.node), s)
+        elif s.polarity == "allowed":
+            out.allowed.extend(s.phrase.group.objects)
+            _explain(out, f"{_names(s.phrase.group)} allowed", s)
         else:
             _explain(out, f"{_names(s.phrase.group)} is not required", s)
     for k, s in enumerate(live):
@@ -784,7 +810,8 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
             n.combine = "one"
     if any(s.avoid_others or (s.phrase.group.quantifier == "NONE" and s.polarity == "visit") for s in everything):
         visited = {o for n in _all_nodes(out) for o in n.objects}
-        out.avoided += [o for o in labels if o not in visited and o not in avoided]
+        out.avoided += [o for o in labels if o not in visited and o not in avoided and o not in out.allowed]
+        _explain_plain(out, "never " + ", ".join(o for o in labels if o not in visited and o not in out.allowed), "nothing else")
         avoided = set(out.avoided)
     for n in _all_nodes(out):
         if n.combine == "or" and avoided & set(n.objects):
@@ -796,6 +823,10 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
             raise InstructionError(f"the instruction is contradictory: it asks to visit {both[0]!r} and never to touch it")
     out.sentences = [[n for n in sentence if n.objects or n.parts] for sentence in out.sentences]
     out.relations = [r for r in out.relations if (r.target.objects or r.target.parts) and (r.anchor.objects or r.anchor.parts)]
+
+
+def _explain_plain(out: Structure, what: str, words: str) -> None:
+    out.explanation.append((what, words))
 
 
 def _all_nodes(out: Structure) -> list[Node]:
