@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -12,8 +11,8 @@ import numpy as np
 
 from ..errors import ConfigError, InstructionError
 from ..logic.formulas import Formula, ordered_visit
-
-_LABEL_TOKEN = re.compile(r"\b([A-Z])\b")
+from .lexicon import split_words
+from .objects import find_objects
 
 
 @dataclass(frozen=True)
@@ -33,6 +32,10 @@ class Candidate:
 def parse_instruction(instruction: str, known_labels: Iterable[str]) -> tuple[str, ...]:
     """The paper's baseline parser: extract object labels and order them by first occurrence.
 
+    Objects are found by the reader's detector (:func:`crux_mj.language.objects.find_objects`),
+    so the baseline and the reader agree on which words name objects: "go to b then c" names B
+    and C, "I want you to visit A" does not name I, and the article in "Take a look at C" is no A.
+
     Args:
         instruction: Natural-language instruction, e.g. "Please visit A, then B, then C."
         known_labels: Labels of the objects in the arena.
@@ -47,17 +50,13 @@ def parse_instruction(instruction: str, known_labels: Iterable[str]) -> tuple[st
     known = tuple(known_labels)
     if not instruction or not instruction.strip():
         raise InstructionError("the instruction is empty; name the objects to visit, e.g. 'Please visit A, then B.'")
-    order: list[str] = []
-    for label in _LABEL_TOKEN.findall(instruction):
-        if label not in known:
-            raise InstructionError(f"the instruction names object {label!r}, but the arena has only {', '.join(known)}")
-        if label not in order:
-            order.append(label)
+    found = find_objects(split_words(instruction), known)
+    order = tuple(dict.fromkeys(found[i] for i in sorted(found)))
     if not order:
         raise InstructionError(
             f"the instruction {instruction!r} names no known object; the arena has {', '.join(known)}"
         )
-    return tuple(order)
+    return order
 
 
 def generate_candidates(base: tuple[str, ...], max_candidates: int, rng: np.random.Generator) -> list[Candidate]:

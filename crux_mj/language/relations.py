@@ -134,6 +134,7 @@ class Structure:
     allowed: list[str] = field(default_factory=list)
     choices: list[dict[str, float]] = field(default_factory=list)
     explanation: list[tuple[str, str]] = field(default_factory=list)
+    positions: list[int] = field(default_factory=list)  # where each explanation's words start, to sort them
     ignored: list[str] = field(default_factory=list)
 
 
@@ -194,6 +195,8 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     _quantifiers(everything, out, labels)
     _ambiguities(out)
     out.ignored = [t.text for t in tokens if t.kind in ("FILLER", "UNKNOWN")]
+    order = sorted(range(len(out.explanation)), key=lambda i: out.positions[i])
+    out.explanation = [out.explanation[i] for i in order]
     return out
 
 
@@ -462,6 +465,10 @@ def _sentence(said: list[_Said], out: Structure) -> None:
     for s in live:
         if s.pre and s.node is not None:
             _pre(s, steps, breaks, out)
+    for a, b in zip(steps, steps[1:]):
+        word = next((t for t in reversed(b.phrase.prefix) if t.kind in ("SEQ", "ORDINAL", "NUM")), None)
+        if word is not None and not b.alt:
+            _explain_plain(out, f"{_describe(a.node)} before {_describe(b.node)}", word.text, word.start)
     for s in steps:
         _dangling(s, steps, out)
     _waypoints(live, steps, out)
@@ -551,6 +558,7 @@ def _place(node: Node) -> str:
 
 def _explain(out: Structure, what: str, s: _Said) -> None:
     out.explanation.append((what, _words_of(s)))
+    out.positions.append(s.phrase.group.tokens[0].start)
 
 
 def _avoid(objects: tuple[str, ...], s: _Said, out: Structure) -> None:
@@ -825,8 +833,9 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
     out.relations = [r for r in out.relations if (r.target.objects or r.target.parts) and (r.anchor.objects or r.anchor.parts)]
 
 
-def _explain_plain(out: Structure, what: str, words: str) -> None:
+def _explain_plain(out: Structure, what: str, words: str, position: int = 10**9) -> None:
     out.explanation.append((what, words))
+    out.positions.append(position)
 
 
 def _all_nodes(out: Structure) -> list[Node]:
