@@ -23,11 +23,22 @@ from .objects import find_objects
 RESETS = frozenset(("BREAK", "NUM", "SEQ", "ORDINAL"))
 #: Kinds that may stand right behind a group and be about it.
 _POST = frozenset(
-    ("FILLER", "UNKNOWN", "COPULA", "FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH",
+    ("FILLER", "UNKNOWN", "COPULA", "BOTH", "EITHER", "ALL", "FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH",
      "OPTIONAL", "PERMIT", "SEPARATELY", "ONLY")
 )  # fmt: skip
 #: Kinds that right behind a group are about it even when the next group's words follow without a joint.
 _ADJACENT = frozenset(("FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY"))
+#: Kinds that join clauses: words about a group stop at them.
+_JOINTS = frozenset(("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "ORDINAL", "STOP"))
+#: Negations said of an object behind it, with or without a copula ("give A a wide berth", "leave B alone").
+_PREDICATES = frozenset(
+    (
+        "a wide berth", "wide berth", "alone", "left alone", "leave alone", "untouched", "unvisited", "off limits",
+        "out of bounds", "forbidden", "prohibited", "banned", "taboo", "no go", "lava", "dangerous", "hazardous",
+        "unsafe", "closed", "blocked", "broken", "restricted", "toxic", "repaired", "under repair", "out of order",
+        "out of the question", "avoided", "not allowed", "disallowed", "at a distance",
+    )
+)  # fmt: skip
 #: Kinds that, behind a group and after a copula ("A is off limits", "A must be reached"), are about it.
 _AFTER_COPULA = frozenset(("NEG", "VISIT", "PATH", "ANY"))
 #: Kinds that, at the very end of a sentence with nothing after them, are about the group before ("C comes after").
@@ -183,6 +194,7 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
         return Group((), quantifier=tok.kind, tokens=[tok]), i + 1
     role = next((t.text.lower() for t in reversed(prefix) if t.kind in ("VISIT", "PATH", "NEG", "FIRST", "LAST")), "")
     repeats = {role, role.split()[-1]} if role else set()  # "go to A and to B": the verb, or its preposition
+    relation = any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in prefix)
     objects, joins, used = [tok.label], set(), [tok]
     i += 1
     while i < len(tokens):
@@ -198,6 +210,8 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
             break  # "A the B": objects with no list word between are joined only directly ("A B C")
         if any(t.text.lower() in repeats for t in seen) and not any(t.kind in ("AND", "OR", "NOR") for t in seen):
             break  # "visit B, visit C": a verb again after a comma alone starts a clause
+        if relation and j + 1 < len(tokens) and tokens[j + 1].kind in ("AFTER", "BEFORE", "UNTIL"):
+            break  # "A before C and B after C": the object after "and" starts a relation of its own
         if len(objects) == 1 and seen and seen[0].kind == "COMMA" and any(t.kind in ("AND", "OR") for t in seen):
             break  # "after A, and C after B": a comma and a conjunction after one object start a clause
         joins.update(t.kind for t in seen if t.kind in _GLUE)
@@ -222,7 +236,7 @@ def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token]
     while cut < len(tokens_about):
         kind = tokens[cut].kind
         copula = copula or kind == "COPULA" or (kind == "NEG" and tokens[cut].text.lower().split()[0] in _COPULAS)
-        if kind in _POST or (copula and kind in _AFTER_COPULA):
+        if kind in _POST or (copula and kind not in _JOINTS) or (kind == "NEG" and tokens[cut].text.lower() in _PREDICATES):
             cut += 1
         elif last and kind in _DANGLING and all(t.kind in _POST for t in tokens[cut + 1 :]):
             cut += 1  # "C comes after.": about C, with nothing after it

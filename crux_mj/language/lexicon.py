@@ -64,7 +64,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "NEG": _words(
         """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't
         | isnt | aren't | arent | is not | are not | must not | mustn't | mustnt | should not | shouldn't
-        | shouldnt | may not | cannot | can't | cant | can not | won't | wont | will not | without | avoid
+        | shouldnt | may not | cannot | can't | cant | can not | won't | wont | will not | wouldn't | wouldnt | couldn't | couldnt | without | avoid
         | avoids | avoided | avoiding | except | excepting | excluding | exclude | but not | other than
         | rather than | instead of | opposite of | the opposite of | non | none of | skip | skips | skipping
         | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
@@ -214,7 +214,22 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | choice | your pick | options | option | possible | possibly | maybe | perhaps | probably | than
         | gain | only task | only thing | only place | only one | moment | second time | twice
         | once more | another time | route should | your route | the route | the path | the robot | i want | i need | i think | ask | asks | asked | tell | telling | told | there is | there are
-        | there's | is there | always | out | hello | hi | thanks | thank you | cheers | dear | sir | madam""",
+        | there's | is there | always | out | earlier | what | what's | who | whom | whose | where | wherever
+        | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
+        | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
+        | tiny | huge | nearby | happy | certain | clear | important | necessary | essential | main | real
+        | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
+        | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car
+        | vehicle | battery | charge | direction | run | know | believe | mean | say | said | help | hope
+        | wish | remember | manage | prefer | hurry | rush | would you mind | do you mind | would you | could you
+        | can you | will you | at all costs | cost | costs | whatever you do | no matter | yet | it'll | i'll | we'll
+        | they'll | you will | we will | i will | let me | okay then | alright | all right | good luck | go ahead and
+        | thing | something | anything | everything else | somebody | anybody | someone | anyone | everyone
+        | sort of | kind of | a bit | a little | lot | lots | many | much | more | most | less | few
+        | several | number | couple | pair | two | three | four | five | yours | yours to choose | to choose
+        | that way | this way | the way | on foot | by yourself | ask you | asking | requested | request
+        | required | require | requires | supposed | supposed to | expected | expected to | meant to
+        | hello | hi | thanks | thank you | cheers | dear | sir | madam""",
     ),
 }
 
@@ -276,15 +291,33 @@ def word_kind(word: str) -> str:
 def phrase_at(words: list[str], i: int, stop: set[int]) -> tuple[str, int]:
     """The longest known phrase starting at ``words[i]`` (not running into an index of ``stop``): (kind, length).
 
+    A phrase whose first word is an inflection of a known one ("stopped at", "circumvented") is known too.
     Returns ``("UNKNOWN", 1)`` when no phrase starts there.
     """
-    for n in range(min(_LONGEST, len(words) - i), 0, -1):
-        if any(j in stop for j in range(i, i + n)):
-            continue
-        kind = _PHRASES.get(tuple(w.lower() for w in words[i : i + n]))
-        if kind is not None:
-            return kind, n
+    for first in [words[i].lower()] + _lemmas(words[i].lower()):
+        for n in range(min(_LONGEST, len(words) - i), 0, -1):
+            if any(j in stop for j in range(i, i + n)):
+                continue
+            kind = _PHRASES.get((first,) + tuple(w.lower() for w in words[i + 1 : i + n]))
+            if kind is not None:
+                return kind, n
     return "UNKNOWN", 1
+
+
+def _lemmas(word: str) -> list[str]:
+    """Candidate base forms of an inflected word: "stopped" -> "stop", "circumvented" -> "circumvent", "tries" -> "try"."""
+    if len(word) < 5 or not word.isalpha():
+        return []
+    out = []
+    for suffix in ("ing", "ed", "es", "s"):
+        if word.endswith(suffix):
+            stem = word[: -len(suffix)]
+            out += [stem, stem + "e"]
+            if len(stem) > 2 and stem[-1] == stem[-2]:
+                out.append(stem[:-1])
+            if stem.endswith("i"):
+                out.append(stem[:-1] + "y")
+    return [w for w in out if w != word]
 
 
 def is_enumerator(words: list[str], i: int) -> bool:

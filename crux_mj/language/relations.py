@@ -228,6 +228,9 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
     prefix = phrase.prefix
     reset = max((i for i, t in enumerate(prefix) if t.kind in RESETS), default=-1)
     seq = any(t.kind in ("SEQ", "ORDINAL", "NUM") for t in prefix)
+    alt = any(t.kind == "OR" for t in prefix[reset + 1 :])
+    # a conjunction starts the phrase's own clause too: "give A a wide berth and go to C" (no negation crosses it)
+    reset = max((i for i, t in enumerate(prefix) if t.kind in RESETS or t.kind in ("AND", "OR")), default=-1)
     active = prefix[reset + 1 :]
     parts: list[list[Token]] = [[]]
     for t in active:
@@ -300,7 +303,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         first=first,
         last=last,
         seq=seq,
-        alt=any(t.kind == "OR" for t in own),
+        alt=alt,
         separately=any(t.kind == "SEPARATELY" for t in markers),
         pre=any(t.kind == "PRE" for t in markers) or any(t.kind == "PRE" for t in phrase.post),
         clause_start=index == 0 or split >= 0,
@@ -575,7 +578,7 @@ def _anchor(live: list[_Said], k: int, s: _Said) -> None:
         previous is not None
         and previous.relation is not None
         and not s.clause_start
-        and all(t.kind in ("AFTER", "BEFORE", "UNTIL", "FILLER", "VISIT", "ONLY") for t in s.own)
+        and all(t.kind in ("AFTER", "BEFORE", "UNTIL", "FILLER", "VISIT", "ONLY") for t in s.phrase.prefix)
     ):
         s.anchors = [previous]  # "A after B after C": C is before B
         return
@@ -829,8 +832,17 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
         both = sorted(avoided & set(n.objects))
         if both:
             raise InstructionError(f"the instruction is contradictory: it asks to visit {both[0]!r} and never to touch it")
-    out.sentences = [[n for n in sentence if n.objects or n.parts] for sentence in out.sentences]
-    out.relations = [r for r in out.relations if (r.target.objects or r.target.parts) and (r.anchor.objects or r.anchor.parts)]
+    def named(n: Node) -> bool:
+        return bool(n.objects or n.parts)
+
+    for n in _all_nodes(out):
+        n.parts = tuple(p for p in n.parts if named(p))
+    out.sentences = [[n for n in sentence if named(n)] for sentence in out.sentences]
+    out.relations = [r for r in out.relations if named(r.target) and named(r.anchor)]
+    out.untils = [(x, n) for x, n in out.untils if named(n)]
+    out.not_after = [(x, n) for x, n in out.not_after if named(n)]
+    out.alternatives = [[[n for n in b if named(n)] for b in branches] for branches in out.alternatives]
+    out.alternatives = [[b for b in branches if b] for branches in out.alternatives if sum(1 for b in branches if b) > 0]
 
 
 def _explain_plain(out: Structure, what: str, words: str, position: int = 10**9) -> None:
