@@ -45,6 +45,8 @@ _AFTER_COPULA = frozenset(("NEG", "VISIT", "PATH", "ANY"))
 _DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ"))
 #: Words that repeated between two objects keep them in one group ("to A and to B").
 _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
+#: The only fillers a list may hold between its objects ("A, B and the C"); "but" and the like end it.
+_IN_LISTS = frozenset(("the", "also", "then also", "of course"))
 _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "rooms", "places", "three", "four"))
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
@@ -200,7 +202,10 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     while i < len(tokens):
         j, seen = i, []
         while j < len(tokens) and (
-            tokens[j].kind in _GLUE or tokens[j].kind in ("FILLER", "EITHER", "BOTH") or tokens[j].text.lower() in repeats
+            tokens[j].kind in _GLUE
+            or tokens[j].kind in ("EITHER", "BOTH")
+            or tokens[j].text.lower() in repeats
+            or (tokens[j].kind == "FILLER" and tokens[j].text.lower() in _IN_LISTS)
         ):
             seen.append(tokens[j])
             j += 1

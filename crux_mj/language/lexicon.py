@@ -58,7 +58,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | crossed | across | use | uses | using | used | take | takes | taking | took | traverse | traversing
         | from | starting from | route through | by going through | by passing through | by using
         | by taking | go through | goes through | going through | went through | travel through
-        | move through | moving through | walk through | drive through | in from | out of | by | follow | follows the path
+        | move through | moving through | walk through | drive through | in from | out of | by | detour through | a detour through | detour via | a detour via | detour by | follow | follows the path
         | follow the path""",
     ),
     "NEG": _words(
@@ -107,7 +107,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | finish up at | finishing at | finishing with | final | final stop | final destination | the final stop
         | last stop | the last stop | last thing | the last thing | last object | the last object | wrap up
         | wrap up at | wrap up with | wrap things up at | terminate | terminate at | terminating at | conclude
-        | conclude at | conclude with | ultimately | as a last step | last step | end your route at""",
+        | conclude at | conclude with | for last | for the end | ultimately | as a last step | last step | end your route at""",
     ),
     "ORDINAL": _words(
         """second | secondly | third | thirdly | fourth | fourthly | 2nd | 3rd | 4th | 5th | step two
@@ -147,7 +147,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | no other places | none else | no where else | nothing but | no other"""
     ),
     "ANY": _words(
-        """any one of | one of | any of | either of | at least one of | one of the following | any single one
+        """any one of | one of | exactly one of | precisely one of | any of | either of | at least one of | one of the following | any single one
         | any one | whichever one | any | some | just one of | only one of | a single one of | either one"""
     ),
     "PRON": _words(
@@ -229,7 +229,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | several | number | couple | pair | two | three | four | five | yours | yours to choose | to choose
         | that way | this way | the way | on foot | by yourself | ask you | asking | requested | request
         | required | require | requires | supposed | supposed to | expected | expected to | meant to
-        | hello | hi | thanks | thank you | cheers | dear | sir | madam""",
+        | hello | hi | thanks | thank you | cheers | dear | sir | madam | like the plague | am | i am | save
+        | exactly | precisely""",
     ),
 }
 

@@ -75,6 +75,8 @@ def _word_not_object(words: list[str], i: int, sentence_start: int) -> bool:
     if i + 1 >= len(words) or words[i + 1] in PUNCTUATION or _letter(words, i + 1):
         return False
     following = words[i + 1].lower()
+    if following[:1].isdigit():  # "1. A 2. C": a number follows an object, not an article
+        return False
     kind, _ = phrase_at(words, i + 1, set())
     if word.lower() == "i":
         return following in _PRONOUN_VERBS or not (kind in _GOES_WITH_OBJECTS or following in _NEGATIONS_AFTER_OBJECTS)

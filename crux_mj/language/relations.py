@@ -55,6 +55,8 @@ _EMPHASIS = frozenset(
 _EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not", "rather than", "but", "apart from", "save for"))
 #: Separators that end a clause for a relation's anchor, and a pronoun's search.
 _CLAUSE_END = frozenset(("BREAK", "NUM"))
+#: Quantifiers that ask for one object of a group and no other of it.
+_ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
 _ORDER_WORDS = (
     "any", "whatever", "whichever", "either", "no ", "not", "matter", "irrelevant", "pick", "choose", "choice",
@@ -275,8 +277,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         polarity = "postpone"
     elif negations % 2:
         polarity = "avoid"
-    elif "OPTIONAL" in kinds or "PERMIT" in kinds:
-        polarity = "optional"
+    elif "OPTIONAL" in kinds or ("PERMIT" in kinds and not negations and "NEG" not in kinds):
+        polarity = "optional"  # "if you like", "is fine to touch"; but "is not allowed to skip C" asks for C
     else:
         polarity = "visit"
     roles = [t for t in markers + _behind_copula(phrase.post) if t.kind in ("VISIT", "PATH", "FIRST", "LAST")]
@@ -383,8 +385,11 @@ def _appositions(said: list[list[_Said]]) -> None:
         for a, b in zip(sentence_said, sentence_said[1:]):
             q = a.phrase.group.quantifier
             if q in ("ALL", "ANY") and not a.phrase.group.objects and b.role == "bare" and b.relation is None:
-                if any(t.kind not in ("BREAK", "COMMA", "FILLER") for t in b.phrase.prefix):
-                    continue
+                prefix = b.phrase.prefix
+                if any(t.kind not in ("BREAK", "COMMA", "FILLER") for t in prefix) or not any(
+                    t.kind in ("BREAK", "COMMA") for t in prefix
+                ):
+                    continue  # an apposition is set off by a dash, a colon or a comma
                 b.polarity, b.role, b.first, b.last = a.polarity, a.role, a.first, a.last
                 b.modifiers = a.modifiers + b.modifiers + [Token(q, a.phrase.group.tokens[0].text, -1, -1)]
                 a.dropped = True
@@ -403,6 +408,8 @@ def _exceptions(said: list[list[_Said]]) -> None:
             elif a.polarity == "avoid":  # "avoid all but C": C is allowed, the others are not
                 b.polarity = "allowed"
                 a.avoid_others = True
+            else:  # "visit all objects but B": B is not visited, nor touched
+                b.polarity = "avoid"
 
 
 def _check_unknown(everything: list[_Said]) -> None:
@@ -525,7 +532,10 @@ def _node(s: _Said) -> Node:
         return node
     if "OR" in group.joins or "NOR" in group.joins or "ANY" in kinds:
         node.combine = "or"
-        node.exclusive = True if "NOT_BOTH" in kinds else False if ("ANY" in kinds or "OR_BOTH" in kinds) else None
+        only_one = any(t.kind == "ANY" and t.text.lower() in _ONLY_ONE for t in s.own + s.modifiers)
+        node.exclusive = (
+            True if "NOT_BOTH" in kinds or only_one else False if ("ANY" in kinds or "OR_BOTH" in kinds) else None
+        )
         return node
     node.combine = "and"
     if "IN_ORDER" in kinds:
