@@ -155,6 +155,8 @@ def _phrases(tokens: list[Token], index: int) -> Sentence:
     trailing = between
     if phrases:
         post, trailing = _split_between(between, last=True)
+        if not post and trailing and trailing[0].text in (":", "-") and not any(t.kind == "OBJ" for t in trailing):
+            post, trailing = trailing, []  # "C: do not visit.": what follows a label's colon is said of it
         phrases[-1].post = post
     return Sentence(phrases, trailing)
 

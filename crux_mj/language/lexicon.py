@@ -74,7 +74,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | keeping clear of | clear of | stay away from | staying away from | stays away from
         | keep away from | keeping away from | away from | stay out of | staying out of | keep out of
         | keeping out of | stay off | keep off | keeping off | off | refrain from | abstain from
-        | under no circumstances | at no point | at no time | in no case | off limits | forbidden
+        | under no circumstances | under no condition | under no conditions | on no account | by no means
+        | in no way | at no point | at no time | in no case | off limits | forbidden
         | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
         | unvisited | left alone | leave alone | leave it alone | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
         | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
@@ -122,7 +123,10 @@ _KINDS: dict[str, tuple[str, ...]] = {
         """before | prior to | ahead of | earlier than | precedes | precede | preceding | comes before
         | come before | sooner than | in advance of | previous to""",
     ),
-    "PRE": _words("before that | before this | before doing so | beforehand | prior to that | before then"),
+    "PRE": _words(
+        "before that | before this | before doing so | beforehand | prior to that | before then | on the way there"
+        " | on your way there | en route there | on its way there | along the way there"
+    ),
     "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
     "ONLY": _words("only | only ever | solely | strictly only"),
     "AND": _words("and | as well as | plus | along with | together with | and also | & | in addition to"),
@@ -147,8 +151,9 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | no other places | none else | no where else | nothing but | no other"""
     ),
     "ANY": _words(
-        """any one of | one of | exactly one of | precisely one of | any of | either of | at least one of | one of the following | any single one
-        | any one | whichever one | any | some | just one of | only one of | a single one of | either one"""
+        """any one of | one of | exactly one of | precisely one of | any of | either of | at least one of
+        | one of the following | any single one | any one | whichever one | any | some | just one of | only one of
+        | a single one of | either one | choose between | pick between | select between | decide between"""
     ),
     "PRON": _words(
         """it | them | those | these | there | doing so | do so | that one | this one | both of those
@@ -230,7 +235,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | that way | this way | the way | on foot | by yourself | ask you | asking | requested | request
         | required | require | requires | supposed | supposed to | expected | expected to | meant to
         | hello | hi | thanks | thank you | cheers | dear | sir | madam | like the plague | am | i am | save
-        | exactly | precisely""",
+        | exactly | precisely | strictly | behind | behind you""",
     ),
 }
 

@@ -182,6 +182,8 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     sentences = split_sentences(tokens)
     out = Structure()
     said = [[_analyse(p, i, sentence) for i, p in enumerate(sentence.phrases)] for sentence in sentences]
+    for sentence, sentence_said in zip(sentences, said):
+        _left_over_negation(sentence, sentence_said)
     _apply_modifiers(sentences, said)
     everything = [s for ss in said for s in ss]
     _resolve_pronouns(everything)
@@ -313,6 +315,17 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         modifiers=mods,
         back_modifiers=back,
     )
+
+
+def _left_over_negation(sentence: Sentence, said: list[_Said]) -> None:
+    """A negation at a sentence's end that no group took ("A, and never.") must not leave a bare group a visit."""
+    left = [t for t in sentence.trailing if t.kind in ("NEG", "POSTPONE")]
+    bare = [s for s in said if s.role == "bare" and s.polarity == "visit" and s.relation is None]
+    if left and bare:
+        raise InstructionError(
+            f"the reader cannot tell what {left[0].text!r} forbids in this sentence; "
+            f"say it next to the object, e.g. 'never touch {_names(bare[-1].phrase.group)}'"
+        )
 
 
 def _negations_behind(post: list[Token]) -> int:
@@ -464,6 +477,9 @@ def _sentence(said: list[_Said], out: Structure) -> None:
     for k, s in enumerate(live):
         if s.relation is not None:
             _anchor(live, k, s)
+        elif k > 0 and live[k - 1].relation is not None and live[k - 1].anchors and s in steps and _continues(s):
+            s.relation, s.anchors, s.new = live[k - 1].relation, live[k - 1].anchors, True
+            steps.remove(s)  # "Finish at A after going to B and then C": C is also before A
     anchored = {id(a) for s in live if s.relation is not None for a in s.anchors}
     for s in live:  # an avoidance qualified by a relation ("avoid C until A") is not for the whole episode
         if s.polarity == "avoid" and s.relation is None and id(s) not in anchored:
@@ -605,6 +621,12 @@ def _anchor(live: list[_Said], k: int, s: _Said) -> None:
     before = [x for x in live[:k] if x.relation is None and (x.node is not None or x.polarity == "avoid")]
     if before:
         s.anchors = [before[-1]]
+
+
+def _continues(s: _Said) -> bool:
+    """Whether a step goes on a relation's target by a sequence word alone ("after B and then C")."""
+    kinds = {t.kind for t in s.phrase.prefix}
+    return "SEQ" in kinds and not kinds & {"COMMA", "BREAK", "NUM"} and not s.first and not s.last
 
 
 def _opens_clause(live: list[_Said], x: _Said) -> bool:
