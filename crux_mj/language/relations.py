@@ -252,6 +252,13 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         carried += [t for t in part if t.kind in ("FIRST", "LAST", "ORDINAL", "PRE", "ONLY", "POSTPONE")]
         carried += [t for t in part if t.kind == "NEG" and emphatic]
     markers = carried + own
+    dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
+    if dropped and not any(t.kind in ("NEG", "POSTPONE") for t in markers):
+        # "Never - ever - go to C": a negation cut off from the object by a break must not leave it a visit
+        raise InstructionError(
+            f"the reader cannot tell whether {dropped[-1].text!r} is about {_names(phrase.group)}; "
+            f"say it next to the object, e.g. 'never touch {_names(phrase.group)}' or 'visit {_names(phrase.group)}'"
+        )
     # relations: the last relation word in the phrase's own clause; "only" / "not" before it make it strict
     relation, strict, flipped = None, False, -1
     for i, t in enumerate(own):
