@@ -17,6 +17,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from .lexicon import Token, is_enumerator, phrase_at, split_words, word_kind
+
+
+def _PHRASE_KIND_OF(text: str) -> str:
+    return phrase_at(text.split(), 0, set())[0]
 from .objects import find_objects
 
 #: Kinds that end the words about one group and start those about the next.
@@ -199,6 +203,8 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     role = next((t.text.lower() for t in reversed(prefix) if t.kind in ("VISIT", "PATH", "NEG", "FIRST", "LAST")), "")
     repeats = {role, role.split()[-1]} if role else set()  # "go to A and to B": the verb, or its preposition
     relation = any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in prefix)
+    if any(t.kind == "NEG" for t in prefix):  # "do not go to C and go to A": a verb again is a new clause
+        repeats = {r for r in repeats if _PHRASE_KIND_OF(r) == "NEG"}
     objects, joins, used = [tok.label], set(), [tok]
     i += 1
     while i < len(tokens):

@@ -235,7 +235,9 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | that way | this way | the way | on foot | by yourself | ask you | asking | requested | request
         | required | require | requires | supposed | supposed to | expected | expected to | meant to
         | hello | hi | thanks | thank you | cheers | dear | sir | madam | like the plague | am | i am | save
-        | exactly | precisely | strictly | behind | behind you | safe | don't worry | do not worry | never mind
+        | exactly | precisely | strictly | behind | behind you | safe | alone | doesn't matter | does not matter
+        | it doesn't matter which | it does not matter which | not important | is not important | unimportant
+        | not specified | is not specified | no matter which | don't worry | do not worry | never mind
         | no problem | no worries | without delay | without stopping | without hesitation | without hesitating
         | no rush | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
     ),

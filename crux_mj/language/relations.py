@@ -57,6 +57,7 @@ _EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not"
 _CLAUSE_END = frozenset(("BREAK", "NUM"))
 #: Quantifiers that ask for one object of a group and no other of it.
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
+_LEAVE = frozenset(("leave", "let", "leaving", "left"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
 _ORDER_WORDS = (
     "any", "whatever", "whichever", "either", "no ", "not", "matter", "irrelevant", "pick", "choose", "choice",
@@ -224,6 +225,9 @@ def _order_words(tokens: list[Token]) -> list[Token]:
             kind = "ANY_ORDER" if permissive else "IN_ORDER"
             i = next(i for i in range(start, end) if out[i].text.lower() in ("order", "sequence"))
             out[i] = Token(kind, out[i].text, out[i].start, out[i].end)
+            for j in range(start, end):  # "order not important": its negation is about the order
+                if out[j].kind == "NEG":
+                    out[j] = Token("FILLER", out[j].text, out[j].start, out[j].end)
         start = end + 1
     return out
 
@@ -273,6 +277,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
     negations = sum(1 for i, t in enumerate(markers) if t.kind == "NEG" and i != flipped)
     negations += sum(1 for t in markers if t.kind == "NEITHER")
     negations += _negations_behind(phrase.post)
+    if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
+        negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
     if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
         words = " ".join(t.text for t in own + phrase.group.tokens)
         raise InstructionError(
@@ -325,14 +331,16 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
 
 
 def _left_over_negation(sentence: Sentence, said: list[_Said]) -> None:
-    """A negation at a sentence's end that no group took ("A, and never.") must not leave a bare group a visit."""
+    """A negation at a sentence's end that no group took ("Visit B, and never.") is refused, not dropped; but "Keep
+    out of C, it is closed today" says again of a forbidden object that it is forbidden."""
     left = [t for t in sentence.trailing if t.kind in ("NEG", "POSTPONE")]
-    bare = [s for s in said if s.role == "bare" and s.polarity == "visit" and s.relation is None]
-    if left and bare:
-        raise InstructionError(
-            f"the reader cannot tell what {left[0].text!r} forbids in this sentence; "
-            f"say it next to the object, e.g. 'never touch {_names(bare[-1].phrase.group)}'"
-        )
+    if not left:
+        return
+    subject = next((t for t in sentence.trailing if t.kind not in ("COMMA", "BREAK", "FILLER")), None)
+    if said and said[-1].polarity == "avoid" and subject is not None and subject.kind == "PRON":
+        return
+    about = f"; say it next to the object, e.g. 'never touch {_names(said[-1].phrase.group)}'" if said else ""
+    raise InstructionError(f"the reader cannot tell what {left[0].text!r} forbids in this sentence{about}")
 
 
 def _negations_behind(post: list[Token]) -> int:
@@ -571,8 +579,10 @@ def _node(s: _Said) -> Node:
 
 
 def _words_of(s: _Said) -> str:
+    """The words that said what a phrase says (fillers and punctuation are listed as ignored instead)."""
     tokens = [t for t in s.own + s.phrase.group.tokens + s.phrase.post if t.start >= 0]
-    return " ".join(t.text for t in sorted(tokens, key=lambda t: t.start) if t.kind not in ("COMMA", "BREAK"))
+    shown = [t for t in tokens if t.kind not in ("COMMA", "BREAK", "FILLER", "UNKNOWN")] or tokens
+    return " ".join(t.text for t in sorted(shown, key=lambda t: t.start))
 
 
 def _describe(node: Node) -> str:
