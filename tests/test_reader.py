@@ -266,3 +266,45 @@ def test_every_phrasing_pair_of_the_grammar_keeps_its_objects():
             continue
         named = {o for o in re.findall(r"\b[A-Z]\b", text)}
         assert {o for r in readings for o in atoms(r.goal)} <= named
+
+
+GLTL_FORMAT = [  # our own sentences, in GLTL's token format (no GLTL text may enter the repository)
+    ("kindly roll over to the orange zone and afterwards the violet zone", "finally ( red_room and finally blue_room )"),
+    ("please head over to brown", "( finally ( green_room ) and globally ( negation yellow_room ) )"),
+    ("frobnicate the lime region", "finally green_room"),
+    ("swing by the navy spot but don t swing by the pink spot", "( finally ( blue_room ) and globally ( negation red_room ) )"),
+    ("fetch the chair", "finally ( red_room and finally x_room )"),
+]
+
+
+def test_the_gltl_script_reads_a_file_given_by_path_and_prints_its_figures(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "tiny.jsonl"
+    path.write_text(
+        "".join(json.dumps({"id": k, "sentence": s.split(), "ltl": l.split()}) + "\n" for k, (s, l) in enumerate(GLTL_FORMAT))
+    )
+    script = Path(__file__).parent.parent / "experiments" / "gltl_eval.py"
+    r = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert (out["instructions"], out["skipped"]) == (4, 1)  # the x_room task is skipped
+    assert out["accuracy"] == 0.5 and out["polarity_errors"] == 1 and out["refusals"] == 1
+    assert out["by_kind"]["avoid"] == {
+        "instructions": 2, "accuracy": 0.5, "intended_among_readings": 0.5, "polarity_errors": 1, "refusals": 0
+    }  # fmt: skip
+    missing = subprocess.run([sys.executable, str(script), str(tmp_path / "none.jsonl")], capture_output=True, text=True)
+    assert missing.returncode != 0 and "not a file" in missing.stderr
+
+
+def test_the_gltl_rules_turn_colours_into_objects_and_join_contractions():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("gltl_eval", Path(__file__).parent.parent / "experiments" / "gltl_eval.py")
+    gltl = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gltl)
+    text = gltl.instruction("swing by the large navy spot but don t swing by the pink one".split())
+    assert text == "Swing by B spot but don't swing by A."
+    goal, kind = gltl.label("( finally ( blue_room ) and globally ( negation red_room ) )".split())
+    assert kind == "avoid" and agrees(goal, parse_formula("F B & G !A"), "ABCD")
