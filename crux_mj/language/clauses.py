@@ -37,7 +37,7 @@ _JOINTS = frozenset(("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "ORDINAL", "ST
 #: Negations said of an object behind it, with or without a copula ("give A a wide berth", "leave B alone").
 _PREDICATES = frozenset(
     (
-        "a wide berth", "wide berth", "alone", "left alone", "leave alone", "untouched", "unvisited", "off limits",
+        "a wide berth", "wide berth", "a miss", "alone", "left alone", "leave alone", "untouched", "unvisited", "off limits",
         "out of bounds", "forbidden", "prohibited", "banned", "taboo", "no go", "lava", "dangerous", "hazardous",
         "unsafe", "closed", "blocked", "broken", "restricted", "toxic", "repaired", "under repair", "out of order",
         "out of the question", "avoided", "not allowed", "disallowed", "at a distance",

@@ -34,7 +34,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "VISIT": _words(
         """visit | visits | visited | visiting | go | goes | going | gone | went | go to | go over to | go on to
         | go into | go in to | get | gets | got | getting | get to | get over to | get into | reach | reaches
-        | reached | reaching | enter | enters | entered | entering | touch | touches | touched | touching | tap | tag
+        | reached | reaching | collect | gather | enter | enters | entered | entering | touch | touches | touched | touching | tap | tag
         | hit | see | seen | check | check out | arrive | arrives | arrived | arriving | head | heads
         | heading | headed | move | moves | moving | moved | move on to | travel | travels | travelling
         | traveling | travelled | traveled | proceed | proceeds | proceeding | walk | walks | walking | drive
@@ -77,7 +77,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | under no circumstances | under no condition | under no conditions | on no account | by no means
         | in no way | at no point | at no time | in no case | off limits | forbidden
         | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
-        | unvisited | left alone | leave alone | leave it alone | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
+        | unvisited | left alone | leave alone | leave it alone | a miss | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
         | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
         | out of the question | nor | keep your distance from | at a distance from | far from""",
     ),
@@ -117,12 +117,14 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "AFTER": _words(
         """after | once | when | having | having first | following | upon | as soon as | later than
-        | comes after | come after | follows | after visiting | only when | provided""",
+        | comes after | come after | follows | after visiting | only when | only if | if and only if
+        | but only if | provided | provided that | as long as""",
     ),
     "BEFORE": _words(
         """before | prior to | ahead of | earlier than | precedes | precede | preceding | comes before
         | come before | sooner than | in advance of | previous to""",
     ),
+    "BETWEEN": _words("between | in between | somewhere between"),
     "PRE": _words(
         "before that | before this | before doing so | beforehand | prior to that | before then | on the way there"
         " | on your way there | en route there | on its way there | along the way there"
@@ -186,7 +188,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | whatever happens | no matter what | oh | okay | ok | well | now | here | here's | here is
         | right | right away | straight | straight away | straightaway | directly | immediately | quickly
         | slowly | carefully | safely | also | too | as well | again | just | simply | really | actually
-        | eventually | sometime | some time | at some point | somewhere | in between | in the middle
+        | eventually | sometime | some time | at some point | somewhere | in the middle
         | the middle | middle | between | sure | make sure | ensure | be sure | be careful | careful | want
         | wants | wanted | need | needs | needed | like | would like | love | have | has | had | do | does | did
         | doing | done | finished | complete | completed | try | tries | attempt | aim | plan | plans | task
@@ -222,7 +224,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | there's | is there | always | out | earlier | what | what's | who | whom | whose | where | wherever
         | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
         | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
-        | tiny | huge | nearby | happy | certain | clear | important | necessary | essential | main | real
+        | tiny | huge | nearby | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
         | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
         | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car
         | vehicle | battery | charge | direction | run | know | believe | mean | say | said | help | hope

@@ -57,6 +57,10 @@ _EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not"
 _CLAUSE_END = frozenset(("BREAK", "NUM"))
 #: Quantifiers that ask for one object of a group and no other of it.
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
+#: Relation words that also keep the step away until their object ("only if you have been to A").
+_STRICT = frozenset(("only if", "if and only if", "but only if", "only when"))
+#: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
+_CONDITIONS = frozenset(("provided", "provided that", "as long as", "only if", "if and only if", "but only if"))
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
 _ORDER_WORDS = (
@@ -158,6 +162,7 @@ class _Said:
     pre: bool  # "before that" about it
     clause_start: bool  # a break or a comma in front of it (or the sentence's start)
     own: list[Token]
+    word: str  # the relation word, if any
     modifiers: list[Token]
     back_modifiers: list[Token]
     exception: bool = False  # "except X" right after a quantifier
@@ -169,6 +174,7 @@ class _Said:
     anchors: list[_Said] = field(default_factory=list)
     front: bool = False
     new: bool = True
+    other: Node | None = None  # the second object of "between A and B"
 
 
 def relate(instruction: str, labels: Sequence[str]) -> Structure:
@@ -264,15 +270,15 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
             f"say it next to the object, e.g. 'never touch {_names(phrase.group)}' or 'visit {_names(phrase.group)}'"
         )
     # relations: the last relation word in the phrase's own clause; "only" / "not" before it make it strict
-    relation, strict, flipped = None, False, -1
+    relation, strict, flipped, word = None, False, -1, ""
     for i, t in enumerate(own):
-        if t.kind in ("AFTER", "BEFORE", "UNTIL"):
-            relation = t.kind.lower()
-            strict = any(u.kind == "ONLY" for u in own[:i])
+        if t.kind in ("AFTER", "BEFORE", "UNTIL", "BETWEEN"):
+            relation, word = t.kind.lower(), t.text
+            strict = any(u.kind == "ONLY" for u in own[:i]) or t.text.lower() in _STRICT
             if i > 0 and own[i - 1].text.lower() in ("not", "never", "but not", "and not"):
                 # "not before B" is "only after B"; "not after B" is "before B"
                 flipped = markers.index(own[i - 1])
-                relation = {"before": "after", "until": "after", "after": "before"}[relation]
+                relation = {"before": "after", "until": "after", "after": "before", "between": "between"}[relation]
                 strict = relation == "after"
     negations = sum(1 for i, t in enumerate(markers) if t.kind == "NEG" and i != flipped)
     negations += sum(1 for t in markers if t.kind == "NEITHER")
@@ -325,6 +331,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         pre=any(t.kind == "PRE" for t in markers) or any(t.kind == "PRE" for t in phrase.post),
         clause_start=index == 0 or split >= 0,
         own=own,
+        word=word,
         modifiers=mods,
         back_modifiers=back,
     )
@@ -470,7 +477,13 @@ def _sentence(said: list[_Said], out: Structure) -> None:
             ref.topic = True
     steps: list[_Said] = []
     for s in live:
-        if s.relation is not None:
+        if s.relation == "between":  # "C goes between A and B": A before C, and B after it
+            objects = s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects
+            if len(objects) != 2:
+                raise InstructionError(f"'{_words_of(s)}' needs two objects to be between, e.g. 'between A and B'")
+            s.node, s.new = Node(objects[:1], words=_words_of(s)), True
+            s.other = Node(objects[1:], words=_words_of(s))
+        elif s.relation is not None:
             known = s.ref.node if s.ref is not None else None
             s.node, s.new = (known, False) if known is not None else (_node(s), True)
             if s.new:
@@ -664,6 +677,16 @@ def _relate(s: _Said, steps: list[_Said], out: Structure) -> None:
         _explain(out, f"visit {_describe(target)}", s)
         return
     visits = [a for a in s.anchors if a.node is not None and a.polarity != "postpone"]
+    if s.word.lower() in _CONDITIONS and any(a.polarity == "avoid" for a in s.anchors):
+        # "avoid A, as long as you end at C": a condition is no time limit on the avoidance
+        for a in s.anchors:
+            if a.polarity == "avoid":
+                _avoid(a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects, a, out)
+        s.anchors = visits
+        if not visits:
+            steps.insert(_position(steps, s), s)
+            _explain(out, f"visit {_describe(target)}", s)
+            return
     if any(a.polarity == "avoid" for a in s.anchors):
         for a in s.anchors:
             if a.polarity != "avoid":
@@ -687,6 +710,12 @@ def _relate(s: _Said, steps: list[_Said], out: Structure) -> None:
             _explain(out, f"{_describe(target)} before {_describe(a.node)}, not {_describe(a.node)} before it", s)
     visits = [a for a in visits if a.polarity != "postpone"]
     if not visits:
+        return
+    if s.relation == "between":
+        for a in visits:
+            out.relations.append(Relation("after", a.node, target, None, True))
+            out.relations.append(Relation("before", a.node, s.other, None, True))
+            _explain(out, f"{_describe(target)} before {_describe(a.node)} before {_describe(s.other)}", s)
         return
     kind = "after" if s.relation == "after" else "before"  # "after": the target comes first
     anchor = visits[0] if kind == "after" else visits[-1]
