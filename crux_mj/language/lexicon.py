@@ -56,7 +56,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         """through | thru | throught | via | by way of | pass through | passes through | passing through
         | passed through | passed | pass | passes | passing | pass by | passing by | cross | crosses | crossing
         | crossed | across | use | uses | using | used | take | takes | taking | took | traverse | traversing
-        | from | starting from | route through | by going through | by passing through | by using
+        | from | starting from | route through | swing past | go past | goes past | going past | drive past | move past | by going through | by passing through | by using
         | by taking | go through | goes through | going through | went through | travel through
         | move through | moving through | walk through | drive through | in from | out of | by | detour through | a detour through | detour via | a detour via | detour by | follow | follows the path
         | follow the path""",
@@ -70,7 +70,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
         | goes around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
         | forget | forgetting | ignore | ignoring | omit | omitting | leave out | steer clear of
-        | steering clear of | steers clear of | stay clear of | staying clear of | keep clear of
+        | steering clear of | steers clear of | stay clear of | staying clear of | steer well clear of | steering well clear of | stay well clear of
+        | keep well clear of | keep well away from | stay well away from | keep clear of
         | keeping clear of | clear of | stay away from | staying away from | stays away from
         | keep away from | keeping away from | away from | stay out of | staying out of | keep out of
         | keeping out of | stay off | keep off | keeping off | off | refrain from | abstain from
@@ -116,7 +117,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | fourth stop""",
     ),
     "AFTER": _words(
-        """after | once | when | having | having first | following | upon | as soon as | later than
+        """after | once | when | having | having first | following | upon | as soon as | later than | no earlier than | not earlier than | no sooner than
         | comes after | come after | follows | after visiting | only when | only if | if and only if
         | but only if | provided | provided that | as long as""",
     ),
@@ -147,6 +148,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "REST": _words(
         "the rest | the others | the remaining objects | the remaining ones | the other objects | all the others"
+        " | everything else | anything else | all else | all other objects | any other object | any other objects"
+        " | every other object | other objects | others"
     ),
     "NONE": _words(
         """nothing | nowhere | nothing else | nowhere else | no other object | no other objects | no other place
@@ -224,14 +227,14 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | there's | is there | always | out | earlier | what | what's | who | whom | whose | where | wherever
         | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
         | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
-        | tiny | huge | nearby | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
+        | tiny | huge | nearby | dare | you dare | put | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
         | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
         | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car
         | vehicle | battery | charge | direction | run | know | believe | mean | say | said | help | hope
         | wish | remember | manage | prefer | hurry | rush | would you mind | do you mind | would you | could you
         | can you | will you | at all costs | cost | costs | whatever you do | no matter | yet | it'll | i'll | we'll
         | they'll | you will | we will | i will | let me | okay then | alright | all right | good luck | go ahead and
-        | thing | something | anything | everything else | somebody | anybody | someone | anyone | everyone
+        | thing | something | anything | somebody | anybody | someone | anyone | everyone
         | sort of | kind of | a bit | a little | lot | lots | many | much | more | most | less | few
         | several | number | couple | pair | two | three | four | five | yours | yours to choose | to choose
         | that way | this way | the way | on foot | by yourself | ask you | asking | requested | request

@@ -118,6 +118,12 @@ def _chain(structure: Structure, combo: list[str]) -> list[Node]:
     closest order that meets every relation (module docstring)."""
     sentences = [[(0 if n.first else 2 if n.last else 1, n) for g in range(3) for n in s if (0 if n.first else 2 if n.last else 1) == g] for s in structure.sentences]  # fmt: skip
     edges: list[tuple[Node, Node]] = []
+    previous: Node | None = None
+    for steps in structure.sentences:  # "B, then C": a sequence word is an order, not only the order written
+        for a, b in zip([previous] + steps, steps):
+            if a is not None and b.seq:
+                edges.append((a, b))
+        previous = steps[-1] if steps else previous
     for r in structure.relations:
         edges.append((r.target, r.anchor) if r.kind == "after" else (r.anchor, r.target))
         if not r.new:

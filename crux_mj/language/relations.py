@@ -58,7 +58,7 @@ _CLAUSE_END = frozenset(("BREAK", "NUM"))
 #: Quantifiers that ask for one object of a group and no other of it.
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
 #: Relation words that also keep the step away until their object ("only if you have been to A").
-_STRICT = frozenset(("only if", "if and only if", "but only if", "only when"))
+_STRICT = frozenset(("only if", "if and only if", "but only if", "only when", "no earlier than", "not earlier than", "no sooner than"))
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
 _CONDITIONS = frozenset(("provided", "provided that", "as long as", "only if", "if and only if", "but only if"))
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
@@ -274,7 +274,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
     for i, t in enumerate(own):
         if t.kind in ("AFTER", "BEFORE", "UNTIL", "BETWEEN"):
             relation, word = t.kind.lower(), t.text
-            strict = any(u.kind == "ONLY" for u in own[:i]) or t.text.lower() in _STRICT
+            strict = strict or any(u.kind == "ONLY" for u in own[:i]) or t.text.lower() in _STRICT
             if i > 0 and own[i - 1].text.lower() in ("not", "never", "but not", "and not"):
                 # "not before B" is "only after B"; "not after B" is "before B"
                 flipped = markers.index(own[i - 1])
@@ -511,6 +511,10 @@ def _sentence(said: list[_Said], out: Structure) -> None:
     anchored = {id(a) for s in live if s.relation is not None for a in s.anchors}
     for s in live:  # an avoidance qualified by a relation ("avoid C until A") is not for the whole episode
         if s.polarity == "avoid" and s.relation is None and id(s) not in anchored:
+            if s.phrase.group.quantifier in ("ALL", "REST", "ANY") and s.ref is None:
+                s.avoid_others = True  # "stay away from the others": every object not to be visited
+                _explain(out, "never any other object", s)
+                continue
             _avoid(s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects, s, out)
     for s in live:
         if s.relation is not None:
@@ -635,6 +639,7 @@ def _anchor(live: list[_Said], k: int, s: _Said) -> None:
         and previous.relation is not None
         and not s.clause_start
         and all(t.kind in ("AFTER", "BEFORE", "UNTIL", "FILLER", "VISIT", "ONLY") for t in s.phrase.prefix)
+        and not any(t.text.lower() in ("but", "yet", "though", "and") for t in s.phrase.prefix)
     ):
         s.anchors = [previous]  # "A after B after C": C is before B
         return
