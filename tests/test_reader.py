@@ -310,3 +310,19 @@ def test_the_gltl_rules_turn_colours_into_objects_and_join_contractions():
     assert text == "Swing by B spot but don't swing by A."
     goal, kind = gltl.label("( finally ( blue_room ) and globally ( negation red_room ) )".split())
     assert kind == "avoid" and agrees(goal, parse_formula("F B & G !A"), "ABCD")
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["Never visit these: A and B. Go to C.", "Avoid the following: A, B. Go to C.", "Do not visit any of these: A, B. Reach C.",
+     "Visit no objects other than C.", "Go to C and nowhere else.", "Go to C, and stay away from the others."],
+)  # fmt: skip
+def test_a_negation_reaches_the_list_it_points_at(text):
+    for r in read_instruction(text, "ABC"):
+        assert forbidden(r.goal, "ABC") == ("A", "B"), str(r.goal)
+
+
+def test_a_negation_no_rule_used_is_refused_not_dropped():
+    # the safety net: "it" points at nothing, so "avoid" would have been lost and C read as a visit
+    with pytest.raises(InstructionError, match="'Avoid'"):
+        read_instruction("Avoid it. C.", "ABC")

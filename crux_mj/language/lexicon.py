@@ -153,7 +153,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "NONE": _words(
         """nothing | nowhere | nothing else | nowhere else | no other object | no other objects | no other place
-        | no other places | none else | no where else | nothing but | no other"""
+        | no other places | none else | no where else | nothing but | no other | no objects | no object
+        | no place | no places | no rooms | not a single other"""
     ),
     "ANY": _words(
         """any one of | one of | exactly one of | precisely one of | any of | either of | at least one of
@@ -163,7 +164,9 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "PRON": _words(
         """it | them | those | these | there | doing so | do so | that one | this one | both of those
         | both of them | either of them | one of them | each of them | which | that is done | that's done
-        | this is done | that is finished | it is done | that place | that object | the latter"""
+        | this is done | that is finished | it is done | that place | that object | the latter | the following
+        | any of these | any of the following | all of these | all of the following | each of these | these objects
+        | the following objects | one of these | either of these | both of these"""
     ),
     "SEPARATELY": _words("separately | independently"),
     "ANY_ORDER": _words(

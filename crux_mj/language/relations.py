@@ -61,6 +61,11 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 _STRICT = frozenset(("only if", "if and only if", "but only if", "only when", "no earlier than", "not earlier than", "no sooner than"))
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
 _CONDITIONS = frozenset(("provided", "provided that", "as long as", "only if", "if and only if", "but only if"))
+#: Pronouns that, before a colon, point at the list after it.
+_POINTING_AHEAD = frozenset(
+    ("these", "those", "the following", "any of these", "any of the following", "all of these", "all of the following",
+     "each of these", "these objects", "the following objects", "one of these", "either of these", "both of these")
+)  # fmt: skip
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
 _ORDER_WORDS = (
@@ -163,6 +168,7 @@ class _Said:
     clause_start: bool  # a break or a comma in front of it (or the sentence's start)
     own: list[Token]
     word: str  # the relation word, if any
+    negations: list[Token]  # the negation words this phrase counted (rule 1)
     modifiers: list[Token]
     back_modifiers: list[Token]
     exception: bool = False  # "except X" right after a quantifier
@@ -189,8 +195,7 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     sentences = split_sentences(tokens)
     out = Structure()
     said = [[_analyse(p, i, sentence) for i, p in enumerate(sentence.phrases)] for sentence in sentences]
-    for sentence, sentence_said in zip(sentences, said):
-        _left_over_negation(sentence, sentence_said)
+    vetted = [t for sentence, ss in zip(sentences, said) for t in _left_over_negation(sentence, ss)]
     _apply_modifiers(sentences, said)
     everything = [s for ss in said for s in ss]
     _resolve_pronouns(everything)
@@ -198,6 +203,7 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     _appositions(said)
     _exceptions(said)
     _check_unknown(everything)
+    _check_negations_used(tokens, said, vetted)
     for sentence_said in said:
         if sentence_said:
             _sentence(sentence_said, out)
@@ -280,9 +286,9 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
                 flipped = markers.index(own[i - 1])
                 relation = {"before": "after", "until": "after", "after": "before", "between": "between"}[relation]
                 strict = relation == "after"
-    negations = sum(1 for i, t in enumerate(markers) if t.kind == "NEG" and i != flipped)
-    negations += sum(1 for t in markers if t.kind == "NEITHER")
-    negations += _negations_behind(phrase.post)
+    counted = [t for i, t in enumerate(markers) if t.kind in ("NEG", "NEITHER") and i != flipped]
+    counted += [t for t in _behind_copula(phrase.post) if t.kind == "NEG"]
+    negations = len(counted)
     if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
         negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
     if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
@@ -332,20 +338,21 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         clause_start=index == 0 or split >= 0,
         own=own,
         word=word,
+        negations=counted + [t for t in markers if t.kind == "POSTPONE"] + ([markers[flipped]] if flipped >= 0 else []),
         modifiers=mods,
         back_modifiers=back,
     )
 
 
-def _left_over_negation(sentence: Sentence, said: list[_Said]) -> None:
+def _left_over_negation(sentence: Sentence, said: list[_Said]) -> list[Token]:
     """A negation at a sentence's end that no group took ("Visit B, and never.") is refused, not dropped; but "Keep
     out of C, it is closed today" says again of a forbidden object that it is forbidden."""
     left = [t for t in sentence.trailing if t.kind in ("NEG", "POSTPONE")]
     if not left:
-        return
+        return []
     subject = next((t for t in sentence.trailing if t.kind not in ("COMMA", "BREAK", "FILLER")), None)
     if said and said[-1].polarity == "avoid" and subject is not None and subject.kind == "PRON":
-        return
+        return left
     about = f"; say it next to the object, e.g. 'never touch {_names(said[-1].phrase.group)}'" if said else ""
     raise InstructionError(f"the reader cannot tell what {left[0].text!r} forbids in this sentence{about}")
 
@@ -400,7 +407,25 @@ def _resolve_pronouns(everything: list[_Said]) -> None:
             if candidate.ref is not None:
                 s.ref = candidate.ref
                 break
-        if s.ref is None:  # "Do these in order: ...": a pronoun that points ahead names nothing here
+        ahead = everything[k + 1] if k + 1 < len(everything) else None
+        points_ahead = (
+            ahead is not None
+            and ahead.phrase.sentence == s.phrase.sentence
+            and ahead.phrase.prefix[:1]
+            and ahead.phrase.prefix[0].text in (":", "-")
+        and not ahead.negations
+            and ahead.role == "bare"
+            and ahead.relation is None
+        )
+        if points_ahead and (s.ref is None or s.phrase.group.pronoun.text.lower() in _POINTING_AHEAD):
+            # "Never visit these: A and B.": what the pronoun is told applies to the list after it
+            ahead.polarity, ahead.role, ahead.first, ahead.last = s.polarity, s.role, s.first, s.last
+            ahead.modifiers += [t for t in s.own if t.kind == "ANY"]
+            if s.phrase.group.pronoun.text.lower().split()[0] in ("any", "one", "either"):
+                ahead.modifiers.append(Token("ANY", s.phrase.group.pronoun.text, -1, -1))
+            ahead.negations = ahead.negations + s.negations
+            s.ref, s.dropped = None, True
+        elif s.ref is None:  # "Do these in order: ...": a pronoun that points ahead names nothing here
             s.dropped = True
 
 
@@ -445,6 +470,19 @@ def _exceptions(said: list[list[_Said]]) -> None:
                 a.avoid_others = True
             else:  # "visit all objects but B": B is not visited, nor touched
                 b.polarity = "avoid"
+
+
+def _check_negations_used(tokens: list[Token], said: list[list[_Said]], vetted: list[Token]) -> None:
+    """The safety net of rule 1: every negation word must have been counted for some group; one that no rule
+    used would otherwise be dropped, and its object read as a visit."""
+    used = {(t.start, t.end) for ss in said for s in ss if not s.dropped for t in s.negations}
+    used |= {(t.start, t.end) for t in vetted}
+    for t in tokens:
+        if t.kind in ("NEG", "POSTPONE", "NEITHER") and (t.start, t.end) not in used:
+            raise InstructionError(
+                f"the reader cannot tell which object {t.text!r} is about; say it next to the object, "
+                "e.g. 'never touch C'"
+            )
 
 
 def _check_unknown(everything: list[_Said]) -> None:
