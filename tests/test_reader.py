@@ -63,7 +63,7 @@ def test_the_blind_corpus_development_part_reads_as_meant_with_no_polarity_error
 @pytest.mark.parametrize(
     "name",
     ["review_cases.jsonl", "reader_cases.jsonl", "reader_cases_2.jsonl", "reader_cases_3.jsonl", "reader_cases_4.jsonl",
-     "reader_cases_5.jsonl"],
+     "reader_cases_5.jsonl", "reader_cases_6.jsonl"],
 )
 def test_the_review_cases_and_our_own_corpora_read_as_meant(name):
     judged = verdicts(corpus(name))

@@ -34,7 +34,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "VISIT": _words(
         """visit | visits | visited | visiting | go | goes | going | gone | went | go to | go over to | go on to
         | go into | go in to | get | gets | got | getting | get to | get over to | get into | reach | reaches
-        | reached | reaching | collect | gather | enter | enters | entered | entering | touch | touches | touched | touching | tap | tag
+        | reached | reaching | collect | gather | cover | head off to | set off to | set off for | off to | go off to
+        | heading off to | enter | enters | entered | entering | touch | touches | touched | touching | tap | tag
         | hit | see | seen | check | check out | arrive | arrives | arrived | arriving | head | heads
         | heading | headed | move | moves | moving | moved | move on to | travel | travels | travelling
         | traveling | travelled | traveled | proceed | proceeds | proceeding | walk | walks | walking | drive
@@ -70,7 +71,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
         | goes around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
         | forget | forgetting | ignore | ignoring | omit | omitting | leave out | steer clear of
-        | steering clear of | steers clear of | stay clear of | staying clear of | steer well clear of | steering well clear of | stay well clear of
+        | steering clear of | steers clear of | stay clear of | staying clear of | steer well clear of | steering well clear of | steer completely clear of | stay completely clear of
+        | keep completely clear of | stay completely away from | keep completely away from | steering completely clear of | stay well clear of
         | keep well clear of | keep well away from | stay well away from | keep clear of
         | keeping clear of | clear of | stay away from | staying away from | stays away from
         | keep away from | keeping away from | away from | stay out of | staying out of | keep out of
@@ -159,7 +161,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "ANY": _words(
         """any one of | one of | exactly one of | precisely one of | any of | either of | at least one of
         | one of the following | any single one | any one | whichever one | any | some | just one of | only one of
-        | a single one of | either one | choose between | pick between | select between | decide between"""
+        | a single one of | either one | anything | anywhere | any place | any object | any room | choose between | pick between | select between | decide between"""
     ),
     "PRON": _words(
         """it | them | those | these | there | doing so | do so | that one | this one | both of those
@@ -230,7 +232,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | there's | is there | always | out | earlier | what | what's | who | whom | whose | where | wherever
         | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
         | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
-        | tiny | huge | nearby | dare | you dare | put | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
+        | tiny | huge | nearby | under any condition | under any conditions | and not earlier | not earlier
+        | not sooner | and not sooner | and not before | no earlier | dare | you dare | put | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
         | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
         | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car
         | vehicle | battery | charge | direction | run | know | believe | mean | say | said | help | hope

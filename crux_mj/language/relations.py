@@ -265,7 +265,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         if "UNKNOWN" in kinds or "VISIT" in kinds or "PATH" in kinds:
             continue
         emphatic = all(t.kind in ("NEG", "AND") or t.text.lower() in _EMPHASIS for t in part)
-        carried += [t for t in part if t.kind in ("FIRST", "LAST", "ORDINAL", "PRE", "ONLY", "POSTPONE")]
+        carried += [t for t in part if t.kind in ("FIRST", "LAST", "ORDINAL", "PRE", "ONLY", "POSTPONE", "OPTIONAL")]
         carried += [t for t in part if t.kind == "NEG" and emphatic]
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
