@@ -174,8 +174,10 @@ def test_a_negation_no_object_takes_is_refused_not_dropped(text):
         read_instruction(text, "ABC")
 
 
-@pytest.mark.parametrize("text", ["Make sure you don't miss B.", "Never forget to touch B.", "It is not allowed to skip B."])
-def test_two_negations_ask_for_the_object(text):
+@pytest.mark.parametrize(
+    "text", ["Make sure you don't miss B.", "Never forget to touch B.", "It is not allowed to skip B.", "Avoid skipping B."]
+)
+def test_a_negative_word_after_a_negation_asks_for_the_object(text):
     (reading,) = read_instruction(text, "ABC")
     assert agrees(reading.goal, parse_formula("F B"), "ABC")
 
@@ -220,6 +222,11 @@ def test_new_ambiguities_are_weighed_by_the_speaker_model():
 def test_impossible_instructions_are_refused_with_a_reason(text, words):
     with pytest.raises(InstructionError, match=words):
         read_instruction(text, "ABC")
+
+
+def test_not_said_twice_still_says_not():
+    (reading,) = read_instruction("Don't, under no circumstances, visit A. Go to B.", "ABC")
+    assert agrees(reading.goal, parse_formula("F B & G !A"), "ABC")
 
 
 def test_an_instruction_may_only_forbid():

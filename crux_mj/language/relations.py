@@ -66,6 +66,15 @@ _POINTING_AHEAD = frozenset(
     ("these", "those", "the following", "any of these", "any of the following", "all of these", "all of the following",
      "each of these", "these objects", "the following objects", "one of these", "either of these", "both of these")
 )  # fmt: skip
+#: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
+_PARTICLES = frozenset(
+    p.strip()
+    for p in """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't | isnt
+    | aren't | arent | is not | are not | must not | mustn't | mustnt | should not | shouldn't | shouldnt | may not
+    | cannot | can't | cant | can not | won't | wont | will not | wouldn't | wouldnt | couldn't | couldnt
+    | under no circumstances | under no condition | under no conditions | on no account | by no means | in no way
+    | at no point | at no time | in no case | neither | nor""".split("|")
+)
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
 _ORDER_WORDS = (
@@ -288,7 +297,10 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
                 strict = relation == "after"
     counted = [t for i, t in enumerate(markers) if t.kind in ("NEG", "NEITHER") and i != flipped]
     counted += [t for t in _behind_copula(phrase.post) if t.kind == "NEG"]
-    negations = len(counted)
+    # "not" and its kind count once however often they are said ("Don't, under no circumstances, visit A");
+    # a negative word after one cancels it ("don't miss B", "never forget C", "can't finish without B")
+    particles = [t for t in counted if t.kind == "NEITHER" or t.text.lower() in _PARTICLES]
+    negations = min(len(particles), 1) + len(counted) - len(particles)
     if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
         negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
     if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
