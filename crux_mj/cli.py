@@ -182,7 +182,7 @@ def _formula(text: str | None, instruction: str | None):
 
 def _cmd_interpret(args: argparse.Namespace) -> int:
     from .errors import UnsatisfiableTaskError
-    from .language.reading import explain_instruction, read_instruction
+    from .language.reading import read_instruction
     from .language.tasks import sample_task
     from .logic.automata import compile_task
     from .logic.planner import plan
@@ -203,8 +203,11 @@ def _cmd_interpret(args: argparse.Namespace) -> int:
         "objects": {label: list(cell) for label, cell in objects},
         "candidates": candidates,
     }
-    explained = explain_instruction(args.instruction, [label for label, _ in objects]) if args.explain else None
-    if explained is not None:
+    explained = None
+    if args.explain:
+        from .language.reading import explain_instruction
+
+        explained = explain_instruction(args.instruction, [label for label, _ in objects])
         out["explanation"] = {"relations": [list(r) for r in explained.relations], "ignored": list(explained.ignored)}
     if args.json:
         json.dump(out, sys.stdout)
@@ -406,7 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
     it.add_argument("--grid-size", type=int, default=ArenaConfig.grid_size, help="cells per side (default 6)")
     it.add_argument("--objects", type=int, default=TaskConfig.n_objects, help="labelled objects (default 3)")
     it.add_argument("--json", action="store_true", help="print one JSON object")
-    it.add_argument("--explain", action="store_true", help="also show which words made which relation, and which were ignored")
+    it.add_argument(
+        "--explain", action="store_true", help="also show which words made which relation, and which were ignored"
+    )
     it.set_defaults(func=_cmd_interpret)
 
     for name, text, default, example in (

@@ -42,9 +42,10 @@ ROOMS = {"red_room": "A", "blue_room": "B", "green_room": "C", "yellow_room": "D
 PLACEHOLDERS = ("x_room", "z_room")
 #: Words naming the room after its colour ("room", "area", "box", ...): they go with the colour.
 ROOM_NOUNS = frozenset(
-    "room rooms rom area areas box boxes square squares rectangle rectangles rectangular rectanglular "
-    "one ones colour color colored coloured place places space spaces region zone".split()
-)
+    ("room", "rooms", "rom", "area", "areas", "box", "boxes", "square", "squares", "rectangle", "rectangles",
+     "rectangular", "rectanglular", "one", "ones", "colour", "color", "colored", "coloured", "place", "places",
+     "space", "spaces", "region", "zone")
+)  # fmt: skip
 #: Words before a colour that go with it: an article and size words.
 ARTICLES = frozenset(("the", "a", "an"))
 SIZES = frozenset(("large", "small", "big", "little"))

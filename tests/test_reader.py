@@ -55,15 +55,28 @@ def test_the_blind_corpus_development_part_reads_as_meant_with_no_polarity_error
     right = sum(r for _, r, *_ in judged)
     print(f"blind dev: {right}/{len(items)} top readings as meant ({strict} on the intended reading alone)")
     assert [i["id"] for i, *_, p, _ in judged if p] == []  # no polarity error on any item
-    for item, r, among, _, refused in judged:  # every miss is a refusal naming a word, or has the meaning among its readings
+    for (
+        item,
+        r,
+        among,
+        _,
+        refused,
+    ) in judged:  # every miss is a refusal naming a word, or has the meaning among its readings
         assert r or among or re.search(r"'[^']+'", refused), item["id"]
     assert right == len(items), [i["id"] for i, r, *_ in judged if not r]  # the level reached: every item
 
 
 @pytest.mark.parametrize(
     "name",
-    ["review_cases.jsonl", "reader_cases.jsonl", "reader_cases_2.jsonl", "reader_cases_3.jsonl", "reader_cases_4.jsonl",
-     "reader_cases_5.jsonl", "reader_cases_6.jsonl"],
+    [
+        "review_cases.jsonl",
+        "reader_cases.jsonl",
+        "reader_cases_2.jsonl",
+        "reader_cases_3.jsonl",
+        "reader_cases_4.jsonl",
+        "reader_cases_5.jsonl",
+        "reader_cases_6.jsonl",
+    ],
 )
 def test_the_review_cases_and_our_own_corpora_read_as_meant(name):
     judged = verdicts(corpus(name))
@@ -75,7 +88,9 @@ def test_the_review_cases_and_our_own_corpora_read_as_meant(name):
 def test_the_review_cases_cover_the_table_of_the_hardening_issue():
     table = [i for i in corpus("review_cases.jsonl") if i["source"].startswith("issue 24")]
     assert len(table) >= 15
-    assert {"Visit A after B after C.", "Don't go to A, B or C.", "Take a look at C."} <= {i["instruction"] for i in table}
+    assert {"Visit A after B after C.", "Don't go to A, B or C.", "Take a look at C."} <= {
+        i["instruction"] for i in table
+    }
 
 
 def test_the_speaker_phrasings_and_the_papers_templates_read_exactly_as_before():
@@ -166,16 +181,15 @@ def test_a_negation_said_behind_its_object_forbids_it(text):
         assert "C" in forbidden(r.goal, "ABC") and "A" not in forbidden(r.goal, "ABC"), str(r.goal)
 
 
-@pytest.mark.parametrize(
-    "text", ["Visit B, and never.", "Never - and I mean it - go to C.", "Visit A. Not."]
-)
+@pytest.mark.parametrize("text", ["Visit B, and never.", "Never - and I mean it - go to C.", "Visit A. Not."])
 def test_a_negation_no_object_takes_is_refused_not_dropped(text):
     with pytest.raises(InstructionError, match="cannot tell"):
         read_instruction(text, "ABC")
 
 
 @pytest.mark.parametrize(
-    "text", ["Make sure you don't miss B.", "Never forget to touch B.", "It is not allowed to skip B.", "Avoid skipping B."]
+    "text",
+    ["Make sure you don't miss B.", "Never forget to touch B.", "It is not allowed to skip B.", "Avoid skipping B."],
 )
 def test_a_negative_word_after_a_negation_asks_for_the_object(text):
     (reading,) = read_instruction(text, "ABC")
@@ -278,10 +292,16 @@ def test_every_phrasing_pair_of_the_grammar_keeps_its_objects():
 
 
 GLTL_FORMAT = [  # our own sentences, in GLTL's token format (no GLTL text may enter the repository)
-    ("kindly roll over to the orange zone and afterwards the violet zone", "finally ( red_room and finally blue_room )"),
+    (
+        "kindly roll over to the orange zone and afterwards the violet zone",
+        "finally ( red_room and finally blue_room )",
+    ),
     ("please head over to brown", "( finally ( green_room ) and globally ( negation yellow_room ) )"),
     ("frobnicate the lime region", "finally green_room"),
-    ("swing by the navy spot but don t swing by the pink spot", "( finally ( blue_room ) and globally ( negation red_room ) )"),
+    (
+        "swing by the navy spot but don t swing by the pink spot",
+        "( finally ( blue_room ) and globally ( negation red_room ) )",
+    ),
     ("fetch the chair", "finally ( red_room and finally x_room )"),
 ]
 
@@ -292,10 +312,15 @@ def test_the_gltl_script_reads_a_file_given_by_path_and_prints_its_figures(tmp_p
 
     path = tmp_path / "tiny.jsonl"
     path.write_text(
-        "".join(json.dumps({"id": k, "sentence": s.split(), "ltl": l.split()}) + "\n" for k, (s, l) in enumerate(GLTL_FORMAT))
+        "".join(
+            json.dumps({"id": k, "sentence": s.split(), "ltl": l.split()}) + "\n"
+            for k, (s, l) in enumerate(GLTL_FORMAT)
+        )
     )
     script = Path(__file__).parent.parent / "experiments" / "gltl_eval.py"
-    r = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=120, check=False
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert (out["instructions"], out["skipped"]) == (4, 1)  # the x_room task is skipped
@@ -303,19 +328,23 @@ def test_the_gltl_script_reads_a_file_given_by_path_and_prints_its_figures(tmp_p
     assert out["by_kind"]["avoid"] == {
         "instructions": 2, "accuracy": 0.5, "intended_among_readings": 0.5, "polarity_errors": 1, "refusals": 0
     }  # fmt: skip
-    missing = subprocess.run([sys.executable, str(script), str(tmp_path / "none.jsonl")], capture_output=True, text=True)
+    missing = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "none.jsonl")], capture_output=True, text=True, check=False
+    )
     assert missing.returncode != 0 and "not a file" in missing.stderr
 
 
 def test_the_gltl_rules_turn_colours_into_objects_and_join_contractions():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("gltl_eval", Path(__file__).parent.parent / "experiments" / "gltl_eval.py")
+    spec = importlib.util.spec_from_file_location(
+        "gltl_eval", Path(__file__).parent.parent / "experiments" / "gltl_eval.py"
+    )
     gltl = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gltl)
-    text = gltl.instruction("swing by the large navy spot but don t swing by the pink one".split())
+    text = gltl.instruction("swing by the large navy spot but don t swing by the pink one".split())  # noqa: SIM905
     assert text == "Swing by B spot but don't swing by A."
-    goal, kind = gltl.label("( finally ( blue_room ) and globally ( negation red_room ) )".split())
+    goal, kind = gltl.label("( finally ( blue_room ) and globally ( negation red_room ) )".split())  # noqa: SIM905
     assert kind == "avoid" and agrees(goal, parse_formula("F B & G !A"), "ABCD")
 
 

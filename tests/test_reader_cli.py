@@ -9,7 +9,7 @@ LAYOUT = ["--layout", "A=0,5 B=5,0 C=5,5"]
 
 
 def run(*args):
-    return subprocess.run([*CMD, *args, *LAYOUT], capture_output=True, text=True, timeout=120)
+    return subprocess.run([*CMD, *args, *LAYOUT], capture_output=True, text=True, timeout=120, check=False)
 
 
 def test_explain_shows_which_words_made_which_relation_and_what_was_ignored():

@@ -17,10 +17,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from .lexicon import Token, is_enumerator, phrase_at, split_words, word_kind
-
-
-def _PHRASE_KIND_OF(text: str) -> str:
-    return phrase_at(text.split(), 0, set())[0]
 from .objects import find_objects
 
 #: Kinds that end the words about one group and start those about the next.
@@ -31,7 +27,9 @@ _POST = frozenset(
      "OPTIONAL", "PERMIT", "SEPARATELY", "ONLY")
 )  # fmt: skip
 #: Kinds that right behind a group are about it even when the next group's words follow without a joint.
-_ADJACENT = frozenset(("FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY"))
+_ADJACENT = frozenset(
+    ("FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY")
+)
 #: Kinds that join clauses: words about a group stop at them.
 _JOINTS = frozenset(("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "ORDINAL", "STOP"))
 #: Negations said of an object behind it, with or without a copula ("give A a wide berth", "leave B alone").
@@ -55,8 +53,9 @@ _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "r
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
 _COPULAS = frozenset(
-    "is isn't isnt are aren't arent must mustn't mustnt should shouldn't shouldnt may cannot can't cant can will won't".split()
-)
+    ("is", "isn't", "isnt", "are", "aren't", "arent", "must", "mustn't", "mustnt", "should", "shouldn't", "shouldnt",
+     "may", "cannot", "can't", "cant", "can", "will", "won't")
+)  # fmt: skip
 
 
 @dataclass
@@ -204,7 +203,7 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     repeats = {role, role.split()[-1]} if role else set()  # "go to A and to B": the verb, or its preposition
     relation = any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in prefix)
     if any(t.kind == "NEG" for t in prefix):  # "do not go to C and go to A": a verb again is a new clause
-        repeats = {r for r in repeats if _PHRASE_KIND_OF(r) == "NEG"}
+        repeats = {r for r in repeats if phrase_at(r.split(), 0, set())[0] == "NEG"}
     objects, joins, used = [tok.label], set(), [tok]
     i += 1
     while i < len(tokens):
@@ -249,7 +248,11 @@ def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token]
     while cut < len(tokens_about):
         kind = tokens[cut].kind
         copula = copula or kind == "COPULA" or (kind == "NEG" and tokens[cut].text.lower().split()[0] in _COPULAS)
-        if kind in _POST or (copula and kind not in _JOINTS) or (kind == "NEG" and tokens[cut].text.lower() in _PREDICATES):
+        if (
+            kind in _POST
+            or (copula and kind not in _JOINTS)
+            or (kind == "NEG" and tokens[cut].text.lower() in _PREDICATES)
+        ):
             cut += 1
         elif last and kind in _DANGLING and all(t.kind in _POST for t in tokens[cut + 1 :]):
             cut += 1  # "C comes after.": about C, with nothing after it

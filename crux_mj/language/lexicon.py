@@ -255,8 +255,17 @@ _KINDS: dict[str, tuple[str, ...]] = {
 }
 
 #: Kinds that are punctuation rather than words.
-PUNCTUATION = {",": "COMMA", ";": "BREAK", ":": "BREAK", "-": "BREAK", "(": "BREAK", ")": "BREAK",
-               ".": "STOP", "!": "STOP", "?": "STOP"}
+PUNCTUATION = {
+    ",": "COMMA",
+    ";": "BREAK",
+    ":": "BREAK",
+    "-": "BREAK",
+    "(": "BREAK",
+    ")": "BREAK",
+    ".": "STOP",
+    "!": "STOP",
+    "?": "STOP",
+}
 
 _PHRASES: dict[tuple[str, ...], str] = {}
 for _kind, _phrases in _KINDS.items():

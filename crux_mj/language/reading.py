@@ -193,7 +193,8 @@ def _closest_order(order: list[Node], edges: list[tuple[Node, Node]]) -> list[No
 
 
 def _circle_message(order: list[Node], pairs: set[tuple[int, int]]) -> str:
-    i, j = next((i, j) for i, j in sorted(pairs) if (j, i) in pairs or True)
+    """The refusal for orders that cannot all hold, naming two steps of the circle (a pair ordered both ways, if any)."""
+    i, j = next(((i, j) for i, j in sorted(pairs) if (j, i) in pairs), min(pairs))
     a, b = ("/".join(order[i].objects) or "a step"), ("/".join(order[j].objects) or "a step")
     return f"the instruction's orders cannot all hold: they put {a} and {b} in a circle; say the order once"
 

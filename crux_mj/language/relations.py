@@ -35,9 +35,9 @@ visit.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 from ..errors import InstructionError
 from .clauses import RESETS, Group, Phrase, Sentence, split_sentences, tokenize
@@ -52,13 +52,17 @@ _EMPHASIS = frozenset(
     )
 )  # fmt: skip
 #: Negations that, right after a quantifier, name its exception ("every object except C").
-_EXCEPT = frozenset(("except", "excepting", "excluding", "other than", "but not", "rather than", "but", "apart from", "save for"))
+_EXCEPT = frozenset(
+    ("except", "excepting", "excluding", "other than", "but not", "rather than", "but", "apart from", "save for")
+)
 #: Separators that end a clause for a relation's anchor, and a pronoun's search.
 _CLAUSE_END = frozenset(("BREAK", "NUM"))
 #: Quantifiers that ask for one object of a group and no other of it.
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
 #: Relation words that also keep the step away until their object ("only if you have been to A").
-_STRICT = frozenset(("only if", "if and only if", "but only if", "only when", "no earlier than", "not earlier than", "no sooner than"))
+_STRICT = frozenset(
+    ("only if", "if and only if", "but only if", "only when", "no earlier than", "not earlier than", "no sooner than")
+)
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
 _CONDITIONS = frozenset(("provided", "provided that", "as long as", "only if", "if and only if", "but only if"))
 #: Pronouns that, before a colon, point at the list after it.
@@ -68,13 +72,12 @@ _POINTING_AHEAD = frozenset(
 )  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
-    p.strip()
-    for p in """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't | isnt
-    | aren't | arent | is not | are not | must not | mustn't | mustnt | should not | shouldn't | shouldnt | may not
-    | cannot | can't | cant | can not | won't | wont | will not | wouldn't | wouldnt | couldn't | couldnt
-    | under no circumstances | under no condition | under no conditions | on no account | by no means | in no way
-    | at no point | at no time | in no case | neither | nor""".split("|")
-)
+    ("not", "no", "never", "don't", "dont", "do not", "does not", "doesn't", "doesnt", "did not", "didn't", "isn't",
+     "isnt", "aren't", "arent", "is not", "are not", "must not", "mustn't", "mustnt", "should not", "shouldn't",
+     "shouldnt", "may not", "cannot", "can't", "cant", "can not", "won't", "wont", "will not", "wouldn't", "wouldnt",
+     "couldn't", "couldnt", "under no circumstances", "under no condition", "under no conditions", "on no account",
+     "by no means", "in no way", "at no point", "at no time", "in no case", "neither", "nor")
+)  # fmt: skip
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
 _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
 _ORDER_WORDS = (
@@ -237,11 +240,7 @@ def _order_words(tokens: list[Token]) -> list[Token]:
         run = out[start:end]
         words = {t.text.lower() for t in run}
         text = " " + " ".join(t.text.lower() for t in run) + " "
-        if (
-            run
-            and {"order", "sequence"} & words
-            and not any(t.kind in ("ANY_ORDER", "IN_ORDER", "OBJ") for t in run)
-        ):
+        if run and {"order", "sequence"} & words and not any(t.kind in ("ANY_ORDER", "IN_ORDER", "OBJ") for t in run):
             permissive = any(w in text for w in _ORDER_WORDS) or any(t.kind == "NEG" for t in run)
             kind = "ANY_ORDER" if permissive else "IN_ORDER"
             i = next(i for i in range(start, end) if out[i].text.lower() in ("order", "sequence"))
@@ -425,7 +424,7 @@ def _resolve_pronouns(everything: list[_Said]) -> None:
             and ahead.phrase.sentence == s.phrase.sentence
             and ahead.phrase.prefix[:1]
             and ahead.phrase.prefix[0].text in (":", "-")
-        and not ahead.negations
+            and not ahead.negations
             and ahead.role == "bare"
             and ahead.relation is None
         )
@@ -444,17 +443,17 @@ def _resolve_pronouns(everything: list[_Said]) -> None:
 def _manner(said: list[list[_Said]]) -> None:
     """ "Do not enter D through C": a negated goal with its waypoint forbids the way, not the goal."""
     for sentence_said in said:
-        for a, b in zip(sentence_said, sentence_said[1:]):
+        for a, b in pairwise(sentence_said):
             joined = not any(t.kind in ("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "NEG") for t in b.phrase.prefix)
-            if a.polarity == "avoid" and a.role == "goal" and a.relation is None and a.ref is None and joined:
-                if b.role == "path" and b.polarity == "visit" and b.relation is None:
-                    a.polarity, b.polarity = "visit", "avoid"
+            negated_goal = a.polarity == "avoid" and a.role == "goal" and a.relation is None and a.ref is None
+            if negated_goal and joined and b.role == "path" and b.polarity == "visit" and b.relation is None:
+                a.polarity, b.polarity = "visit", "avoid"
 
 
 def _appositions(said: list[list[_Said]]) -> None:
     """ "every object - A, B, C and D -", "one of the following: A, D": the list is the quantifier's."""
     for sentence_said in said:
-        for a, b in zip(sentence_said, sentence_said[1:]):
+        for a, b in pairwise(sentence_said):
             q = a.phrase.group.quantifier
             if q in ("ALL", "ANY") and not a.phrase.group.objects and b.role == "bare" and b.relation is None:
                 prefix = b.phrase.prefix
@@ -470,7 +469,7 @@ def _appositions(said: list[list[_Said]]) -> None:
 def _exceptions(said: list[list[_Said]]) -> None:
     """ "nothing except C": C is visited and no other object; "every object except C": C is not."""
     for sentence_said in said:
-        for a, b in zip(sentence_said, sentence_said[1:]):
+        for a, b in pairwise(sentence_said):
             if not a.phrase.group.quantifier or not b.own or b.own[0].text.lower() not in _EXCEPT:
                 continue
             b.exception = True
@@ -569,11 +568,13 @@ def _sentence(said: list[_Said], out: Structure) -> None:
     for s in live:
         if s.relation is not None:
             _relate(s, steps, out)
-    breaks = sorted(t.start for x in live for t in x.phrase.prefix + x.phrase.post if t.kind in ("BREAK", "COMMA", "NUM"))
+    breaks = sorted(
+        t.start for x in live for t in x.phrase.prefix + x.phrase.post if t.kind in ("BREAK", "COMMA", "NUM")
+    )
     for s in live:
         if s.pre and s.node is not None:
             _pre(s, steps, breaks, out)
-    for a, b in zip(steps, steps[1:]):
+    for a, b in pairwise(steps):
         word = next((t for t in reversed(b.phrase.prefix) if t.kind in ("SEQ", "ORDINAL", "NUM")), None)
         if word is not None and not b.alt:
             _explain_plain(out, f"{_describe(a.node)} before {_describe(b.node)}", word.text, word.start)
@@ -619,7 +620,9 @@ def _pronoun(s: _Said, out: Structure) -> bool:
 def _node(s: _Said) -> Node:
     """The visit a phrase names, with its group's combination and its place (first / last)."""
     group = s.phrase.group
-    kinds = {t.kind for t in s.own} | {t.kind for t in s.modifiers} | {t.kind for t in s.phrase.prefix if t.kind == "BOTH"}
+    kinds = (
+        {t.kind for t in s.own} | {t.kind for t in s.modifiers} | {t.kind for t in s.phrase.prefix if t.kind == "BOTH"}
+    )
     node = Node(group.objects, first=s.first, last=s.last, words=_words_of(s), seq=s.seq)
     node.any_order_run = "ANY_ORDER" in kinds and len(group.objects) == 1
     if group.quantifier:
@@ -717,7 +720,9 @@ def _continues(s: _Said) -> bool:
 def _opens_clause(live: list[_Said], x: _Said) -> bool:
     """Whether ``x`` can be the step a relation stated in front of it qualifies ("Before C, go to A"): no
     conjunction or sequence word joins it to what came before."""
-    return not any(t.kind in ("AND", "OR", "SEQ", "ORDINAL", "NUM") or t.text.lower() in ("but", "and") for t in x.phrase.prefix)
+    return not any(
+        t.kind in ("AND", "OR", "SEQ", "ORDINAL", "NUM") or t.text.lower() in ("but", "and") for t in x.phrase.prefix
+    )
 
 
 def _opens_new_clause(x: _Said) -> bool:
@@ -746,7 +751,7 @@ def _relate(s: _Said, steps: list[_Said], out: Structure) -> None:
         for a in s.anchors:
             if a.polarity != "avoid":
                 continue
-            objects = (a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects)
+            objects = a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects
             if s.relation in ("until", "before"):
                 out.untils += [(x, target) for x in objects]
                 _explain(out, f"not {' or '.join(objects)} until {_describe(target)}", s)
@@ -828,7 +833,13 @@ def _dangling(s: _Said, steps: list[_Said], out: Structure) -> None:
     if previous is None:
         raise InstructionError(f"'{word.text}' is not followed by an object, and no step is said before it")
     out.relations.append(Relation(word.kind.lower(), s.node, previous, None, False))
-    _explain(out, f"{_describe(previous)} before {_describe(s.node)}" if word.kind == "AFTER" else f"{_describe(s.node)} before {_describe(previous)}", s)
+    _explain(
+        out,
+        f"{_describe(previous)} before {_describe(s.node)}"
+        if word.kind == "AFTER"
+        else f"{_describe(s.node)} before {_describe(previous)}",
+        s,
+    )
 
 
 def _waypoints(live: list[_Said], steps: list[_Said], out: Structure) -> None:
@@ -918,8 +929,11 @@ def _identities(out: Structure) -> None:
         same = [
             n
             for n in placed
-            if n is not r.anchor and n is not r.target and n.combine == r.target.combine
-            and set(n.objects) == set(r.target.objects) and n.objects
+            if n is not r.anchor
+            and n is not r.target
+            and n.combine == r.target.combine
+            and set(n.objects) == set(r.target.objects)
+            and n.objects
         ]
         if not same:
             placed.append(r.target)
@@ -955,7 +969,9 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
     if any(s.avoid_others or (s.phrase.group.quantifier == "NONE" and s.polarity == "visit") for s in everything):
         visited = {o for n in _all_nodes(out) for o in n.objects}
         out.avoided += [o for o in labels if o not in visited and o not in avoided and o not in out.allowed]
-        _explain_plain(out, "never " + ", ".join(o for o in labels if o not in visited and o not in out.allowed), "nothing else")
+        _explain_plain(
+            out, "never " + ", ".join(o for o in labels if o not in visited and o not in out.allowed), "nothing else"
+        )
         avoided = set(out.avoided)
     for n in _all_nodes(out):
         if n.combine == "or" and avoided & set(n.objects):
@@ -964,7 +980,10 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
                 n.combine = "one"
         both = sorted(avoided & set(n.objects))
         if both:
-            raise InstructionError(f"the instruction is contradictory: it asks to visit {both[0]!r} and never to touch it")
+            raise InstructionError(
+                f"the instruction is contradictory: it asks to visit {both[0]!r} and never to touch it"
+            )
+
     def named(n: Node) -> bool:
         return bool(n.objects or n.parts)
 
@@ -975,7 +994,9 @@ def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...
     out.untils = [(x, n) for x, n in out.untils if named(n)]
     out.not_after = [(x, n) for x, n in out.not_after if named(n)]
     out.alternatives = [[[n for n in b if named(n)] for b in branches] for branches in out.alternatives]
-    out.alternatives = [[b for b in branches if b] for branches in out.alternatives if sum(1 for b in branches if b) > 0]
+    out.alternatives = [
+        [b for b in branches if b] for branches in out.alternatives if sum(1 for b in branches if b) > 0
+    ]
 
 
 def _explain_plain(out: Structure, what: str, words: str, position: int = 10**9) -> None:
