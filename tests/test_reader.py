@@ -207,12 +207,16 @@ def test_a_negative_word_after_a_negation_asks_for_the_object(text):
         ("Visit A once you have been to C.", "CA"), ("Go to A when you are done with C.", "CA"),
         ("Upon reaching C, go to A.", "CA"), ("Visit A following C.", "CA"), ("Go to A via C.", "CA"),
         ("Reach A by way of C.", "CA"), ("Go to A, passing through C on the way.", "CA"),
+        ("Reach A; it must be preceded by a visit to C.", "CA"), ("Touch A, but C has to come earlier.", "CA"),
+        ("Visit A only once it has been to C.", "CA"), ("Go to A after, and only after, visiting C.", "CA"),
+        ("C is followed by A.", "CA"),
     ],
 )  # fmt: skip
 def test_relation_words_order_their_objects_the_right_way_round(text, order):
     top = read_instruction(text, "ABC")[0].goal
     first, then = order
-    assert agrees(top, parse_formula(f"F({first} & F {then})"), "ABC"), str(top)
+    loose, strict = f"F({first} & F {then})", f"F({first} & F {then}) & !{then} U {first}"  # "only after" is strict
+    assert any(agrees(top, parse_formula(f), "ABC") for f in (loose, strict)), str(top)
 
 
 def test_new_ambiguities_are_weighed_by_the_speaker_model():

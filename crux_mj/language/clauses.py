@@ -50,6 +50,7 @@ _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
 #: The only fillers a list may hold between its objects ("A, B and the C"); "but" and the like end it.
 _IN_LISTS = frozenset(("the", "also", "then also", "of course"))
 _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "rooms", "places", "three", "four"))
+_SUBJECT_VERBS = frozenset(("has", "have", "had", "needs", "need", "does", "did", "do", "will", "would", "gets"))
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
 _COPULAS = frozenset(
@@ -182,7 +183,9 @@ def _subject_pronoun(tokens: list[Token], i: int) -> bool:
     if tokens[i].text.lower() == "which":  # a relative pronoun only after a comma: ", which you must not touch"
         return before != "COMMA"
     at_start = before in ("BREAK", "COMMA", "NUM", "SEQ", "AND") or i == 0
-    return at_start and after not in ("BREAK", "COMMA", "STOP")
+    # a verb right after it makes it a subject wherever it stands: "only once it has been to C"
+    verb = after in ("COPULA", "VISIT", "PATH") or (i + 1 < len(tokens) and tokens[i + 1].text.lower() in _SUBJECT_VERBS)
+    return verb or (at_start and after not in ("BREAK", "COMMA", "STOP"))
 
 
 def _next_object(tokens: list[Token], i: int) -> int | None:

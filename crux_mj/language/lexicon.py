@@ -120,7 +120,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "AFTER": _words(
         """after | once | when | having | having first | following | upon | as soon as | later than | no earlier than | not earlier than | no sooner than
-        | comes after | come after | follows | after visiting | only when | only if | if and only if
+        | comes after | come after | follows | after visiting | only when | only if | if and only if | preceded by
+        | is preceded by | be preceded by | on the condition that | on condition that
         | but only if | provided | provided that | as long as""",
     ),
     "BEFORE": _words(
@@ -129,7 +130,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "BETWEEN": _words("between | in between | somewhere between"),
     "PRE": _words(
-        "before that | before this | before doing so | beforehand | prior to that | before then | on the way there"
+        "before that | before this | before doing so | beforehand | earlier | prior to that | before then | on the way there"
         " | on your way there | en route there | on its way there | along the way there"
     ),
     "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
@@ -185,7 +186,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "COPULA": _words(
         """is | are | be | being | was | were | must | should | may | might | can | could | will | would | shall
-        | has to be | have to be | needs to be | need to be | remain | remains | stay | stays | is to be | are to be
+        | has to be | have to be | needs to be | need to be | has to | have to | needs to | need to | ought to
+        | is supposed to | remain | remains | stay | stays | is to be | are to be
         | must be | should be | must remain | should remain | gets | 's | is being | are being | has been | have been"""
     ),
     "FILLER": _words(
@@ -229,10 +231,10 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | choice | your pick | options | option | possible | possibly | maybe | perhaps | probably | than
         | gain | only task | only thing | only place | only one | moment | second time | twice
         | once more | another time | route should | your route | the route | the path | the robot | i want | i need | i think | ask | asks | asked | tell | telling | told | there is | there are
-        | there's | is there | always | out | earlier | what | what's | who | whom | whose | where | wherever
+        | there's | is there | always | out | what | what's | who | whom | whose | where | wherever
         | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
         | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
-        | tiny | huge | nearby | under any condition | under any conditions | and not earlier | not earlier
+        | tiny | huge | nearby | whenever | whenever you like | wheel | happen | happens | under any condition | under any conditions | and not earlier | not earlier
         | not sooner | and not sooner | and not before | no earlier | dare | you dare | put | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
         | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
         | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car

@@ -32,6 +32,8 @@ _GOES_WITH_OBJECTS = frozenset(
 )  # fmt: skip
 #: Negations that may follow an object ("go to a, not b"); others ("a no-go zone") follow an article.
 _NEGATIONS_AFTER_OBJECTS = frozenset(("not", "never", "without", "except", "but", "nor", "avoiding", "other"))
+#: Verbs that follow an object as their subject ("A needs to come first"), never an article.
+_VERBS_OF_OBJECTS = frozenset(("needs", "has", "gets", "comes", "goes", "stays", "remains", "lies", "sits"))
 #: After "I", the modals and copulas of a pronoun ("I must", "I would") do not make it an object; "I is" does.
 _PRONOUN_VERBS = frozenset(("must", "should", "may", "might", "can", "could", "will", "would", "shall", "am", "have"))
 
@@ -80,4 +82,4 @@ def _word_not_object(words: list[str], i: int, sentence_start: int) -> bool:
     kind, _ = phrase_at(words, i + 1, set())
     if word.lower() == "i":
         return following in _PRONOUN_VERBS or not (kind in _GOES_WITH_OBJECTS or following in _NEGATIONS_AFTER_OBJECTS)
-    return not (kind in _GOES_WITH_OBJECTS or following in _NEGATIONS_AFTER_OBJECTS)
+    return not (kind in _GOES_WITH_OBJECTS or following in _NEGATIONS_AFTER_OBJECTS or following in _VERBS_OF_OBJECTS)

@@ -274,6 +274,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
             continue
         emphatic = all(t.kind in ("NEG", "AND") or t.text.lower() in _EMPHASIS for t in part)
         carried += [t for t in part if t.kind in ("FIRST", "LAST", "ORDINAL", "PRE", "ONLY", "POSTPONE", "OPTIONAL")]
+        if all(t.kind in ("AFTER", "BEFORE", "UNTIL", "ONLY", "AND") for t in part):
+            carried += [t for t in part if t.kind in ("AFTER", "BEFORE", "UNTIL")]  # "after, and only after, B"
         carried += [t for t in part if t.kind == "NEG" and emphatic]
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
@@ -285,13 +287,14 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
         )
     # relations: the last relation word in the phrase's own clause; "only" / "not" before it make it strict
     relation, strict, flipped, word = None, False, -1, ""
-    for i, t in enumerate(own):
+    related = [t for t in carried if t.kind in ("AFTER", "BEFORE", "UNTIL", "ONLY")] + own
+    for i, t in enumerate(related):
         if t.kind in ("AFTER", "BEFORE", "UNTIL", "BETWEEN"):
             relation, word = t.kind.lower(), t.text
-            strict = strict or any(u.kind == "ONLY" for u in own[:i]) or t.text.lower() in _STRICT
-            if i > 0 and own[i - 1].text.lower() in ("not", "never", "but not", "and not"):
+            strict = strict or any(u.kind == "ONLY" for u in related[:i]) or t.text.lower() in _STRICT
+            if i > 0 and related[i - 1].text.lower() in ("not", "never", "but not", "and not"):
                 # "not before B" is "only after B"; "not after B" is "before B"
-                flipped = markers.index(own[i - 1])
+                flipped = markers.index(related[i - 1])
                 relation = {"before": "after", "until": "after", "after": "before", "between": "between"}[relation]
                 strict = relation == "after"
     counted = [t for i, t in enumerate(markers) if t.kind in ("NEG", "NEITHER") and i != flipped]
