@@ -184,7 +184,9 @@ def _subject_pronoun(tokens: list[Token], i: int) -> bool:
         return before != "COMMA"
     at_start = before in ("BREAK", "COMMA", "NUM", "SEQ", "AND") or i == 0
     # a verb right after it makes it a subject wherever it stands: "only once it has been to C"
-    verb = after in ("COPULA", "VISIT", "PATH") or (i + 1 < len(tokens) and tokens[i + 1].text.lower() in _SUBJECT_VERBS)
+    verb = after in ("COPULA", "VISIT", "PATH") or (
+        i + 1 < len(tokens) and tokens[i + 1].text.lower() in _SUBJECT_VERBS
+    )
     return verb or (at_start and after not in ("BREAK", "COMMA", "STOP"))
 
 

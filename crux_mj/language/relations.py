@@ -1,13 +1,10 @@
-"""What the phrases say: visits, the order between them, and what is forbidden (the reader's few rules).
+"""How phrases relate: visits, the order between them, and what is forbidden (the reader's few rules).
 
-Each phrase (:mod:`crux_mj.language.clauses`) is read by the same rules:
+What each phrase says is read by :mod:`crux_mj.language.meaning` (rule 1 below); this module
+relates the phrases (rules 2 to 5):
 
-1. **Polarity.** The negations in front of a group, since the last break, are counted, with one
-   behind it after a copula ("A is off limits", "Touching A is prohibited"): an odd count forbids
-   the group ("never go to C", "keep clear of C"), an even count visits it ("don't miss B", "never
-   forget to touch C"). A negation stated before a comma carries over it only when nothing but
-   emphasis stands with it ("Never, ever visit B"). "Hold off on / wait to X until Y" postpones X.
-   "if you like" makes a group optional; "is fine to touch" permits without asking.
+1. **Polarity** (:mod:`crux_mj.language.meaning`): an odd count of negations forbids the group,
+   an even one visits it; "if you like" makes it optional.
 2. **Relations.** ``after`` / ``before`` / ``until`` (and their synonyms: once, having, prior to,
    ahead of, later than, precedes ...) make a group a *target* that is ordered against an
    *anchor*: the steps that follow when the relation is stated first ("Before C, go to A"), the
@@ -40,50 +37,15 @@ from dataclasses import dataclass, field
 from itertools import pairwise
 
 from ..errors import InstructionError
-from .clauses import RESETS, Group, Phrase, Sentence, split_sentences, tokenize
-from .lexicon import Token
+from .meaning import Said, group_names, read_phrases
 from .speaker import construction_weights
 
-#: Fillers that may stand with a negation before a comma and let it carry over ("Never, ever ...").
-_EMPHASIS = frozenset(
-    (
-        "ever", "at all", "under any circumstances", "whatever happens", "no matter what", "at any time",
-        "please", "but", "and", "so", "whatsoever", "really", "absolutely", "and please", "again",
-    )
-)  # fmt: skip
-#: Negations that, right after a quantifier, name its exception ("every object except C").
-_EXCEPT = frozenset(
-    ("except", "excepting", "excluding", "other than", "but not", "rather than", "but", "apart from", "save for")
-)
-#: Separators that end a clause for a relation's anchor, and a pronoun's search.
-_CLAUSE_END = frozenset(("BREAK", "NUM"))
 #: Quantifiers that ask for one object of a group and no other of it.
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
-#: Relation words that also keep the step away until their object ("only if you have been to A").
-_STRICT = frozenset(
-    ("only if", "if and only if", "but only if", "only when", "no earlier than", "not earlier than", "no sooner than")
-)
+
+
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
 _CONDITIONS = frozenset(("provided", "provided that", "as long as", "only if", "if and only if", "but only if"))
-#: Pronouns that, before a colon, point at the list after it.
-_POINTING_AHEAD = frozenset(
-    ("these", "those", "the following", "any of these", "any of the following", "all of these", "all of the following",
-     "each of these", "these objects", "the following objects", "one of these", "either of these", "both of these")
-)  # fmt: skip
-#: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
-_PARTICLES = frozenset(
-    ("not", "no", "never", "don't", "dont", "do not", "does not", "doesn't", "doesnt", "did not", "didn't", "isn't",
-     "isnt", "aren't", "arent", "is not", "are not", "must not", "mustn't", "mustnt", "should not", "shouldn't",
-     "shouldnt", "may not", "cannot", "can't", "cant", "can not", "won't", "wont", "will not", "wouldn't", "wouldnt",
-     "couldn't", "couldnt", "under no circumstances", "under no condition", "under no conditions", "on no account",
-     "by no means", "in no way", "at no point", "at no time", "in no case", "neither", "nor")
-)  # fmt: skip
-_LEAVE = frozenset(("leave", "let", "leaving", "left"))
-_MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "SEPARATELY"))
-_ORDER_WORDS = (
-    "any", "whatever", "whichever", "either", "no ", "not", "matter", "irrelevant", "pick", "choose", "choice",
-    "up to you", "free", "flexible", "random", "like", "please", "want",
-)  # fmt: skip
 
 
 @dataclass(eq=False)
@@ -162,39 +124,6 @@ class Structure:
     ignored: list[str] = field(default_factory=list)
 
 
-@dataclass(eq=False)
-class _Said:
-    """What one phrase says (rule 1), before relations and pronouns are resolved."""
-
-    phrase: Phrase
-    polarity: str  # visit, avoid, postpone, optional, mention
-    role: str  # goal, path, bare
-    relation: str | None  # after, before, until
-    strict: bool
-    first: bool
-    last: bool
-    seq: bool  # an explicit sequence word in front of it
-    alt: bool  # a clause-level "or" in front of it
-    separately: bool
-    pre: bool  # "before that" about it
-    clause_start: bool  # a break or a comma in front of it (or the sentence's start)
-    own: list[Token]
-    word: str  # the relation word, if any
-    negations: list[Token]  # the negation words this phrase counted (rule 1)
-    modifiers: list[Token]
-    back_modifiers: list[Token]
-    exception: bool = False  # "except X" right after a quantifier
-    ref: _Said | None = None  # a pronoun's group
-    node: Node | None = None
-    avoid_others: bool = False
-    dropped: bool = False
-    topic: bool = False  # a label said before what is said of it ("A: avoid it")
-    anchors: list[_Said] = field(default_factory=list)
-    front: bool = False
-    new: bool = True
-    other: Node | None = None  # the second object of "between A and B"
-
-
 def relate(instruction: str, labels: Sequence[str]) -> Structure:
     """The structure of ``instruction`` over objects ``labels`` (module docstring).
 
@@ -203,19 +132,9 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
             object, a relation without its object, contradictory orders, or a visit to a forbidden object.
     """
     labels = tuple(labels)
-    tokens = _order_words(tokenize(instruction, labels))
-    sentences = split_sentences(tokens)
-    out = Structure()
-    said = [[_analyse(p, i, sentence) for i, p in enumerate(sentence.phrases)] for sentence in sentences]
-    vetted = [t for sentence, ss in zip(sentences, said) for t in _left_over_negation(sentence, ss)]
-    _apply_modifiers(sentences, said)
+    tokens, said = read_phrases(instruction, labels)
     everything = [s for ss in said for s in ss]
-    _resolve_pronouns(everything)
-    _manner(said)
-    _appositions(said)
-    _exceptions(said)
-    _check_unknown(everything)
-    _check_negations_used(tokens, said, vetted)
+    out = Structure()
     for sentence_said in said:
         if sentence_said:
             _sentence(sentence_said, out)
@@ -229,305 +148,15 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     return out
 
 
-# ---- rule 1: what a phrase says ---------------------------------------------------------------------
-def _order_words(tokens: list[Token]) -> list[Token]:
-    """A clause without objects that speaks of the order ("the order is up to you") lets it be any, or keeps it."""
-    out = list(tokens)
-    start = 0
-    for end in range(len(out) + 1):
-        if end < len(out) and out[end].kind not in ("COMMA", "BREAK", "STOP", "NUM", "SEQ"):
-            continue
-        run = out[start:end]
-        words = {t.text.lower() for t in run}
-        text = " " + " ".join(t.text.lower() for t in run) + " "
-        if run and {"order", "sequence"} & words and not any(t.kind in ("ANY_ORDER", "IN_ORDER", "OBJ") for t in run):
-            permissive = any(w in text for w in _ORDER_WORDS) or any(t.kind == "NEG" for t in run)
-            kind = "ANY_ORDER" if permissive else "IN_ORDER"
-            i = next(i for i in range(start, end) if out[i].text.lower() in ("order", "sequence"))
-            out[i] = Token(kind, out[i].text, out[i].start, out[i].end)
-            for j in range(start, end):  # "order not important": its negation is about the order
-                if out[j].kind == "NEG":
-                    out[j] = Token("FILLER", out[j].text, out[j].start, out[j].end)
-        start = end + 1
-    return out
-
-
-def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> _Said:
-    prefix = phrase.prefix
-    reset = max((i for i, t in enumerate(prefix) if t.kind in RESETS), default=-1)
-    seq = any(t.kind in ("SEQ", "ORDINAL", "NUM") for t in prefix)
-    alt = any(t.kind == "OR" for t in prefix[reset + 1 :])
-    # a conjunction starts the phrase's own clause too: "give A a wide berth and go to C" (no negation crosses it)
-    reset = max((i for i, t in enumerate(prefix) if t.kind in RESETS or t.kind in ("AND", "OR")), default=-1)
-    active = prefix[reset + 1 :]
-    parts: list[list[Token]] = [[]]
-    for t in active:
-        if t.kind == "COMMA":
-            parts.append([])
-        else:
-            parts[-1].append(t)
-    own = parts[-1]
-    carried: list[Token] = []
-    for part in parts[:-1]:
-        kinds = {t.kind for t in part}
-        if "UNKNOWN" in kinds or "VISIT" in kinds or "PATH" in kinds:
-            continue
-        emphatic = all(t.kind in ("NEG", "AND") or t.text.lower() in _EMPHASIS for t in part)
-        carried += [t for t in part if t.kind in ("FIRST", "LAST", "ORDINAL", "PRE", "ONLY", "POSTPONE", "OPTIONAL")]
-        if all(t.kind in ("AFTER", "BEFORE", "UNTIL", "ONLY", "AND") for t in part):
-            carried += [t for t in part if t.kind in ("AFTER", "BEFORE", "UNTIL")]  # "after, and only after, B"
-        carried += [t for t in part if t.kind == "NEG" and emphatic]
-    markers = carried + own
-    dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
-    if dropped and not any(t.kind in ("NEG", "POSTPONE") for t in markers):
-        # "Never - ever - go to C": a negation cut off from the object by a break must not leave it a visit
-        raise InstructionError(
-            f"the reader cannot tell whether {dropped[-1].text!r} is about {_names(phrase.group)}; "
-            f"say it next to the object, e.g. 'never touch {_names(phrase.group)}' or 'visit {_names(phrase.group)}'"
-        )
-    # relations: the last relation word in the phrase's own clause; "only" / "not" before it make it strict
-    relation, strict, flipped, word = None, False, -1, ""
-    related = [t for t in carried if t.kind in ("AFTER", "BEFORE", "UNTIL", "ONLY")] + own
-    for i, t in enumerate(related):
-        if t.kind in ("AFTER", "BEFORE", "UNTIL", "BETWEEN"):
-            relation, word = t.kind.lower(), t.text
-            strict = strict or any(u.kind == "ONLY" for u in related[:i]) or t.text.lower() in _STRICT
-            if i > 0 and related[i - 1].text.lower() in ("not", "never", "but not", "and not"):
-                # "not before B" is "only after B"; "not after B" is "before B"
-                flipped = markers.index(related[i - 1])
-                relation = {"before": "after", "until": "after", "after": "before", "between": "between"}[relation]
-                strict = relation == "after"
-    counted = [t for i, t in enumerate(markers) if t.kind in ("NEG", "NEITHER") and i != flipped]
-    counted += [t for t in _behind_copula(phrase.post) if t.kind == "NEG"]
-    # "not" and its kind count once however often they are said ("Don't, under no circumstances, visit A");
-    # a negative word after one cancels it ("don't miss B", "never forget C", "can't finish without B")
-    particles = [t for t in counted if t.kind == "NEITHER" or t.text.lower() in _PARTICLES]
-    negations = min(len(particles), 1) + len(counted) - len(particles)
-    if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
-        negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
-    if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
-        words = " ".join(t.text for t in own + phrase.group.tokens)
-        raise InstructionError(
-            f"in '{words}' the reader cannot tell what the negation forbids; say the order and what to avoid apart, "
-            "e.g. 'visit A after B' and 'never touch C'"
-        )
-    kinds = {t.kind for t in markers} | {t.kind for t in phrase.post}
-    if phrase.group.quantifier == "NONE":
-        polarity = "visit"  # "nothing else", "nowhere else": read by the quantifier rule
-    elif "POSTPONE" in kinds and negations % 2 == 0:
-        polarity = "postpone"
-    elif negations % 2:
-        polarity = "avoid"
-    elif "OPTIONAL" in kinds or ("PERMIT" in kinds and not negations and "NEG" not in kinds):
-        polarity = "optional"  # "if you like", "is fine to touch"; but "is not allowed to skip C" asks for C
-    else:
-        polarity = "visit"
-    roles = [t for t in markers + _behind_copula(phrase.post) if t.kind in ("VISIT", "PATH", "FIRST", "LAST")]
-    role = "bare" if not roles else ("path" if roles[-1].kind == "PATH" else "goal")
-    if phrase.group.quantifier in ("ALL", "REST") and role == "bare" and polarity == "visit":
-        polarity = "mention"  # "Everything except C is fine": a statement, not a task
-    in_relation = relation is not None
-    first = not in_relation and any(t.kind == "FIRST" for t in markers + phrase.post)
-    last = not in_relation and any(t.kind == "LAST" for t in markers + phrase.post)
-    if first and last:  # "first ... last" in one phrase: the later word wins
-        position = [t for t in markers + phrase.post if t.kind in ("FIRST", "LAST")][-1].kind
-        first, last = position == "FIRST", position == "LAST"
-    split = max((i for i, t in enumerate(prefix) if t.kind in RESETS | {"COMMA"}), default=-1)
-    back = [t for t in prefix[: split + 1] if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
-    mods = [t for t in prefix[split + 1 :] + phrase.post if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
-    if index == 0:  # nothing before it in the sentence: "NO PARTICULAR ORDER: C, A, D." is about what follows
-        mods, back = back + mods, []
-    return _Said(
-        phrase=phrase,
-        polarity=polarity,
-        role=role,
-        relation=relation,
-        strict=strict,
-        first=first,
-        last=last,
-        seq=seq,
-        alt=alt,
-        separately=any(t.kind == "SEPARATELY" for t in markers),
-        pre=any(t.kind == "PRE" for t in markers) or any(t.kind == "PRE" for t in phrase.post),
-        clause_start=index == 0 or split >= 0,
-        own=own,
-        word=word,
-        negations=counted + [t for t in markers if t.kind == "POSTPONE"] + ([markers[flipped]] if flipped >= 0 else []),
-        modifiers=mods,
-        back_modifiers=back,
-    )
-
-
-def _left_over_negation(sentence: Sentence, said: list[_Said]) -> list[Token]:
-    """A negation at a sentence's end that no group took ("Visit B, and never.") is refused, not dropped; but "Keep
-    out of C, it is closed today" says again of a forbidden object that it is forbidden."""
-    left = [t for t in sentence.trailing if t.kind in ("NEG", "POSTPONE")]
-    if not left:
-        return []
-    subject = next((t for t in sentence.trailing if t.kind not in ("COMMA", "BREAK", "FILLER")), None)
-    if said and said[-1].polarity == "avoid" and subject is not None and subject.kind == "PRON":
-        return left
-    about = f"; say it next to the object, e.g. 'never touch {_names(said[-1].phrase.group)}'" if said else ""
-    raise InstructionError(f"the reader cannot tell what {left[0].text!r} forbids in this sentence{about}")
-
-
-def _negations_behind(post: list[Token]) -> int:
-    """Negations behind a group after a copula ("A is not to be visited", "A and C are forbidden")."""
-    return sum(1 for t in _behind_copula(post) if t.kind == "NEG")
-
-
-def _behind_copula(post: list[Token]) -> list[Token]:
-    for i, t in enumerate(post):
-        if t.kind == "COPULA":
-            return post[i + 1 :]
-        if t.kind == "NEG":  # a negation that is its own copula: "is not", "must not"
-            return post[i:]
-    return []
-
-
-# ---- order modifiers, pronouns, appositions, exceptions ------------------------------------------------------
-def _apply_modifiers(sentences: list[Sentence], said: list[list[_Said]]) -> None:
-    """Attach "in any order", "or both", "any single one will do" ... to the group they are about: the one before
-    them in their sentence, or the last one of the sentence before ("Go to A. Also go to C. Any order works.")."""
-    last: _Said | None = None
-    for sentence, sentence_said in zip(sentences, said):
-        for k, s in enumerate(sentence_said):
-            if s.back_modifiers and k > 0:
-                sentence_said[k - 1].modifiers += s.back_modifiers
-            s.back_modifiers = []
-        trailing = [t for t in sentence.trailing if t.kind in _MODIFIERS]
-        holder = sentence_said[-1] if sentence_said else last
-        if holder is not None:
-            holder.modifiers += trailing
-        if sentence_said:
-            last = sentence_said[-1]
-
-
-def _resolve_pronouns(everything: list[_Said]) -> None:
-    """Each pronoun stands for the group named before it. A relation behind a step is not about that step
-    ("C before it": "it" is not C), nor about another such step ("C before it, B after it")."""
-    for k, s in enumerate(everything):
-        if s.phrase.group.pronoun is None:
-            continue
-        for j in range(k - 1, -1, -1):
-            candidate = everything[j]
-            nxt = everything[j + 1]
-            satellite = nxt.phrase.group.pronoun is not None and nxt.relation is not None and not nxt.clause_start
-            if satellite or (candidate.polarity == "avoid" and s.polarity == "visit" and s.relation is None):
-                continue  # "go to B but do not use D to get there": where to go is not what to avoid
-            if candidate.phrase.group.pronoun is None:
-                s.ref = candidate
-                break
-            if candidate.ref is not None:
-                s.ref = candidate.ref
-                break
-        ahead = everything[k + 1] if k + 1 < len(everything) else None
-        points_ahead = (
-            ahead is not None
-            and ahead.phrase.sentence == s.phrase.sentence
-            and ahead.phrase.prefix[:1]
-            and ahead.phrase.prefix[0].text in (":", "-")
-            and not ahead.negations
-            and ahead.role == "bare"
-            and ahead.relation is None
-        )
-        if points_ahead and (s.ref is None or s.phrase.group.pronoun.text.lower() in _POINTING_AHEAD):
-            # "Never visit these: A and B.": what the pronoun is told applies to the list after it
-            ahead.polarity, ahead.role, ahead.first, ahead.last = s.polarity, s.role, s.first, s.last
-            ahead.modifiers += [t for t in s.own if t.kind == "ANY"]
-            if s.phrase.group.pronoun.text.lower().split()[0] in ("any", "one", "either"):
-                ahead.modifiers.append(Token("ANY", s.phrase.group.pronoun.text, -1, -1))
-            ahead.negations = ahead.negations + s.negations
-            s.ref, s.dropped = None, True
-        elif s.ref is None:  # "Do these in order: ...": a pronoun that points ahead names nothing here
-            s.dropped = True
-
-
-def _manner(said: list[list[_Said]]) -> None:
-    """ "Do not enter D through C": a negated goal with its waypoint forbids the way, not the goal."""
-    for sentence_said in said:
-        for a, b in pairwise(sentence_said):
-            joined = not any(t.kind in ("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "NEG") for t in b.phrase.prefix)
-            negated_goal = a.polarity == "avoid" and a.role == "goal" and a.relation is None and a.ref is None
-            if negated_goal and joined and b.role == "path" and b.polarity == "visit" and b.relation is None:
-                a.polarity, b.polarity = "visit", "avoid"
-
-
-def _appositions(said: list[list[_Said]]) -> None:
-    """ "every object - A, B, C and D -", "one of the following: A, D": the list is the quantifier's."""
-    for sentence_said in said:
-        for a, b in pairwise(sentence_said):
-            q = a.phrase.group.quantifier
-            if q in ("ALL", "ANY") and not a.phrase.group.objects and b.role == "bare" and b.relation is None:
-                prefix = b.phrase.prefix
-                if any(t.kind not in ("BREAK", "COMMA", "FILLER") for t in prefix) or not any(
-                    t.kind in ("BREAK", "COMMA") for t in prefix
-                ):
-                    continue  # an apposition is set off by a dash, a colon or a comma
-                b.polarity, b.role, b.first, b.last = a.polarity, a.role, a.first, a.last
-                b.modifiers = a.modifiers + b.modifiers + [Token(q, a.phrase.group.tokens[0].text, -1, -1)]
-                a.dropped = True
-
-
-def _exceptions(said: list[list[_Said]]) -> None:
-    """ "nothing except C": C is visited and no other object; "every object except C": C is not."""
-    for sentence_said in said:
-        for a, b in pairwise(sentence_said):
-            if not a.phrase.group.quantifier or not b.own or b.own[0].text.lower() not in _EXCEPT:
-                continue
-            b.exception = True
-            if a.phrase.group.quantifier == "NONE":
-                b.polarity = "visit"
-                a.avoid_others = True
-            elif a.polarity == "avoid":  # "avoid all but C": C is allowed, the others are not
-                b.polarity = "allowed"
-                a.avoid_others = True
-            else:  # "visit all objects but B": B is not visited, nor touched
-                b.polarity = "avoid"
-
-
-def _check_negations_used(tokens: list[Token], said: list[list[_Said]], vetted: list[Token]) -> None:
-    """The safety net of rule 1: every negation word must have been counted for some group; one that no rule
-    used would otherwise be dropped, and its object read as a visit."""
-    used = {(t.start, t.end) for ss in said for s in ss if not s.dropped for t in s.negations}
-    used |= {(t.start, t.end) for t in vetted}
-    for t in tokens:
-        if t.kind in ("NEG", "POSTPONE", "NEITHER") and (t.start, t.end) not in used:
-            raise InstructionError(
-                f"the reader cannot tell which object {t.text!r} is about; say it next to the object, "
-                "e.g. 'never touch C'"
-            )
-
-
-def _check_unknown(everything: list[_Said]) -> None:
-    """A word the reader does not know, in the clause of an object it could decide, is refused."""
-    for s in everything:
-        if s.dropped or s.polarity == "optional":
-            continue
-        unknown = [t for t in s.own + s.phrase.post if t.kind == "UNKNOWN"]
-        if unknown:
-            names = _names(s.phrase.group)
-            raise InstructionError(
-                f"the reader does not know the word {unknown[0].text!r} next to {names}, so it cannot tell whether "
-                f"to visit or to avoid it; say it with known words, e.g. 'visit {names}' or 'never touch {names}'"
-            )
-
-
-def _names(group: Group) -> str:
-    if group.objects:
-        return " and ".join(group.objects)
-    return (group.pronoun or group.tokens[0]).text
-
-
 # ---- rules 2 and 3: a sentence's steps, relations and avoidances ------------------------------------------------
-def _sentence(said: list[_Said], out: Structure) -> None:
+def _sentence(said: list[Said], out: Structure) -> None:
     """Read one sentence's phrases into ``out``: its steps in written order, its relations and avoidances."""
     live = [s for s in said if not s.dropped]
     for s in live:  # "A: avoid it": the label was the topic of what follows, not a visit
         ref = s.ref
         if ref is not None and s.polarity == "avoid" and ref.role == "bare" and ref.relation is None:
             ref.topic = True
-    steps: list[_Said] = []
+    steps: list[Said] = []
     for s in live:
         if s.relation == "between":  # "C goes between A and B": A before C, and B after it
             objects = s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects
@@ -551,9 +180,9 @@ def _sentence(said: list[_Said], out: Structure) -> None:
             _explain(out, f"visit {_describe(s.node)}" + _place(s.node), s)
         elif s.polarity == "allowed":
             out.allowed.extend(s.phrase.group.objects)
-            _explain(out, f"{_names(s.phrase.group)} allowed", s)
+            _explain(out, f"{group_names(s.phrase.group)} allowed", s)
         else:
-            _explain(out, f"{_names(s.phrase.group)} is not required", s)
+            _explain(out, f"{group_names(s.phrase.group)} is not required", s)
     for k, s in enumerate(live):
         if s.relation is not None:
             _anchor(live, k, s)
@@ -593,7 +222,7 @@ def _sentence(said: list[_Said], out: Structure) -> None:
     _alternatives(steps, out)
 
 
-def _pronoun(s: _Said, out: Structure) -> bool:
+def _pronoun(s: Said, out: Structure) -> bool:
     """A pronoun that is not a relation's target: "avoid it", "go there", "do it after B". Returns whether it
     is a visit of its own (its referent was only a topic, or only mentioned)."""
     ref = s.ref
@@ -605,7 +234,7 @@ def _pronoun(s: _Said, out: Structure) -> bool:
     if ref.topic or ref.node is None:  # "B: go there": the topic is visited; so is a group only mentioned
         if ref.polarity == "avoid":
             raise InstructionError(
-                f"the instruction says to avoid {_names(ref.phrase.group)} and then to visit {s.phrase.group.pronoun.text!r}"
+                f"the instruction says to avoid {group_names(ref.phrase.group)} and then to visit {s.phrase.group.pronoun.text!r}"
             )
         ref.topic = False
         s.node = _node(ref)
@@ -620,7 +249,7 @@ def _pronoun(s: _Said, out: Structure) -> bool:
     return False
 
 
-def _node(s: _Said) -> Node:
+def _node(s: Said) -> Node:
     """The visit a phrase names, with its group's combination and its place (first / last)."""
     group = s.phrase.group
     kinds = (
@@ -651,7 +280,7 @@ def _node(s: _Said) -> Node:
     return node
 
 
-def _words_of(s: _Said) -> str:
+def _words_of(s: Said) -> str:
     """The words that said what a phrase says (fillers and punctuation are listed as ignored instead)."""
     tokens = [t for t in s.own + s.phrase.group.tokens + s.phrase.post if t.start >= 0]
     shown = [t for t in tokens if t.kind not in ("COMMA", "BREAK", "FILLER", "UNKNOWN")] or tokens
@@ -675,19 +304,19 @@ def _place(node: Node) -> str:
     return " first" if node.first else " last" if node.last else ""
 
 
-def _explain(out: Structure, what: str, s: _Said) -> None:
+def _explain(out: Structure, what: str, s: Said) -> None:
     out.explanation.append((what, _words_of(s)))
     out.positions.append(s.phrase.group.tokens[0].start)
 
 
-def _avoid(objects: tuple[str, ...], s: _Said, out: Structure) -> None:
+def _avoid(objects: tuple[str, ...], s: Said, out: Structure) -> None:
     if not objects:
         return
     out.avoided.extend(objects)
     _explain(out, "never " + " and never ".join(objects), s)
 
 
-def _anchor(live: list[_Said], k: int, s: _Said) -> None:
+def _anchor(live: list[Said], k: int, s: Said) -> None:
     """What a relation phrase qualifies (rule 2): the steps after it, the relation before it, or the step before."""
     previous = live[k - 1] if k > 0 else None
     if (
@@ -714,13 +343,13 @@ def _anchor(live: list[_Said], k: int, s: _Said) -> None:
         s.anchors = [before[-1]]
 
 
-def _continues(s: _Said) -> bool:
+def _continues(s: Said) -> bool:
     """Whether a step goes on a relation's target by a sequence word alone ("after B and then C")."""
     kinds = {t.kind for t in s.phrase.prefix}
     return "SEQ" in kinds and not kinds & {"COMMA", "BREAK", "NUM"} and not s.first and not s.last
 
 
-def _opens_clause(live: list[_Said], x: _Said) -> bool:
+def _opens_clause(live: list[Said], x: Said) -> bool:
     """Whether ``x`` can be the step a relation stated in front of it qualifies ("Before C, go to A"): no
     conjunction or sequence word joins it to what came before."""
     return not any(
@@ -728,11 +357,11 @@ def _opens_clause(live: list[_Said], x: _Said) -> bool:
     )
 
 
-def _opens_new_clause(x: _Said) -> bool:
+def _opens_new_clause(x: Said) -> bool:
     return any(t.kind in ("BREAK", "NUM") for t in x.phrase.prefix)
 
 
-def _relate(s: _Said, steps: list[_Said], out: Structure) -> None:
+def _relate(s: Said, steps: list[Said], out: Structure) -> None:
     """Record what a relation phrase says of its anchors (rule 2)."""
     target = s.node
     if not s.anchors:  # "Until you reach C.": nothing to qualify, its object is simply a visit
@@ -797,19 +426,19 @@ def _relate(s: _Said, steps: list[_Said], out: Structure) -> None:
         _explain(out, f"not {_describe(anchor.node)} until {_describe(target)}", s)
 
 
-def _position(steps: list[_Said], s: _Said) -> int:
+def _position(steps: list[Said], s: Said) -> int:
     """Where ``s`` goes among ``steps`` to keep the written order."""
     start = s.phrase.group.tokens[0].start
     return sum(1 for x in steps if x.phrase.group.tokens[0].start < start)
 
 
-def _pre(s: _Said, steps: list[_Said], breaks: list[int], out: Structure) -> None:
+def _pre(s: Said, steps: list[Said], breaks: list[int], out: Structure) -> None:
     """ "Before that, go to C" / "C before doing so": the clause's steps before the step said before the clause."""
 
-    def start(x: _Said) -> int:
+    def start(x: Said) -> int:
         return x.phrase.group.tokens[0].start
 
-    def same_clause(x: _Said) -> bool:
+    def same_clause(x: Said) -> bool:
         a, b = sorted((start(x), start(s)))
         return not any(a < p < b for p in breaks)
 
@@ -826,7 +455,7 @@ def _pre(s: _Said, steps: list[_Said], breaks: list[int], out: Structure) -> Non
     _explain(out, f"{', '.join(_describe(x.node) for x in clause)} before {_describe(target)}", s)
 
 
-def _dangling(s: _Said, steps: list[_Said], out: Structure) -> None:
+def _dangling(s: Said, steps: list[Said], out: Structure) -> None:
     """ "C comes after.": a relation word with no object of its own is about the step said before."""
     word = next((t for t in s.phrase.post if t.kind in ("AFTER", "BEFORE")), None)
     if word is None:
@@ -845,7 +474,7 @@ def _dangling(s: _Said, steps: list[_Said], out: Structure) -> None:
     )
 
 
-def _waypoints(live: list[_Said], steps: list[_Said], out: Structure) -> None:
+def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
     """ "Go to C through D": a waypoint said behind its goal, with no "then" between, comes before the goal."""
     for k, s in enumerate(live):
         if s.role != "path" or s not in steps or s.seq or k == 0:
@@ -861,7 +490,7 @@ def _waypoints(live: list[_Said], steps: list[_Said], out: Structure) -> None:
         _explain(out, f"{_describe(s.node)} on the way to {_describe(goal.node)}", s)
 
 
-def _separately(steps: list[_Said]) -> None:
+def _separately(steps: list[Said]) -> None:
     """ "Touch A or B, and separately touch C": the two steps in any order."""
     for k in range(len(steps) - 1, 0, -1):
         s = steps[k]
@@ -873,9 +502,9 @@ def _separately(steps: list[_Said]) -> None:
         del steps[k]
 
 
-def _alternatives(steps: list[_Said], out: Structure) -> None:
+def _alternatives(steps: list[Said], out: Structure) -> None:
     """A clause-level "or" between steps: one step each side is one alternative group; longer ones are branches."""
-    branches: list[list[_Said]] = [[]]
+    branches: list[list[Said]] = [[]]
     for s in steps:
         if s.alt and branches[-1]:
             branches.append([])
@@ -952,7 +581,7 @@ def _identities(out: Structure) -> None:
         out.not_after = [(x, same[0] if n is old else n) for x, n in out.not_after]
 
 
-def _quantifiers(everything: list[_Said], out: Structure, labels: tuple[str, ...]) -> None:
+def _quantifiers(everything: list[Said], out: Structure, labels: tuple[str, ...]) -> None:
     """Expand "every object", "the others", "any room", "nothing else"; drop forbidden alternatives; refuse a
     visit to a forbidden object."""
     avoided = set(out.avoided)
