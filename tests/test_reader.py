@@ -219,6 +219,13 @@ def test_relation_words_order_their_objects_the_right_way_round(text, order):
     assert any(agrees(top, parse_formula(f), "ABC") for f in (loose, strict)), str(top)
 
 
+def test_a_conjunction_between_a_verb_and_its_object_is_refused_not_skipped():
+    # "going though C" (for "through"): skipping the word would read "Enter A, going to C" and invert the order
+    with pytest.raises(InstructionError, match="'though'"):
+        read_instruction("Enter A by going though C.", "ABC")
+    assert read_instruction("Make for B, though A is to be avoided.", "ABC")[0].goal == parse_formula("F B & G !A")
+
+
 def test_new_ambiguities_are_weighed_by_the_speaker_model():
     w = construction_weights()
     readings = read_instruction("Visit A, B and C.", "ABC")

@@ -50,6 +50,8 @@ _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
 #: The only fillers a list may hold between its objects ("A, B and the C"); "but" and the like end it.
 _IN_LISTS = frozenset(("the", "also", "then also", "of course"))
 _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "rooms", "places", "three", "four"))
+#: Conjunctions that never stand right before an object; there, they are some other word mistyped.
+_CONJUNCTIONS = frozenset(("though", "although", "however"))
 _SUBJECT_VERBS = frozenset(("has", "have", "had", "needs", "need", "does", "did", "do", "will", "would", "gets"))
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
@@ -122,6 +124,9 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
             i += 1
             continue
         kind, n = phrase_at(words, i, set(objects))
+        if kind == "FILLER" and words[i].lower() in _CONJUNCTIONS and i + n in objects and tokens:
+            if tokens[-1].kind in ("VISIT", "PATH"):
+                kind = "UNKNOWN"  # "going though C": a conjunction between a verb and its object is a word mistyped
         tokens.append(Token(kind, " ".join(words[i : i + n]), i, i + n))
         i += n
     return tokens
