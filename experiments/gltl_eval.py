@@ -14,8 +14,13 @@ judged by :func:`crux_mj.language.judging.judge`: right when the heaviest readin
 the label on every visit sequence of up to 4 visits; a polarity error when it accepts a route
 through an object the label forbids; a refusal is a miss.
 
+The same judge reads a corpus in the blind corpus's format (``instruction``, ``objects``,
+``intended``, optional ``also_acceptable`` and ``family``; ``tests/data/blind_dev.jsonl``): a top
+reading is right when it agrees with the intended reading or one also acceptable, and polarity
+errors are judged against the intended reading; figures are given by family.
+
 Usage: python experiments/gltl_eval.py FILE [--misses N]
-(``--misses N`` also prints up to N misses to stderr, for development; never paste them into the repository.)
+(``--misses N`` also prints up to N misses to stderr, for development; never paste GLTL's into the repository.)
 """
 
 from __future__ import annotations
@@ -158,14 +163,72 @@ def evaluate(path: Path, misses: int = 0) -> dict:
     }
 
 
+def evaluate_corpus(path: Path, misses: int = 0) -> dict:
+    """The figures for a file in the blind corpus's format (module docstring)."""
+    total: Counter[str] = Counter()
+    right: Counter[str] = Counter()
+    strict: Counter[str] = Counter()
+    among: Counter[str] = Counter()
+    polarity: Counter[str] = Counter()
+    refused: Counter[str] = Counter()
+    shown = 0
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if not line.strip():
+                continue
+            item = json.loads(line)
+            labels = tuple(item["objects"])
+            family = item.get("family", "all")
+            meant = [parse_formula(item["intended"])] + [parse_formula(g) for g in item.get("also_acceptable", [])]
+            verdicts = [judge(item["instruction"], m, labels) for m in meant]
+            total[family] += 1
+            right[family] += any(v.right for v in verdicts)
+            strict[family] += verdicts[0].right
+            among[family] += any(v.among for v in verdicts)
+            polarity[family] += bool(verdicts[0].polarity)
+            refused[family] += bool(verdicts[0].refused)
+            if not any(v.right for v in verdicts) and shown < misses:
+                shown += 1
+                v = verdicts[0]
+                print(
+                    f"{item.get('id', '')} | {item['instruction']} | meant {meant[0]} | read {v.top or v.refused}",
+                    file=sys.stderr,
+                )
+    n = sum(total.values())
+
+    def share(k: int, of: int) -> float:
+        return round(k / of, 4) if of else 0.0
+
+    return {
+        "file": str(path),
+        "instructions": n,
+        "accuracy": share(sum(right.values()), n),
+        "accuracy_intended_only": share(sum(strict.values()), n),
+        "intended_among_readings": share(sum(among.values()), n),
+        "polarity_errors": sum(polarity.values()),
+        "refusals": sum(refused.values()),
+        "by_family": {
+            family: {"instructions": total[family], "accuracy": share(right[family], total[family])}
+            for family in sorted(total)
+        },
+    }
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("file", type=Path, help="a GLTL-format jsonl file (sentence and ltl token lists)")
+    p.add_argument("file", type=Path, help="a jsonl file in GLTL's format, or in the blind corpus's")
     p.add_argument("--misses", type=int, default=0, help="also print up to this many misses to stderr (default 0)")
     args = p.parse_args()
     if not args.file.is_file():
         sys.exit(f"gltl_eval.py: error: {args.file} is not a file")
-    print(json.dumps(evaluate(args.file, args.misses), indent=1))
+    with open(args.file, encoding="utf-8") as f:
+        first = json.loads(next((line for line in f if line.strip()), "{}"))
+    if "instruction" in first and "intended" in first:
+        print(json.dumps(evaluate_corpus(args.file, args.misses), indent=1))
+    elif "sentence" in first and "ltl" in first:
+        print(json.dumps(evaluate(args.file, args.misses), indent=1))
+    else:
+        sys.exit(f"gltl_eval.py: error: {args.file} is in neither GLTL's format nor the blind corpus's")
     return 0
 
 

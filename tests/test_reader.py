@@ -345,6 +345,26 @@ def test_the_gltl_script_reads_a_file_given_by_path_and_prints_its_figures(tmp_p
     assert missing.returncode != 0 and "not a file" in missing.stderr
 
 
+def test_the_script_measures_a_corpus_in_the_blind_format_too(tmp_path):
+    import subprocess
+    import sys
+
+    items = corpus("review_cases.jsonl")[:3] + [
+        {"id": "x1", "instruction": "Go to A.", "objects": ["A", "B", "C"], "intended": "F A & G !C", "family": "f"},
+        {"id": "x2", "instruction": "Zorp A.", "objects": ["A", "B", "C"], "intended": "F A", "family": "f"},
+    ]
+    path = tmp_path / "corpus.jsonl"
+    path.write_text("".join(json.dumps(i) + "\n" for i in items))
+    script = Path(__file__).parent.parent / "experiments" / "gltl_eval.py"
+    r = subprocess.run(
+        [sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert (out["instructions"], out["accuracy"], out["polarity_errors"], out["refusals"]) == (5, 0.6, 1, 1)
+    assert out["by_family"]["f"] == {"instructions": 2, "accuracy": 0.0}
+
+
 def test_the_gltl_rules_turn_colours_into_objects_and_join_contractions():
     import importlib.util
 
