@@ -30,6 +30,8 @@ _POST = frozenset(
 _ADJACENT = frozenset(
     ("FIRST", "LAST", "ORDINAL", "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY")
 )
+#: Kinds that give the group after them its role.
+_ROLES = frozenset(("VISIT", "PATH", "NEG", "POSTPONE", "FIRST", "LAST", "AFTER", "BEFORE", "UNTIL", "BETWEEN", "PRE"))
 #: Kinds that join clauses: words about a group stop at them.
 _JOINTS = frozenset(("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "ORDINAL", "STOP"))
 #: Negations said of an object behind it, with or without a copula ("give A a wide berth", "leave B alone").
@@ -124,9 +126,9 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
             i += 1
             continue
         kind, n = phrase_at(words, i, set(objects))
-        if kind == "FILLER" and words[i].lower() in _CONJUNCTIONS and i + n in objects and tokens:
-            if tokens[-1].kind in ("VISIT", "PATH"):
-                kind = "UNKNOWN"  # "going though C": a conjunction between a verb and its object is a word mistyped
+        mistyped = kind == "FILLER" and words[i].lower() in _CONJUNCTIONS and i + n in objects
+        if mistyped and tokens and tokens[-1].kind in ("VISIT", "PATH"):
+            kind = "UNKNOWN"  # "going though C": a conjunction between a verb and its object is a word mistyped
         tokens.append(Token(kind, " ".join(words[i : i + n]), i, i + n))
         i += n
     return tokens
@@ -243,14 +245,30 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     return Group(tuple(objects), frozenset(joins), tokens=used), i
 
 
+def _introduction(tokens: list[Token], role: int) -> int:
+    """Where the words introducing a group start, given its last role word: with a relation word before that role
+    word, and "only" or "not" before the relation ("only once you have visited A")."""
+    start = j = role
+    while j > 0 and tokens[j - 1].kind == "FILLER":
+        j -= 1
+    if j > 0 and tokens[j - 1].kind in ("AFTER", "BEFORE", "UNTIL", "BETWEEN"):
+        start = j - 1
+        if start > 0 and (tokens[start - 1].kind == "ONLY" or tokens[start - 1].text.lower() in ("not", "never")):
+            start -= 1
+    return start
+
+
 def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token], list[Token]]:
     """The words between two groups: those about the group before (post), and the rest (the next prefix)."""
     cut, copula = 0, False
     if not last:  # the words after the last conjunction or break introduce the next group ("a room that isn't D")
         joints = [i for i, t in enumerate(tokens) if t.kind in ("COMMA", "BREAK", "SEQ", "AND", "OR", "NUM", "ORDINAL")]
+        roles = [i for i, t in enumerate(tokens) if t.kind in _ROLES]
         if joints:
             tokens_about = tokens[: joints[-1]]
-        else:  # no joint: only the order words right behind the group are about it ("B first which leads to C")
+        elif roles:  # no joint: the last role word introduces the next group ("a room that isn't D", "C is never
+            tokens_about = tokens[: _introduction(tokens, roles[-1])]  # visited while you travel to A")
+        else:  # only the order words right behind the group are about it
             n = next((i for i, t in enumerate(tokens) if t.kind not in _ADJACENT), len(tokens))
             tokens_about = tokens[:n]
     else:

@@ -71,7 +71,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
         | goes around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
         | forget | forgetting | ignore | ignoring | omit | omitting | leave out | steer clear of
-        | steering clear of | steers clear of | stay clear of | staying clear of | steer well clear of | steering well clear of | steer completely clear of | stay completely clear of
+        | steering clear of | steers clear of | stay clear of | staying clear of | steer well clear of | steering well clear of | steer away from | steering away from | move away from
+        | stay away | keep away | steer completely clear of | stay completely clear of
         | keep completely clear of | stay completely away from | keep completely away from | steering completely clear of | stay well clear of
         | keep well clear of | keep well away from | stay well away from | keep clear of
         | keeping clear of | clear of | stay away from | staying away from | stays away from
@@ -214,7 +215,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | in any case | whatsoever | anywhere | anywhere near | close to | next to | by the way | order
         | sequence | matter | matters | irrelevant | up to you | your choice | choose | chooses | pick | picks
         | decide | whichever | whatever | either way | suits | suit | fine | ok | okay | good | nice | great
-        | enough | will do | would do | is all | that's all | all i ask | works | work | can do | able
+        | enough | will do | would do | is all | that's all | all i ask | all i need | all you need | all i want | all that is needed | all you have to do
+        | all you need to do | works | work | can do | able
         | allowed | permitted | rule | rules | only rule | goal is | target is | leave | leaves | leaving
         | exit | exits | exiting | stay on | remain on | wait | waiting | following | given | listed | below
         | above | these | tasks are | then it | ready | go ahead | start moving | following ones | each of
@@ -234,7 +236,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | there's | is there | always | out | what | what's | who | whom | whose | where | wherever
         | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
         | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
-        | tiny | huge | nearby | whenever | whenever you like | wheel | happen | happens | under any condition | under any conditions | and not earlier | not earlier
+        | tiny | huge | nearby | labelled | labeled | called | named | marked | whenever | whenever you like | wheel | happen | happens | under any condition | under any conditions | and not earlier | not earlier
         | not sooner | and not sooner | and not before | no earlier | dare | you dare | put | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
         | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
         | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car

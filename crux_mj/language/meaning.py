@@ -77,6 +77,8 @@ _PARTICLES = frozenset(
 )  # fmt: skip
 
 
+#: Words that say a group is told what the group before it was ("C too").
+_ALSO = frozenset(("too", "as well", "also", "likewise", "either"))
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
 
 
@@ -137,6 +139,7 @@ def read_phrases(instruction: str, labels: tuple[str, ...]) -> tuple[list[Token]
     _apply_modifiers(sentences, said)
     everything = [s for ss in said for s in ss]
     _resolve_pronouns(everything)
+    _ellipses(everything)
     _manner(said)
     _appositions(said)
     _exceptions(said)
@@ -357,6 +360,15 @@ def _resolve_pronouns(everything: list[Said]) -> None:
             s.ref, s.dropped = None, True
         elif s.ref is None:  # "Do these in order: ...": a pronoun that points ahead names nothing here
             s.dropped = True
+
+
+def _ellipses(everything: list[Said]) -> None:
+    """ "A is off limits, C too": a bare group with "too" / "as well" / "also" is told what the one before was."""
+    for previous, s in pairwise(everything):
+        words = {t.text.lower() for t in s.own + s.phrase.post}
+        bare = s.role == "bare" and s.relation is None and not s.negations and words & _ALSO
+        if bare and previous.polarity in ("avoid", "optional") and previous.relation is None:
+            s.polarity = previous.polarity
 
 
 def _manner(said: list[list[Said]]) -> None:

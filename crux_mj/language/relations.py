@@ -324,7 +324,7 @@ def _anchor(live: list[Said], k: int, s: Said) -> None:
         and previous.relation is not None
         and not s.clause_start
         and all(t.kind in ("AFTER", "BEFORE", "UNTIL", "FILLER", "VISIT", "ONLY") for t in s.phrase.prefix)
-        and not any(t.text.lower() in ("but", "yet", "though", "and") for t in s.phrase.prefix)
+        and not any(t.text.lower() in ("but", "yet", "though", "and") for t in previous.phrase.post + s.phrase.prefix)
     ):
         s.anchors = [previous]  # "A after B after C": C is before B
         return
@@ -524,31 +524,36 @@ def _alternatives(steps: list[Said], out: Structure) -> None:
 # ---- across sentences: any order, the same visit, quantifiers, ambiguities ----------------------------------------------
 def _merge_any_order(out: Structure) -> None:
     """ "Go to A. Also go to C. The order is up to you.": the steps back to the last sequence word, in any order."""
-    flat = [(i, j) for i, sentence in enumerate(out.sentences) for j in range(len(sentence))]
-    for pos, (i, j) in enumerate(flat):
-        node = out.sentences[i][j]
-        if not node.any_order_run:
+    flat = [n for sentence in out.sentences for n in sentence]
+    merged: dict[int, Node] = {}  # a step's id -> the step in any order that took it
+    for pos, node in enumerate(flat):
+        if not node.any_order_run or id(node) in merged:
             continue
-        run = [(i, j)]
+        run = [node]
         for q in range(pos - 1, -1, -1):
-            if out.sentences[run[-1][0]][run[-1][1]].seq:
+            if run[-1].seq or id(flat[q]) in merged:
                 break
             run.append(flat[q])
         if len(run) < 2:
             continue
-        run.reverse()
-        parts = tuple(out.sentences[a][b] for a, b in run)
-        merged = Node((), combine="par", parts=parts, seq=parts[0].seq, first=parts[0].first)
+        parts = tuple(reversed(run))
+        together = Node((), combine="par", parts=parts, seq=parts[0].seq, first=parts[0].first)
+        for part in parts:
+            merged[id(part)] = together
         for r in out.relations:
-            if r.anchor in parts:
-                r.anchor = merged
-            if r.target in parts:
-                r.target = merged
-        a0, b0 = run[0]
-        out.sentences[a0][b0] = merged
-        for a, b in sorted(run[1:], reverse=True):
-            out.sentences[a][b] = None
-    out.sentences = [[n for n in sentence if n is not None] for sentence in out.sentences]
+            r.anchor = merged.get(id(r.anchor), r.anchor)
+            r.target = merged.get(id(r.target), r.target)
+    placed: set[int] = set()
+    sentences = []
+    for sentence in out.sentences:
+        kept = []
+        for n in sentence:
+            n = merged.get(id(n), n)
+            if id(n) not in placed:
+                placed.add(id(n))
+                kept.append(n)
+        sentences.append(kept)
+    out.sentences = sentences
 
 
 def _identities(out: Structure) -> None:
