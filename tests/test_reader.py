@@ -174,7 +174,8 @@ def test_every_known_negation_forbids_its_object_in_every_reading(negation):
     "text",
     ["C is off limits; go to A.", "C must not be touched. Go to A.", "Neither C nor B may be touched; go to A.",
      "Go to A; C and B are both out of bounds.", "C: do not visit. A: visit.", "Leave C alone and go to A.",
-     "Touching C is prohibited. Reach A.", "B is off limits, C too. Go to A.", "Ensure that C is never visited while you travel to A."],
+     "Touching C is prohibited. Reach A.", "B is off limits, C too. Go to A.", "Ensure that C is never visited while you travel to A.",
+     "Do not touch C when you go to A.", "Make sure C never gets visited; go to A."],
 )  # fmt: skip
 def test_a_negation_said_behind_its_object_forbids_it(text):
     for r in read_instruction(text, "ABC"):

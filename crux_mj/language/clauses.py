@@ -276,6 +276,8 @@ def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token]
     while cut < len(tokens_about):
         kind = tokens[cut].kind
         copula = copula or kind == "COPULA" or (kind == "NEG" and tokens[cut].text.lower().split()[0] in _COPULAS)
+        if kind == "NEG" and cut + 1 < len(tokens_about) and tokens[cut + 1].kind == "COPULA":
+            copula = True  # "C never gets visited": the negation before the copula is about C too
         if (
             kind in _POST
             or (copula and kind not in _JOINTS)

@@ -33,7 +33,7 @@ def _words(text: str) -> tuple[str, ...]:
 _KINDS: dict[str, tuple[str, ...]] = {
     "VISIT": _words(
         """visit | visits | visited | visiting | go | goes | going | gone | went | go to | go over to | go on to
-        | go into | go in to | get | gets | got | getting | get to | get over to | get into | reach | reaches
+        | go into | go in to | get | got | getting | get to | get over to | get into | reach | reaches
         | reached | reaching | collect | gather | cover | head off to | set off to | set off for | off to | go off to
         | heading off to | enter | enters | entered | entering | touch | touches | touched | touching | tap | tag
         | hit | see | seen | check | check out | arrive | arrives | arrived | arriving | head | heads
@@ -238,7 +238,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | there's | is there | always | out | what | what's | who | whom | whose | where | wherever
         | how | why | whether | very | quite | fairly | pretty | still | already | soon | tonight | morning
         | day | days | quick | fast | slow | short | long | brief | easy | simple | usual | normal | regular
-        | tiny | huge | nearby | labelled | labeled | called | named | marked | whenever | whenever you like | wheel | happen | happens | under any condition | under any conditions | and not earlier | not earlier
+        | tiny | huge | nearby | definitely | certainly | surely | especially | left | road | street | labelled | labeled | called | named | marked | whenever | whenever you like | wheel | happen | happens | under any condition | under any conditions | and not earlier | not earlier
         | not sooner | and not sooner | and not before | no earlier | dare | you dare | put | acceptable | convenient | allowed too | happy | certain | clear | important | necessary | essential | main | real
         | best | better | own | errand | errands | list | instruction | instructions | stage | leg | part
         | turn | moment | beginning | world | map | arena | grid | field | machine | bot | agent | drone | car

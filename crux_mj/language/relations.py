@@ -45,7 +45,10 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 
 
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
-_CONDITIONS = frozenset(("provided", "provided that", "as long as", "only if", "if and only if", "but only if"))
+_CONDITIONS = frozenset(
+    ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
+     "on the condition that", "on condition that", "unless")
+)  # fmt: skip
 
 
 @dataclass(eq=False)
@@ -369,7 +372,14 @@ def _relate(s: Said, steps: list[Said], out: Structure) -> None:
         _explain(out, f"visit {_describe(target)}", s)
         return
     visits = [a for a in s.anchors if a.node is not None and a.polarity != "postpone"]
-    if s.word.lower() in _CONDITIONS and any(a.polarity == "avoid" for a in s.anchors):
+    if s.word.lower() == "unless" and visits:  # "go to A unless C ...": what does it ask of C?
+        raise InstructionError(
+            f"'{_words_of(s)}' says 'unless' of a visit, and the reader cannot tell what it asks; "
+            "say it as an order or a prohibition, e.g. 'visit A after C' or 'never touch C'"
+        )
+    if s.word.lower() == "unless":  # "avoid C unless you have been to A": until A
+        pass
+    elif s.word.lower() in _CONDITIONS and any(a.polarity == "avoid" for a in s.anchors):
         # "avoid A, as long as you end at C": a condition is no time limit on the avoidance
         for a in s.anchors:
             if a.polarity == "avoid":
