@@ -394,3 +394,14 @@ def test_a_negation_no_rule_used_is_refused_not_dropped():
     # the safety net: "it" points at nothing, so "avoid" would have been lost and C read as a visit
     with pytest.raises(InstructionError, match="'Avoid'"):
         read_instruction("Avoid it. C.", "ABC")
+
+
+def test_no_polarity_error_on_the_whole_blind_corpus():
+    """Development and held-out parts alike: a forbidden object is never read as allowed (a refusal is no error)."""
+    for name in ("blind_dev.jsonl", "blind_heldout.jsonl"):
+        for item in corpus(name):
+            try:
+                top = read_instruction(item["instruction"], tuple(item["objects"]))[0].goal
+            except InstructionError:
+                continue
+            assert polarity_errors(top, parse_formula(item["intended"]), "".join(item["objects"])) == (), item["id"]
