@@ -376,6 +376,10 @@ _STUDY_FLAGS = {
     ),
     "ambiguity": (),
     "robustness": (("--draws", "closed_draws", "closed-loop CRUX episodes per task and regime", 10),),
+    "diagnose": (
+        ("--eval-rollouts", "eval_rollouts", "M, fresh rollouts per task for robust success", 200),
+        ("--assume-p-slip", "assume_p_slip", "the stated (wrong) prior's p_slip", 0.05),
+    ),
 }
 #: Every study flag, for ``run FILE`` (checked against the file's experiment).
 _ALL_STUDY_FLAGS = tuple(dict.fromkeys(f for flags in _STUDY_FLAGS.values() for f in flags))
@@ -524,6 +528,12 @@ def build_parser() -> argparse.ArgumentParser:
             "30",
             "crux-mj robustness --out rob/ --tasks 10 --draws 4",
         ),
+        (
+            "diagnose",
+            "where agents fail: the four modules, their ideal versions, Theorems 1 and 2",
+            "40",
+            "crux-mj diagnose --out diag/ --quick",
+        ),
         ("run", "run an experiment file (experiments/*.toml); flags override its values", None, None),
     ):
         if name == "run":
@@ -547,7 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
         st.add_argument("--tasks", type=int, default=None, help="tasks" + (f" (default {default})" if default else ""))
         for flag, _, help_text, default_value in _ALL_STUDY_FLAGS if name == "run" else _STUDY_FLAGS[name]:
             shown = "the file's, else the experiment's" if name == "run" else default_value
-            st.add_argument(flag, type=int, default=None, help=f"{help_text} (default {shown})")
+            kind = float if isinstance(default_value, float) else int
+            st.add_argument(flag, type=kind, default=None, help=f"{help_text} (default {shown})")
         st.add_argument("--seed", type=int, default=None, help="root seed (default 0)")
         st.add_argument("--world-model", default=None, choices=WORLD_MODELS, help="where rollouts run (default mujoco)")
         st.add_argument(

@@ -26,7 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..errors import UnsatisfiableTaskError
+from ..errors import ConfigError, UnsatisfiableTaskError
 from ..logic.automata import TaskAutomaton, implies
 from ..logic.formulas import Formula, atoms
 from ..logic.planner import plan
@@ -174,13 +174,17 @@ class TreeDecomposition:
     replacement), so the same uniforms give nested mislabellings at growing rates.
 
     Attributes:
-        rate: ε̄, each node's probability of being mislabelled.
+        rate: ε̄, each node's probability of being mislabelled (0: the ideal decomposition).
         inner: Whether inner nodes (steps) are mislabelled too, or the leaves only.
     """
 
     rate: float
     inner: bool = False
     name: str = "tree, mislabelled"
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.rate <= 1.0):
+            raise ConfigError(f"a mislabelling rate is a probability in [0, 1], got {self.rate!r}")
 
     def decompose(self, goal: Formula, situation: Situation) -> Subgoals:  # noqa: D102
         return self.mislabelled(situation)[0]

@@ -2,7 +2,7 @@
 
 An experiment file is TOML (read with the standard library's ``tomllib``)::
 
-    experiment = "reproduce"        # reproduce, ambiguity or robustness
+    experiment = "reproduce"        # reproduce, ambiguity, robustness or diagnose
     out = "results"                 # the results folder (a command-line --out overrides it)
 
     [config]                        # fields of the study's config class; omitted ones keep their defaults
@@ -35,6 +35,7 @@ EXPERIMENTS: dict[str, tuple[str, str, str]] = {
     "reproduce": ("reproduce", "ReproduceConfig", "run_reproduction"),
     "ambiguity": ("ambiguity", "AmbiguityConfig", "run_ambiguity"),
     "robustness": ("robustness", "RobustnessConfig", "run_robustness"),
+    "diagnose": ("diagnose", "DiagnoseConfig", "run_diagnose"),
 }
 #: The top-level keys of an experiment file.
 FILE_KEYS = ("experiment", "out", "config")
