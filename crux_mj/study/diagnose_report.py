@@ -337,11 +337,13 @@ def summary_md(cfg, hybrid, mono, curve, trees, ideal) -> str:
         if not row["vacuous"] and row["subset"] != subset_name(MODULES):
             lines.append(_informative(row))
     stated_fail = [r for r in hybrid if r["theorem1_stated_violated"]]
+    ideal_fail = [r for r in stated_fail if r["subset"] == subset_name(MODULES)]
     fail = [r for r in hybrid if r["theorem1_violated"]]
     lines += [
         "",
-        f"Theorem 1 as stated is violated (slack CI below 0) by {len(stated_fail)} of {len(hybrid)} agents, among them "
-        f"every ideal agent whose ε_task(ideal) exceeds its sampling error; as it holds, by {len(fail)}"
+        f"Theorem 1 as stated (ε_task ≤ Σε) is violated, its slack's 95 % CI below 0, by {len(stated_fail)} of "
+        f"{len(hybrid)} agents ({len(ideal_fail)} of them the ideal agent, whose Σε is 0 and whose ε_task is not); "
+        f"Theorem 1 as it holds (ε_task ≤ Σε + ε_task(ideal) + 4τ) by {len(fail)}"
         + (": " + ", ".join(f"{r['family']} {r['regime']} {r['subset']}" for r in fail) if fail else "")
         + ".",
         "",
@@ -358,7 +360,7 @@ def summary_md(cfg, hybrid, mono, curve, trees, ideal) -> str:
         )
     lines += ["", "## Assumption 1 (monotonicity) on the 65 pairs S ⊊ T", ""]
     lines += _monotonicity_md(mono)
-    lines += ["", "## Why the agents fail: failure labels of A^∅ (share of its failed episodes)", ""]
+    lines += ["", "## Why the agents fail: failure labels (share of the failed episodes), of A^∅ and of A^{goal}", ""]
     lines += _labels_md(hybrid)
     lines += ["", "## The world model from data", ""]
     lines += _curve_md(curve)
@@ -428,13 +430,14 @@ def _monotonicity_md(mono: list[dict]) -> list[str]:
 def _labels_md(hybrid: list[dict]) -> list[str]:
     names = (*LABELS, PHYSICS)
     lines = [
-        "| Family | Regime | failed episodes | " + " | ".join(names) + " |",
+        "| Agent | Regime | failed episodes | " + " | ".join(names) + " |",
         "|---|---|---|" + "---|" * len(names),
     ]
-    for row in (r for r in hybrid if r["subset"] in ("{}",)):
+    for row in (r for r in hybrid if r["subset"] in ("{}", "goal")):
         total = max(1, row["failures"])
         cells = [f"{row['labels'].get(label, 0) / total:.3f}" for label in names]
-        lines.append(f"| {row['family']} | {row['regime']} | {row['failures']} | " + " | ".join(cells) + " |")
+        agent = "A^∅" if row["subset"] == "{}" else "A^{goal}"
+        lines.append(f"| {row['family']} {agent} | {row['regime']} | {row['failures']} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "Labels, the first that fits: misread (E_goal); start perturbation (no slip, and the policy succeeds from the nominal "
@@ -523,8 +526,8 @@ def figure(path: Path, hybrid, curve, trees) -> None:
         ax_b.bar(range(len(bars)), share, bottom=bottom, color=plt.get_cmap("Set2").colors[j % 8], label=label)
         bottom += share
     ax_b.set_xticks(range(len(bars)), [f"{r['family']}\n{r['regime']}" for r in bars], rotation=60, ha="right", fontsize=7)
-    ax_b.set(ylabel="share of failed episodes", title="(b) why A^∅ fails", ylim=(0, 1.0))
-    ax_b.legend(fontsize=7, loc="lower right")
+    ax_b.set(ylabel="share of failed episodes", title="(b) why A^∅ fails (labels of its failed episodes)", ylim=(0, 1.3))
+    ax_b.legend(fontsize=7, loc="upper center", ncol=4)
 
     for i, regime in enumerate(dict.fromkeys(r["regime"] for r in curve)):
         rows = [r for r in curve if r["regime"] == regime]
@@ -547,6 +550,7 @@ def figure(path: Path, hybrid, curve, trees) -> None:
         xs = np.arange(2, max(r["leaves"] for r in trees) + 1)
         ax_d.plot(xs, xs * rate, "k--", lw=1, alpha=0.6)
         ax_d.text(xs[-1], min(xs[-1] * rate, 1.05), f"L·{rate:g}", fontsize=7, va="bottom", ha="right")
+    ax_d.set_xticks(range(2, max(r["leaves"] for r in trees) + 1))
     ax_d.set(xlabel="leaves L", ylabel="failure attributable to decomposition", title="(d) Theorem 2: attributable failure against L·ε̄", ylim=(-0.05, 1.1))
     ax_d.legend(fontsize=7)
     ax_d.grid(alpha=0.3)
