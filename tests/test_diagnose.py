@@ -29,7 +29,7 @@ TINY = dict(
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("diag")
-    cfg = DiagnoseConfig.quick()
+    cfg = DiagnoseConfig(**{**TINY, "tasks": 3})
     run_diagnose(cfg, out, progress=False, workers=2)
     return cfg, out
 
@@ -72,7 +72,7 @@ def test_the_ideal_agent_has_no_module_error_and_a_world_made_ideal_has_none(qui
         s = row["subset"].split("+")
         if row["subset"] == everything:
             assert all(row["module_eps"][m]["count"] == 0 for m in MODULES)
-            assert row["eps_task_exact"] == pytest.approx(row["ideal_failure"], abs=1e-6)
+            assert row["eps_task_exact"] <= row["ideal_failure"] + 1e-6  # it meets φ* at least when it meets ψ*
         if "world" in s:
             assert row["module_eps"]["world"]["count"] == 0
         if "plan" in s:
@@ -82,6 +82,7 @@ def test_the_ideal_agent_has_no_module_error_and_a_world_made_ideal_has_none(qui
     assert all(r["grid_disagreements"] == 0 for r in report["ideal"])
 
 
+@pytest.mark.slow
 def test_same_seed_same_files_whatever_the_workers_and_a_resumed_run(tmp_path):
     cfg = DiagnoseConfig(**TINY)
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
@@ -134,7 +135,7 @@ def test_a_mislabelled_leaf_names_another_object_and_a_mislabelled_step_a_neighb
 def test_the_command_line_runs_the_study_and_refuses_bad_input(tmp_path, cli):
     out = tmp_path / "d"
     args = ["diagnose", "--quick", "--tasks", "1", "--eval-rollouts", "8", "--assume-p-slip", "0.1", "--out", out, "-q"]
-    args += ["--set", "tree_max_leaves=2", "--set", "largest_log=10", "--set", "sweep_p_slips=[0.1]"]
+    args += ["--set", "tree_max_leaves=2", "--set", "largest_log=100", "--set", "sweep_p_slips=[0.1]"]
     r = cli(*args)
     assert r.returncode == 0, r.stderr
     saved = json.loads((out / "config.json").read_text())["config"]

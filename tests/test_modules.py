@@ -114,8 +114,9 @@ def test_the_ideal_agent_has_no_module_error_and_the_ideal_value(seed, noise):
     pipeline = IDEAL.act(sit)
     events = error_events(pipeline, sit)
     assert events.flags == (False, False, False, False)
-    assert events.success == pytest.approx(yardsticks(sit).best_for_subgoals, abs=1e-9)
-    assert yardsticks(sit).best_for_subgoals <= yardsticks(sit).best_for_goal + 1e-12
+    # it meets ψ* with V*(ψ*), and φ* at least as often (φ* may hold where ψ* does not), never beyond V*(φ*)
+    y = yardsticks(sit)
+    assert y.best_for_subgoals - 1e-9 <= events.success <= y.best_for_goal + 1e-9
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -162,7 +163,7 @@ def test_the_ideal_agent_in_mujoco_meets_its_exact_value(engine):
         request = RolloutRequest(physics, physics.get_state(), (pipeline.policy,), (truth,), (noise,), batch, HORIZON)
         ok += int(engine.evaluate(request).successes()[0, 0, 0])
         v = exact_success(sit.truth, pipeline.policy, truth, HORIZON)
-        assert v == pytest.approx(optimal_policy(sit.truth, pipeline.subgoals.automaton(sit), HORIZON).value, abs=1e-9)
+        assert v >= optimal_policy(sit.truth, pipeline.subgoals.automaton(sit), HORIZON).value - 1e-9
         expected += draws * v
         variance += draws * v * (1 - v)
     assert abs(ok - expected) <= 4 * np.sqrt(variance) + 1, (ok, expected, variance)

@@ -72,7 +72,6 @@ def test_a_shorter_log_is_a_prefix_of_a_longer_one(physics, engine):
         log.first(101)
 
 
-@pytest.mark.slow
 def test_the_slip_interval_covers_the_true_p_slip_in_at_least_90_of_200_repetitions(physics, engine):
     p = 0.2
     regime = NoiseConfig(p, 1)
@@ -85,7 +84,7 @@ def test_the_slip_interval_covers_the_true_p_slip_in_at_least_90_of_200_repetiti
 
 
 def _log_of_starts(starts, nominal, g=6):
-    cells = np.array([[s, s] for s in starts], dtype=np.int64)
+    cells = np.array([[s, s] for s in starts], dtype=np.int64).reshape(-1, 2)
     return TransitionLog(g, nominal, cells, np.zeros((len(starts), 1), dtype=np.int64), len(starts))
 
 

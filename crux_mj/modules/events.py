@@ -22,10 +22,11 @@ horizon H, with ψ* = M*_sub(φ*) and a tolerance τ (values are probabilities o
 Where none holds, value_M(π; φ*) >= value_M(π; ψ̂) >= value_M̂(π; ψ̂) - τ >= V*_M̂(ψ̂) - 2τ
 >= V*_M(ψ̂) - 3τ >= V*_M(ψ*) - 4τ (ψ̂ implies φ*, and every policy here stops when ψ̂'s
 automaton accepts or its plan ends), so an episode without module errors fails with
-probability at most the ideal agent's, 1 - V*_M(ψ*), plus 4τ. Averaged over tasks this is
-Theorem 1 as it can hold: ε_task <= Σ ε + ε_task(ideal) + 4τ (:func:`theorem1_bound`). The
-paper's form, ε_task <= Σ ε, drops ε_task(ideal), which is not 0 where noise makes every
-policy fail sometimes (its proof bounds the second term of Eq. 24 by ε_task instead).
+probability at most 1 - V*_M(ψ*) (the ideal agent's failure for ψ*; its failure for φ* is at
+most that) plus 4τ. Averaged over tasks this is Theorem 1 as it can hold:
+ε_task <= Σ ε + (1 - V*_M(ψ*)) + 4τ (:func:`theorem1_bound`). The paper's form, ε_task <= Σ ε,
+drops the ideal agent's failure, which is not 0 where noise makes every policy fail sometimes
+(its proof bounds the second term of Eq. 24 by ε_task where it needs ε_task of the ideal agent).
 
 None of the events depends on the noise of the episode: each is a property of the task and
 the agent (and of the data D its world model learned from), so its probability is the share
@@ -155,7 +156,8 @@ def error_events(pipeline: Pipeline, situation: Situation, tolerance: float = TO
 
 
 def theorem1_bound(module_errors: float, ideal_failure: float, tolerance: float = TOLERANCE) -> float:
-    """Theorem 1 as it holds for these events (module docstring): Σ ε + ε_task(ideal) + 4τ."""
+    """Theorem 1 as it holds for these events (module docstring): Σ ε + ``ideal_failure`` + 4τ, with
+    ``ideal_failure`` = 1 - V*_M(ψ*) averaged over tasks."""
     return module_errors + ideal_failure + 4.0 * tolerance
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io.files import dumps, write_atomic
-from ..modules import MODULES, comparable_pairs, subset_name, subsets
+from ..modules import MODULES, comparable_pairs, subset_name, subsets, theorem1_bound
 from .failures import LABELS, PHYSICS
 from .report import csv_text
 from .stats import CI_METHODS, MeanCI, difference_ci, success_ci, t95
@@ -48,7 +48,7 @@ def bounded_ci(values, low: float, high: float) -> MeanCI:
 
 def _per_task(rows, regime: str, family: str, subset: str) -> dict[str, np.ndarray]:
     """One agent's per-task figures: MuJoCo failure share, exact failure, events, the ideal's failure, label counts."""
-    fail, exact, events, ideal, labels, draws = [], [], [], [], [], []
+    fail, exact, events, ideal, labels, draws, parts = [], [], [], [], [], [], []
     for row in rows:
         r = row.data["regimes"][regime]
         agent = r["agents"][family][subset]
@@ -57,6 +57,7 @@ def _per_task(rows, regime: str, family: str, subset: str) -> dict[str, np.ndarr
         fail.append(1.0 - policy["successes"] / m)
         exact.append(1.0 - policy["exact"])
         events.append(agent["events"])
+        parts.append(agent["world_parts"])
         ideal.append(1.0 - r["yardsticks"]["best_for_subgoals"])
         failures = m - policy["successes"]
         if agent["events"][0]:  # a misread goal: whatever the trace shows, the agent pursued another task
@@ -72,6 +73,7 @@ def _per_task(rows, regime: str, family: str, subset: str) -> dict[str, np.ndarr
         "ideal": np.array(ideal),
         "labels": labels,
         "draws": np.array(draws),
+        "world_parts": np.array(parts, dtype=np.int64).reshape(-1, 2),
     }
 
 
@@ -90,14 +92,16 @@ def hybrid_rows(cfg, rows) -> list[dict]:
                     k = int(t["events"][:, i].sum())
                     ci = success_ci(t["events"][:, i].astype(float))
                     module[m] = {"count": k, "tasks": n, "eps": _r(ci.mean), "ci95": _ci(ci)}
+                module["world"]["for_goal"] = int(t["world_parts"][:, 0].sum())  # the issue's part of E_world
+                module["world"]["for_agent"] = int(t["world_parts"][:, 1].sum())
                 total = float(sum(module[m]["eps"] for m in MODULES))
                 any_error = t["events"].any(axis=1).astype(float)
                 union = success_ci(any_error)
                 task_ci, exact_ci = success_ci(t["fail"]), success_ci(t["exact"])
                 stated = bounded_ci(t["events"].sum(axis=1) - t["fail"], -1.0, 4.0)
-                corrected_per_task = t["events"].sum(axis=1) + t["ideal"] + 4 * tau - t["fail"]
-                corrected = bounded_ci(corrected_per_task, -1.0, 5.0)
-                exact_slack = float((t["events"].sum(axis=1) + t["ideal"] + 4 * tau - t["exact"]).mean())
+                per_task_bound = theorem1_bound(t["events"].sum(axis=1), t["ideal"], tau)
+                corrected = bounded_ci(per_task_bound - t["fail"], -1.0, 5.0)
+                exact_slack = float((per_task_bound - t["exact"]).mean())
                 counts: dict[str, int] = {}
                 for c in t["labels"]:
                     for label, v in c.items():
@@ -125,7 +129,7 @@ def hybrid_rows(cfg, rows) -> list[dict]:
                         "theorem1_stated_slack_ci95": _ci(stated),
                         "theorem1_stated_violated": stated.hi < 0.0,
                         "ideal_failure": _r(float(t["ideal"].mean())),
-                        "theorem1_bound": _r(total + float(t["ideal"].mean()) + 4 * tau),
+                        "theorem1_bound": _r(theorem1_bound(total, float(t["ideal"].mean()), tau)),
                         "theorem1_slack": _r(corrected.mean),
                         "theorem1_slack_ci95": _ci(corrected),
                         "theorem1_slack_exact": _r(exact_slack),
@@ -260,16 +264,21 @@ def ideal_rows(cfg, rows) -> list[dict]:
         name = subset_name(MODULES)
         family = next(iter(rows[0].data["regimes"][regime]["agents"]))
         t = _per_task(rows, regime, family, name)
-        d = difference_ci(t["fail"] - t["ideal"])
+        d = difference_ci(t["fail"] - t["exact"])
+        m = t["draws"].astype(float)
+        sd = math.sqrt(float((m * t["exact"] * (1.0 - t["exact"])).sum()))
+        z = float(((t["fail"] - t["exact"]) * m).sum()) / sd if sd > 0 else 0.0
         out.append(
             {
                 "regime": regime,
                 "tasks": len(rows),
                 "draws_per_task": int(t["draws"][0]),
                 "eps_task": _r(float(t["fail"].mean())),
+                "eps_task_exact": _r(float(t["exact"].mean())),
                 "one_minus_v_star": _r(float(t["ideal"].mean())),
                 "difference": _r(d.mean),
                 "difference_ci95": _ci(d),
+                "z_binomial": _r(z),
                 "module_errors": int(t["events"].sum()),
                 "grid_disagreements": int(
                     sum(p["grid_disagrees"] for row in rows for p in row.data["regimes"][regime]["policies"])
@@ -295,7 +304,8 @@ DEFINITIONS = """\
 ε_module is the share of tasks with the event (its count beside it); ε_task the mean over tasks of the share of failed
 draws. **Theorem 1 as stated** is ε_task ≤ Σε; it cannot hold where the ideal agent fails (Σε = 0 there), because
 the paper's proof bounds the second term of its Eq. 24 by ε_task where it needs ε_task(ideal). **Theorem 1 as it holds**
-for these events is ε_task ≤ Σε + ε_task(ideal) + 4τ: with no event, value_M(π; φ*) ≥ V*_M(ψ*) − 4τ.
+for these events is ε_task ≤ Σε + (1 − V*_M(ψ*)) + 4τ: with no event, value_M(π; φ*) ≥ V*_M(ψ*) − 4τ, and 1 − V*_M(ψ*)
+is the ideal agent's failure for ψ* (its ε_task is at most that).
 """
 
 
@@ -319,7 +329,7 @@ def summary_md(cfg, hybrid, mono, curve, trees, ideal) -> str:
         "## The agents A^∅: ε per module (count of tasks), ε_task, Σε and Theorem 1",
         "",
         "| Family | Regime | ε_goal | ε_sub | ε_world | ε_plan | Σε | ε_task MuJoCo [95 % CI] | ε_task exact | "
-        "Thm 1 as stated | ε_task(ideal) | Thm 1 bound (Σε + ε_ideal + 4τ) |",
+        "Thm 1 as stated | 1 − V*(ψ*) | Thm 1 bound (Σε + 1 − V*(ψ*) + 4τ) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in (r for r in hybrid if r["subset"] == "{}"):
@@ -343,19 +353,25 @@ def summary_md(cfg, hybrid, mono, curve, trees, ideal) -> str:
         "",
         f"Theorem 1 as stated (ε_task ≤ Σε) is violated, its slack's 95 % CI below 0, by {len(stated_fail)} of "
         f"{len(hybrid)} agents ({len(ideal_fail)} of them the ideal agent, whose Σε is 0 and whose ε_task is not); "
-        f"Theorem 1 as it holds (ε_task ≤ Σε + ε_task(ideal) + 4τ) by {len(fail)}"
+        f"Theorem 1 as it holds (ε_task ≤ Σε + 1 − V*(ψ*) + 4τ) by {len(fail)}"
         + (": " + ", ".join(f"{r['family']} {r['regime']} {r['subset']}" for r in fail) if fail else "")
         + ".",
         "",
-        "## The ideal agent: MuJoCo against 1 − V*(ψ*)",
+        "## The ideal agent: MuJoCo against its exact value",
         "",
-        "| Regime | tasks × draws | ε_task MuJoCo | 1 − V*(ψ*) | difference [95 % CI] | module errors | grid ≠ MuJoCo (of episodes) |",
-        "|---|---|---|---|---|---|---|",
+        "Its exact failure is 1 − its exact success for φ*, at most 1 − V*(ψ*) (φ* may hold where ψ* does not). "
+        "The difference is MuJoCo's failure share minus the exact failure, paired over tasks; z is the failures' excess "
+        "over the exact expectation in binomial standard deviations (|z| < 2 in 95 % of runs where the model holds); the "
+        "last column counts the episodes, of every agent, where the grid replay's verdict differs from MuJoCo's.",
+        "",
+        "| Regime | tasks × draws | ε_task MuJoCo | ε_task exact | 1 − V*(ψ*) | MuJoCo − exact [95 % CI] | z | module errors | grid ≠ MuJoCo (of episodes) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in ideal:
         lines.append(
-            f"| {r['regime']} | {r['tasks']} × {r['draws_per_task']} | {r['eps_task']:.4f} | {r['one_minus_v_star']:.4f} | "
-            f"{r['difference']:+.4f} {_fmt_ci(r['difference_ci95'], 4)} | {r['module_errors']} | "
+            f"| {r['regime']} | {r['tasks']} × {r['draws_per_task']} | {r['eps_task']:.4f} | {r['eps_task_exact']:.4f} | "
+            f"{r['one_minus_v_star']:.4f} | "
+            f"{r['difference']:+.4f} {_fmt_ci(r['difference_ci95'], 4)} | {r['z_binomial']:+.2f} | {r['module_errors']} | "
             f"{r['grid_disagreements']} (of {r['episodes']}) |"
         )
     lines += ["", "## Assumption 1 (monotonicity) on the 65 pairs S ⊊ T", ""]
