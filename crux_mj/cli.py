@@ -531,7 +531,7 @@ def build_parser() -> argparse.ArgumentParser:
         (
             "diagnose",
             "where agents fail: the four modules, their ideal versions, Theorems 1 and 2",
-            "40",
+            "80",
             "crux-mj diagnose --out diag/ --quick",
         ),
         ("run", "run an experiment file (experiments/*.toml); flags override its values", None, None),

@@ -14,16 +14,16 @@ from crux_mj.study.failures import LABELS, PHYSICS
 from crux_mj.world.seeding import child, root
 
 #: A budget smaller than --quick, for the tests that run the study several times.
-TINY = dict(
-    tasks=2,
-    eval_rollouts=16,
-    sweep_p_slips=(0.1,),
-    largest_log=100,
-    tree_max_leaves=3,
-    tree_repeats=1,
-    tree_draws=8,
-    search_width=4,
-)
+TINY = {
+    "tasks": 2,
+    "eval_rollouts": 16,
+    "sweep_p_slips": (0.1,),
+    "largest_log": 100,
+    "tree_max_leaves": 3,
+    "tree_repeats": 1,
+    "tree_draws": 8,
+    "search_width": 4,
+}
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,14 @@ def test_the_study_writes_its_files(quick_run):
     for name in ("diagnose.json", "diagnose.csv", "diagnose.md", "diagnose.png", "tasks.jsonl", "config.json"):
         assert (out / name).stat().st_size > 0, name
     md = (out / "diagnose.md").read_text()
-    for heading in ("E_goal", "Theorem 1 as stated", "Assumption 1", "failure labels", "world model from data", "Theorem 2"):
+    for heading in (
+        "E_goal",
+        "Theorem 1 as stated",
+        "Assumption 1",
+        "failure labels",
+        "world model from data",
+        "Theorem 2",
+    ):
         assert heading in md
 
 
@@ -59,7 +66,9 @@ def test_the_raw_counts_recompute_every_rate(quick_run):
         assert set(row["labels"]) <= set(LABELS) | {PHYSICS}
         # the rates from the task lines themselves
         cells = [line["regimes"][row["regime"]]["agents"][row["family"]][row["subset"]] for line in lines]
-        successes = [line["regimes"][row["regime"]]["policies"][c["policy"]]["successes"] for line, c in zip(lines, cells)]
+        successes = [
+            line["regimes"][row["regime"]]["policies"][c["policy"]]["successes"] for line, c in zip(lines, cells)
+        ]
         assert row["failures"] == n * m - sum(successes)
         assert row["module_eps"]["goal"]["count"] == sum(c["events"][0] for c in cells)
 

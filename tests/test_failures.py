@@ -24,12 +24,12 @@ def _label(cells, slipped=True, finished=True, nominal=False, misread=False, fai
 @pytest.mark.parametrize(
     "label, trace",
     [
-        ("misread", dict(cells=[START, 15, 9, 3, 2], misread=True)),
-        ("start perturbation", dict(cells=[20, 19, 13, 7, 1], slipped=False, nominal=True)),
-        ("forbidden visit", dict(cells=[START, 15, C, 8, 2])),
-        ("wrong order", dict(cells=[START, 15, 9, 3, B, EMPTY, A, -1])),
-        ("out of time while on course", dict(cells=[START, 20, 19, 18, 12, 6, A], finished=False)),
-        ("missed goal", dict(cells=[START, 20, 19, 13, 7, -1, -1])),
+        ("misread", {"cells": [START, 15, 9, 3, 2], "misread": True}),
+        ("start perturbation", {"cells": [20, 19, 13, 7, 1], "slipped": False, "nominal": True}),
+        ("forbidden visit", {"cells": [START, 15, C, 8, 2]}),
+        ("wrong order", {"cells": [START, 15, 9, 3, B, EMPTY, A, -1]}),
+        ("out of time while on course", {"cells": [START, 20, 19, 18, 12, 6, A], "finished": False}),
+        ("missed goal", {"cells": [START, 20, 19, 13, 7, -1, -1]}),
     ],
 )
 def test_every_label_on_a_trace_built_for_it(label, trace):

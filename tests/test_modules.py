@@ -14,6 +14,7 @@ from crux_mj.logic.formulas import ordered_visit, parse_formula
 from crux_mj.modules import (
     IDEAL,
     MODULES,
+    TOLERANCE,
     Agent,
     AssumedWorld,
     BaselineParse,
@@ -26,7 +27,6 @@ from crux_mj.modules import (
     PlanOrder,
     SearchedOpenLoop,
     Situation,
-    TOLERANCE,
     TrueWorld,
     comparable_pairs,
     error_events,
@@ -50,7 +50,10 @@ FAMILIES = {
 }
 
 
-def situation(seed: int, noise=NoiseConfig(0.2, 3)) -> Situation:
+MODERATE = NoiseConfig(0.2, 3)
+
+
+def situation(seed: int, noise=MODERATE) -> Situation:
     task, _ = sample_spoken_task(ARENA, TASKS, np.random.default_rng(seed))
     return Situation(task, HORIZON, AbstractModel.of(6, task.start, noise))
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from crux_mj.logic.automata import compile_task, equivalent
-from crux_mj.logic.formulas import And, Always, Eventually, Not, Prop, ordered_visit
+from crux_mj.logic.formulas import Always, And, Eventually, Not, Prop, ordered_visit
 from crux_mj.logic.steps import steps_automaton, steps_formula
 from crux_mj.world.grid import Cell
 

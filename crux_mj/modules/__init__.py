@@ -27,13 +27,14 @@ from .events import TOLERANCE, ErrorEvents, error_events, theorem1_bound, yardst
 from .goal import BaselineParse, GoalModule, HeaviestReading, IdealGoal
 from .plan import BfsOpenLoop, ClosedLoopPlanner, OptimalPlan, PlanModule, SearchedOpenLoop
 from .situation import Situation
-from .sub import IdealSub, PlanOrder, SubModule, Subgoals, TreeDecomposition, TreeSituation, visit_sequences
+from .sub import IdealSub, PlanOrder, Subgoals, SubModule, TreeDecomposition, TreeSituation, visit_sequences
 from .world import AssumedWorld, LearnedWorld, NoiseFreeWorld, TrueWorld, WorldModule
 from .world_log import TransitionLog, collect_log
 
 __all__ = [
     "IDEAL",
     "MODULES",
+    "TOLERANCE",
     "Agent",
     "AssumedWorld",
     "BaselineParse",
@@ -54,7 +55,6 @@ __all__ = [
     "Situation",
     "SubModule",
     "Subgoals",
-    "TOLERANCE",
     "TransitionLog",
     "TreeDecomposition",
     "TreeSituation",

@@ -19,7 +19,7 @@ from ..rollouts.request import Policy
 from .goal import GoalModule, IdealGoal
 from .plan import OptimalPlan, PlanModule
 from .situation import Situation
-from .sub import IdealSub, SubModule, Subgoals
+from .sub import IdealSub, Subgoals, SubModule
 from .world import TrueWorld, WorldModule
 
 #: The four modules, in the paper's order.

@@ -36,7 +36,8 @@ class BaselineParse:
 
     name: str = "baseline parse"
 
-    def interpret(self, situation: Situation) -> Formula:  # noqa: D102
+    def interpret(self, situation: Situation) -> Formula:
+        """The labels the instruction names, in order of first mention (reads the instruction and the labels)."""
         task = situation.task
         return ordered_visit(parse_instruction(task.instruction, task.labels))
 
@@ -48,7 +49,8 @@ class HeaviestReading:
 
     name: str = "heaviest reading"
 
-    def interpret(self, situation: Situation) -> Formula:  # noqa: D102
+    def interpret(self, situation: Situation) -> Formula:
+        """The heaviest reading (reads the instruction and the labels)."""
         task = situation.task
         return read_instruction(task.instruction, task.labels)[0].goal
 
@@ -59,5 +61,6 @@ class IdealGoal:
 
     name: str = "ideal: phi*"
 
-    def interpret(self, situation: Situation) -> Formula:  # noqa: D102
+    def interpret(self, situation: Situation) -> Formula:
+        """φ* (reads the true goal)."""
         return situation.task.true_goal

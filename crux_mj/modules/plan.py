@@ -52,7 +52,8 @@ class BfsOpenLoop:
 
     name: str = "BFS, open loop"
 
-    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:  # noqa: D102
+    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:
+        """The BFS plan of ψ̂ as an open-loop policy (M̂ is not read)."""
         return OpenLoop(bfs_actions(subgoals, situation))
 
 
@@ -62,7 +63,8 @@ class ClosedLoopPlanner:
 
     name: str = "automaton, closed loop"
 
-    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:  # noqa: D102
+    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:
+        """ψ̂'s automaton closed loop (M̂ is not read)."""
         return ClosedLoop(subgoals.automaton(situation))
 
 
@@ -80,7 +82,8 @@ class SearchedOpenLoop:
     def __post_init__(self) -> None:
         check_int("width", self.width, 1)
 
-    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:  # noqa: D102
+    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:
+        """The best plan the beam finds in M̂."""
         automaton = subgoals.automaton(situation)
         seeds = (bfs_actions(subgoals, situation),)
         found = search_plans(model, automaton, situation.horizon, self.width, best=1, seeds=seeds)
@@ -93,5 +96,6 @@ class OptimalPlan:
 
     name: str = "ideal: optimal policy"
 
-    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:  # noqa: D102
+    def policy(self, subgoals: Subgoals, model: AbstractModel, situation: Situation) -> Policy:
+        """The optimal time-indexed policy for ψ̂ in M̂."""
         return optimal_policy(model, subgoals.automaton(situation), situation.horizon).table

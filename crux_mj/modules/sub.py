@@ -120,7 +120,8 @@ class PlanOrder:
 
     name: str = "BFS plan's order"
 
-    def decompose(self, goal: Formula, situation: Situation) -> Subgoals:  # noqa: D102
+    def decompose(self, goal: Formula, situation: Situation) -> Subgoals:
+        """The BFS plan's order of visits, its avoidances added (reads the layout and the start)."""
         try:
             automaton = situation.automaton(goal)
             path = plan(automaton, situation.task.start).cells
@@ -130,7 +131,7 @@ class PlanOrder:
         at = {cell_index(cell, g): label for label, cell in situation.task.objects}
         cells = [cell_index(c, g) for c in path]
         q, order = automaton.start(cells[0]), []
-        for prev, c in zip(cells, cells[1:]):
+        for prev, c in itertools.pairwise(cells):
             if c == prev:
                 continue
             nxt = int(automaton.delta[q, c])
@@ -147,7 +148,8 @@ class IdealSub:
 
     name: str = "ideal: best visit sequence"
 
-    def decompose(self, goal: Formula, situation: Situation) -> Subgoals:  # noqa: D102
+    def decompose(self, goal: Formula, situation: Situation) -> Subgoals:
+        """M*_sub(φ̂) (reads the truth: the values are the true model's)."""
         candidates = visit_sequences(goal, situation)
         if not candidates:
             return PlanOrder().decompose(goal, situation)
@@ -186,7 +188,8 @@ class TreeDecomposition:
         if not (0.0 <= self.rate <= 1.0):
             raise ConfigError(f"a mislabelling rate is a probability in [0, 1], got {self.rate!r}")
 
-    def decompose(self, goal: Formula, situation: Situation) -> Subgoals:  # noqa: D102
+    def decompose(self, goal: Formula, situation: Situation) -> Subgoals:
+        """The tree's steps, mislabelled (reads the tree situation's ideal steps and uniforms; ``goal`` is not read)."""
         return self.mislabelled(situation)[0]
 
     def mislabelled(self, situation: TreeSituation) -> tuple[Subgoals, int]:

@@ -40,7 +40,8 @@ class TrueWorld:
 
     name: str = "ideal: true model"
 
-    def model(self, situation: Situation) -> AbstractModel:  # noqa: D102
+    def model(self, situation: Situation) -> AbstractModel:
+        """M (reads the truth)."""
         return situation.truth
 
 
@@ -50,7 +51,8 @@ class NoiseFreeWorld:
 
     name: str = "noise-free"
 
-    def model(self, situation: Situation) -> AbstractModel:  # noqa: D102
+    def model(self, situation: Situation) -> AbstractModel:
+        """No slip, no start offset (reads the grid and the start)."""
         return AbstractModel(situation.grid_size, situation.start_index, 0.0, 0)
 
 
@@ -69,7 +71,8 @@ class AssumedWorld:
     def __post_init__(self) -> None:
         AbstractModel(2, 0, self.p_slip, self.start_radius)  # the model's own checks
 
-    def model(self, situation: Situation) -> AbstractModel:  # noqa: D102
+    def model(self, situation: Situation) -> AbstractModel:
+        """The stated values (reads the grid and the start)."""
         return AbstractModel(situation.grid_size, situation.start_index, self.p_slip, self.start_radius)
 
 
@@ -112,7 +115,9 @@ class LearnedWorld:
         log = situation.log
         if self.transitions and (log is None or log.transitions < self.transitions):
             held = 0 if log is None else log.transitions
-            raise ConfigError(f"a world model of |D| = {self.transitions} needs that many transitions; the log has {held}")
+            raise ConfigError(
+                f"a world model of |D| = {self.transitions} needs that many transitions; the log has {held}"
+            )
         prior = self.prior.model(situation)
         if log is None:
             return Fit(prior, slip_estimate_empty(), RadiusEstimate(0, None, (0, 0)))
@@ -125,7 +130,8 @@ class LearnedWorld:
         )
         return Fit(model, slip, radius)
 
-    def model(self, situation: Situation) -> AbstractModel:  # noqa: D102
+    def model(self, situation: Situation) -> AbstractModel:
+        """M̂ of :meth:`fit`, fitted once per situation (reads the grid, the start and the log)."""
         return situation.memo(("fit", self), lambda: self.fit(situation)).model
 
 

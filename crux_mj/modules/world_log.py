@@ -248,7 +248,7 @@ def radius_estimate(log: TransitionLog) -> RadiusEstimate:
     loglik = np.array([_log_likelihood(counts, log.nominal, g, r) for r in range(largest + 1)])
     best = int(np.argmax(loglik))  # the first maximum: the smallest radius among ties
     inside = np.flatnonzero(loglik >= loglik[best] - LR_DROP_95)
-    return RadiusEstimate(int(len(starts)), best, (int(inside.min()), int(inside.max())))
+    return RadiusEstimate(len(starts), best, (int(inside.min()), int(inside.max())))
 
 
 def _log_likelihood(counts: np.ndarray, nominal: int, grid_size: int, radius: int) -> float:

@@ -34,7 +34,6 @@ from ..errors import ConfigError
 from ..language.tasks import sample_spoken_task
 from ..modules import (
     IDEAL,
-    MODULES,
     Agent,
     AssumedWorld,
     BaselineParse,
@@ -61,13 +60,12 @@ from ..world.grid import cells_of
 from ..world.noise import NoiseBatch, draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import STREAM_EVALUATION, STREAM_TASK, child, generator, root
+from .diagnose_tree import STREAM_TREE, run_trees
 from .failures import LABELS, PHYSICS, Traces, final_states, label_failures
 from .protocol import MAX_TASKS, TaskRun
 
 #: The log D of each regime: child (STREAM_LOG, regime index) of the task's streams.
 STREAM_LOG = 6
-#: Theorem 2's tree tasks: child (STREAM_TREE, L, repeat) of the task's streams.
-STREAM_TREE = 7
 #: The agent families, each the non-ideal parts of an agent (:func:`families`).
 FAMILIES = ("open", "closed", "searched")
 
@@ -101,7 +99,7 @@ class DiagnoseConfig:
         tree_draws: MuJoCo draws per tree task.
     """
 
-    tasks: int = 40
+    tasks: int = 80
     eval_rollouts: int = 200
     seed: int = 0
     n_objects: int = 3
@@ -144,7 +142,9 @@ class DiagnoseConfig:
             if not isinstance(noise, NoiseConfig):
                 raise ConfigError(f"{name} must be a noise regime with p_slip and start_radius")
             if noise.needs_physics:
-                raise ConfigError(f"{name}: the diagnosis's exact values know slip and start noise only, not pushes or spreads")
+                raise ConfigError(
+                    f"{name}: the diagnosis's exact values know slip and start noise only, not pushes or spreads"
+                )
         if not (0.0 < self.tolerance < 1.0):
             raise ConfigError(f"tolerance must lie strictly between 0 and 1, got {self.tolerance!r}")
         AssumedWorld(self.assume_p_slip, self.assume_start_radius)  # the prior's checks
@@ -168,15 +168,15 @@ class DiagnoseConfig:
     @classmethod
     def quick(cls, **overrides) -> DiagnoseConfig:
         """A small budget for smoke tests (well under a minute once the kernels are compiled)."""
-        base = dict(
-            tasks=3,
-            eval_rollouts=40,
-            sweep_p_slips=(0.1,),
-            largest_log=1000,
-            tree_max_leaves=4,
-            tree_repeats=2,
-            tree_draws=20,
-        )
+        base = {
+            "tasks": 3,
+            "eval_rollouts": 40,
+            "sweep_p_slips": (0.1,),
+            "largest_log": 1000,
+            "tree_max_leaves": 4,
+            "tree_repeats": 2,
+            "tree_draws": 20,
+        }
         return cls(**{**base, **overrides})
 
     def arena_config(self) -> ArenaConfig:
@@ -232,7 +232,9 @@ def families(cfg: DiagnoseConfig) -> dict[str, Agent]:
     prior = cfg.prior()
     return {
         "open": Agent(BaselineParse(), PlanOrder(), NoiseFreeWorld(), BfsOpenLoop()),
-        "closed": Agent(HeaviestReading(), PlanOrder(), LearnedWorld(cfg.family_transitions, prior), ClosedLoopPlanner()),
+        "closed": Agent(
+            HeaviestReading(), PlanOrder(), LearnedWorld(cfg.family_transitions, prior), ClosedLoopPlanner()
+        ),
         "searched": Agent(HeaviestReading(), PlanOrder(), prior, SearchedOpenLoop(cfg.search_width)),
     }
 
@@ -268,8 +270,6 @@ def run_diagnose_task(cfg: DiagnoseConfig, index: int, world_model: WorldModel) 
     the policy's index, the four events and the values behind them); ``curve`` (per |D| the
     estimates, the events and the policy's index); and ``trees`` (Theorem 2).
     """
-    from .diagnose_tree import run_trees
-
     arena, task_cfg = cfg.arena_config(), cfg.task_config()
     horizon = task_cfg.horizon(arena)
     streams = child(root(cfg.seed), index)
@@ -280,7 +280,9 @@ def run_diagnose_task(cfg: DiagnoseConfig, index: int, world_model: WorldModel) 
     named = families(cfg)
     regimes, steps, rollouts = {}, 0, 0
     for r, (name, noise) in enumerate(cfg.regimes().items()):
-        log = collect_log(physics, world_model, noise, child(streams, STREAM_LOG, r), cfg.largest_log, cfg.log_episode_actions)
+        log = collect_log(
+            physics, world_model, noise, child(streams, STREAM_LOG, r), cfg.largest_log, cfg.log_episode_actions
+        )
         rollouts += log.episodes
         situation = Situation(task, horizon, AbstractModel.of(arena.grid_size, task.start, noise), log)
         record, s, n = _regime(cfg, situation, physics, noise, draws, named, world_model, grid)
@@ -404,7 +406,13 @@ def _policy_key(policy: Policy) -> tuple:
     if isinstance(policy, OpenLoop):
         return ("open", policy.actions)
     a = policy.automaton
-    return (type(policy).__name__, a.initial, a.delta.tobytes(), a.accepting.tobytes(), np.asarray(policy.moves).tobytes())
+    return (
+        type(policy).__name__,
+        a.initial,
+        a.delta.tobytes(),
+        a.accepting.tobytes(),
+        np.asarray(policy.moves).tobytes(),
+    )
 
 
 def _episodes(physics, policies, situation, noise, draws: NoiseBatch, world_model, grid):
@@ -469,4 +477,13 @@ def run_diagnose(cfg: DiagnoseConfig, out: Path, **options) -> dict:
     return run_study(study, out, **options)
 
 
-__all__ = ["FAMILIES", "MODULES", "DiagnoseConfig", "DiagnoseOutcome", "families", "run_diagnose", "run_diagnose_task"]
+__all__ = [
+    "FAMILIES",
+    "STREAM_LOG",
+    "STREAM_TREE",
+    "DiagnoseConfig",
+    "DiagnoseOutcome",
+    "families",
+    "run_diagnose",
+    "run_diagnose_task",
+]

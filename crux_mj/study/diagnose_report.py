@@ -106,7 +106,7 @@ def hybrid_rows(cfg, rows) -> list[dict]:
                 for c in t["labels"]:
                     for label, v in c.items():
                         counts[label] = counts.get(label, 0) + int(v)
-                failures = int(round(float((t["fail"] * t["draws"]).sum())))
+                failures = round(float((t["fail"] * t["draws"]).sum()))
                 out.append(
                     {
                         "family": family,
@@ -489,7 +489,7 @@ def _curve_md(curve: list[dict]) -> list[str]:
 
 def _tree_md(cfg, trees: list[dict]) -> list[str]:
     lines = [
-        f"Tree tasks \"A and B in any order, then C and D in any order, ...\" of L leaves (horizon 2·(grid − 1)·L), regime "
+        f'Tree tasks "A and B in any order, then C and D in any order, ..." of L leaves (horizon 2·(grid − 1)·L), regime '
         f"p_slip {cfg.tree.p_slip:g}, radius {cfg.tree.start_radius}; the agent ideal but for its decomposition, which "
         "mislabels each node at rate ε̄ (leaves only, or every node); the failure attributable to decomposition is its "
         "failure minus the ideal agent's on the same tree tasks and draws, against Theorem 2's L·ε̄ and against "
@@ -527,8 +527,20 @@ def figure(path: Path, hybrid, curve, trees) -> None:
     for i, family in enumerate(dict.fromkeys(r["family"] for r in hybrid)):
         rows = {r["subset"]: r for r in hybrid if r["family"] == family and r["regime"] == regime0}
         y = [rows[s]["eps_task"] for s in names]
-        err = [[rows[s]["eps_task"] - rows[s]["eps_task_ci95"][0] for s in names], [rows[s]["eps_task_ci95"][1] - rows[s]["eps_task"] for s in names]]
-        ax_a.errorbar(np.arange(len(names)) + 0.15 * (i - 1), y, yerr=err, fmt="o", ms=4, color=colours[i], label=family, capsize=2)
+        err = [
+            [rows[s]["eps_task"] - rows[s]["eps_task_ci95"][0] for s in names],
+            [rows[s]["eps_task_ci95"][1] - rows[s]["eps_task"] for s in names],
+        ]
+        ax_a.errorbar(
+            np.arange(len(names)) + 0.15 * (i - 1),
+            y,
+            yerr=err,
+            fmt="o",
+            ms=4,
+            color=colours[i],
+            label=family,
+            capsize=2,
+        )
     ax_a.set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=7)
     ax_a.set(ylabel="ε_task (MuJoCo)", title=f"(a) ε_task of the hybrids A^S ({regime0})", ylim=(-0.02, 1.02))
     ax_a.legend(fontsize=8)
@@ -541,8 +553,12 @@ def figure(path: Path, hybrid, curve, trees) -> None:
         share = np.array([r["labels"].get(label, 0) / max(1, r["failures"]) for r in bars])
         ax_b.bar(range(len(bars)), share, bottom=bottom, color=plt.get_cmap("Set2").colors[j % 8], label=label)
         bottom += share
-    ax_b.set_xticks(range(len(bars)), [f"{r['family']}\n{r['regime']}" for r in bars], rotation=60, ha="right", fontsize=7)
-    ax_b.set(ylabel="share of failed episodes", title="(b) why A^∅ fails (labels of its failed episodes)", ylim=(0, 1.3))
+    ax_b.set_xticks(
+        range(len(bars)), [f"{r['family']}\n{r['regime']}" for r in bars], rotation=60, ha="right", fontsize=7
+    )
+    ax_b.set(
+        ylabel="share of failed episodes", title="(b) why A^∅ fails (labels of its failed episodes)", ylim=(0, 1.3)
+    )
     ax_b.legend(fontsize=7, loc="upper center", ncol=4)
 
     for i, regime in enumerate(dict.fromkeys(r["regime"] for r in curve)):
@@ -550,9 +566,20 @@ def figure(path: Path, hybrid, curve, trees) -> None:
         x = [max(r["transitions"], 1) for r in rows]
         ax_c.plot(x, [r["eps_world"] for r in rows], "o--", color=colours[i], label=f"ε_world, {regime}")
         ax_c.plot(x, [r["robust_success"] for r in rows], "s-", color=colours[i], label=f"success, {regime}")
-        ax_c.fill_between(x, [r["robust_success_ci95"][0] for r in rows], [r["robust_success_ci95"][1] for r in rows], color=colours[i], alpha=0.12)
+        ax_c.fill_between(
+            x,
+            [r["robust_success_ci95"][0] for r in rows],
+            [r["robust_success_ci95"][1] for r in rows],
+            color=colours[i],
+            alpha=0.12,
+        )
     ax_c.set_xscale("log")
-    ax_c.set(xlabel="|D| transitions (1 = the prior, no data)", ylabel="ε_world / success", title="(c) the world model from data", ylim=(-0.02, 1.02))
+    ax_c.set(
+        xlabel="|D| transitions (1 = the prior, no data)",
+        ylabel="ε_world / success",
+        title="(c) the world model from data",
+        ylim=(-0.02, 1.02),
+    )
     ax_c.legend(fontsize=6, ncol=2)
     ax_c.grid(alpha=0.3)
 
@@ -561,13 +588,29 @@ def figure(path: Path, hybrid, curve, trees) -> None:
         for nodes, style in (("leaves", "o-"), ("all", "^:")):
             rows = [r for r in trees if r["rate"] == rate and r["nodes"] == nodes]
             x = [r["leaves"] for r in rows]
-            ax_d.errorbar(x, [r["attributable"] for r in rows], yerr=[[r["attributable"] - r["attributable_ci95"][0] for r in rows], [r["attributable_ci95"][1] - r["attributable"] for r in rows]], fmt=style, color=colours[k], capsize=2, label=f"ε̄ {rate:g}, {nodes}")
+            ax_d.errorbar(
+                x,
+                [r["attributable"] for r in rows],
+                yerr=[
+                    [r["attributable"] - r["attributable_ci95"][0] for r in rows],
+                    [r["attributable_ci95"][1] - r["attributable"] for r in rows],
+                ],
+                fmt=style,
+                color=colours[k],
+                capsize=2,
+                label=f"ε̄ {rate:g}, {nodes}",
+            )
             k += 1
         xs = np.arange(2, max(r["leaves"] for r in trees) + 1)
         ax_d.plot(xs, xs * rate, "k--", lw=1, alpha=0.6)
         ax_d.text(xs[-1], min(xs[-1] * rate, 1.05), f"L·{rate:g}", fontsize=7, va="bottom", ha="right")
     ax_d.set_xticks(range(2, max(r["leaves"] for r in trees) + 1))
-    ax_d.set(xlabel="leaves L", ylabel="failure attributable to decomposition", title="(d) Theorem 2: attributable failure against L·ε̄", ylim=(-0.05, 1.1))
+    ax_d.set(
+        xlabel="leaves L",
+        ylabel="failure attributable to decomposition",
+        title="(d) Theorem 2: attributable failure against L·ε̄",
+        ylim=(-0.05, 1.1),
+    )
     ax_d.legend(fontsize=7)
     ax_d.grid(alpha=0.3)
     save_png(plt, fig, path)
@@ -588,7 +631,14 @@ def write_diagnose_reports(out: Path, cfg, rows) -> dict:
     rows = sorted(rows, key=lambda r: r.task)
     hybrid, mono = hybrid_rows(cfg, rows), monotonicity_rows(cfg, rows)
     curve, trees, ideal = curve_rows(cfg, rows), tree_rows(cfg, rows), ideal_rows(cfg, rows)
-    report = {"tolerance": cfg.tolerance, "hybrids": hybrid, "monotonicity": mono, "world_curve": curve, "theorem2": trees, "ideal": ideal}
+    report = {
+        "tolerance": cfg.tolerance,
+        "hybrids": hybrid,
+        "monotonicity": mono,
+        "world_curve": curve,
+        "theorem2": trees,
+        "ideal": ideal,
+    }
     write_atomic(out / "diagnose.json", dumps(report))
     write_atomic(out / "diagnose.csv", csv_text([_flat(r) for r in hybrid]))
     write_atomic(out / "diagnose.md", summary_md(cfg, hybrid, mono, curve, trees, ideal))

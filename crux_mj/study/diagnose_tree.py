@@ -34,6 +34,8 @@ from ..world.seeding import child, generator
 
 #: Which nodes a variant mislabels.
 NODE_SETS = ("leaves", "all")
+#: Theorem 2's tree tasks: child (STREAM_TREE, L, repeat) of a task's streams.
+STREAM_TREE = 7
 
 
 def tree_steps(labels: tuple[str, ...]) -> Steps:
@@ -48,8 +50,6 @@ def describe_steps(steps: Steps) -> str:
 
 def tree_situation(cfg, streams: np.random.SeedSequence, leaves: int, repeat: int) -> TreeSituation:
     """Tree task (``leaves``, ``repeat``) of a task index: its layout, steps, truth and mislabelling uniforms."""
-    from .diagnose import STREAM_TREE
-
     arena = cfg.arena_config()
     stream = child(streams, STREAM_TREE, leaves, repeat)
     task_cfg = TaskConfig(n_objects=leaves)
@@ -80,8 +80,6 @@ def run_trees(cfg, streams: np.random.SeedSequence, world_model: WorldModel) -> 
         successes; per variant the nodes mislabelled, exact success and MuJoCo successes), the physics
         steps and the rollouts simulated.
     """
-    from .diagnose import STREAM_TREE
-
     out, steps, rollouts = [], 0, 0
     for leaves in range(2, cfg.tree_max_leaves + 1):
         for repeat in range(cfg.tree_repeats):
@@ -120,7 +118,10 @@ def run_trees(cfg, streams: np.random.SeedSequence, world_model: WorldModel) -> 
                     "steps": [list(s) for s in situation.tree],
                     "horizon": h,
                     "draws": draws.size,
-                    "ideal": {"exact": round(exact_success(situation.truth, ideal, judge, h), 6), "successes": successes[0]},
+                    "ideal": {
+                        "exact": round(exact_success(situation.truth, ideal, judge, h), 6),
+                        "successes": successes[0],
+                    },
                     "variants": [{**v, "successes": successes[v["policy"]]} for v in variants],
                 }
             )
