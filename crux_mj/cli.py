@@ -18,8 +18,8 @@ from dataclasses import replace
 
 from . import __version__, environment
 from .config import (
-    AGENTS,
     DECOMPOSE_CANDIDATES,
+    EPISODE_AGENTS,
     NOISE_PRESETS,
     ROLLOUT_SAMPLE,
     WORLD_MODELS,
@@ -85,7 +85,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         help=f"K, CRUX's cap on its candidates, decompositions included "
-        f"(default {AgentConfig.max_candidates}; {DECOMPOSE_CANDIDATES} with --decompose)",
+        f"(default {AgentConfig.max_candidates}; {DECOMPOSE_CANDIDATES} with --decompose or --search)",
     )
     p.add_argument("--rollouts", type=int, default=AgentConfig.rollouts, help="N, rollouts per candidate")
     p.add_argument("--delta", type=float, default=AgentConfig.delta, help="delta of Theorem 3's gap")
@@ -101,6 +101,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="CRUX also weighs decompositions: other plans for the same task, e.g. localising in a corner first",
     )
+    p.add_argument(
+        "--search",
+        action="store_true",
+        help="CRUX also weighs searched plans: per meaning, the open-loop plans of highest exact success in the "
+        "abstract model of the regime's slip and start noise",
+    )
+    p.add_argument("--search-width", type=int, default=AgentConfig.search_width, help="the plan search's beam width")
     p.add_argument(
         "--scoring",
         default="belief",
@@ -134,13 +141,15 @@ def run_config_from_args(args: argparse.Namespace) -> RunConfig:
             max_candidates=args.candidates
             if args.candidates is not None
             else DECOMPOSE_CANDIDATES
-            if args.decompose
+            if args.decompose or args.search
             else AgentConfig.max_candidates,
             rollouts=args.rollouts,
             delta=args.delta,
             closed_loop=args.closed_loop,
             scoring=args.scoring,
             decompose=args.decompose,
+            search=args.search,
+            search_width=args.search_width,
         ),
     )
 
@@ -269,6 +278,8 @@ def _print_episode(s: dict) -> None:
     print(f"true goal   : {s['true_goal']}   agent: {s['agent']}   seed: {s['seed']}   scoring: {s['scoring'] or '-'}")
     for k, c in enumerate(s["candidates"]):
         est = "   -  " if c["score"] is None else f"{c['score']:.3f}"
+        if c.get("abstract_value") is not None:
+            est += f"  exact {c['abstract_value']:.3f}"
         mark = "*" if k == s["chosen"] else " "
         print(
             f" {mark} [{k}] {c['goal']:<20} {c['origin']:<10} plan {c['plan_length']:>2}  score {est}  N={c['rollouts']}"
@@ -404,7 +415,13 @@ def build_parser() -> argparse.ArgumentParser:
     ep = _sub(
         sub, "episode", "run one episode of one agent", "crux-mj episode --agent crux --noise moderate --seed 7 --json"
     )
-    ep.add_argument("--agent", default="crux", choices=AGENTS, help="who decides")
+    ep.add_argument(
+        "--agent",
+        default="crux",
+        choices=EPISODE_AGENTS,
+        help="who decides: the paper's baseline or CRUX, or optimal: the abstract model's optimal closed-loop policy "
+        "for the true task (M*_plan, the ceiling; slip and start noise only)",
+    )
     ep.add_argument("--seed", type=int, default=0, help="fixes the task, the candidates and all noise")
     ep.add_argument("--record", default=None, help="write a Rerun .rrd recording here")
     ep.add_argument("--force", action="store_true", help="overwrite an existing recording")

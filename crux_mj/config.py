@@ -26,10 +26,18 @@ MAX_HORIZON = 10_000
 #: The candidate cap K of ``crux-mj episode --decompose`` unless given: above the paper's 8 interpretations
 #: and all their decompositions (about 40 on the paper's tasks).
 DECOMPOSE_CANDIDATES = 64
+#: The plan search's beam width and plans per meaning unless given (:mod:`crux_mj.rollouts.plan_search`); a beam of
+#: 64 costs about 40 ms per meaning on the paper's tasks, and a wider one adds little (experiments/README.md).
+SEARCH_WIDTH = 64
+SEARCH_BEST = 4
+#: Widest beam accepted: its time grows in proportion, about 0.4 s per meaning at 1024.
+MAX_SEARCH_WIDTH = 4096
 #: Counterfactual rollouts per candidate whose physics paths an episode recording shows.
 ROLLOUT_SAMPLE = 16
 #: The agents, and the world models by name (the default first); see crux_mj.rollouts.models.
 AGENTS = ("baseline", "crux")
+#: Who may decide an episode: the paper's two agents, and ``optimal``, the abstract model's optimal policy (M*_plan).
+EPISODE_AGENTS = (*AGENTS, "optimal")
 WORLD_MODELS = ("mujoco", "mujoco-reference", "grid")
 
 
@@ -300,6 +308,12 @@ class AgentConfig:
             satisfies the true task, as the paper does.
         decompose: Add decomposition candidates (other plans for the same meanings, such
             as localising in a corner first; open loop only). An extension; off by default.
+        search: Add searched candidates: per meaning, the ``search_best`` plans of highest exact
+            success in the abstract model of the noise regime (its slip and start noise; a beam of
+            ``search_width``, :mod:`crux_mj.rollouts.plan_search`). Open loop only; CRUX still
+            selects by rollouts. An extension; off by default.
+        search_width: The beam's width.
+        search_best: Searched plans per meaning.
     """
 
     max_candidates: int = 8
@@ -308,18 +322,24 @@ class AgentConfig:
     closed_loop: bool = False
     scoring: str = "belief"
     decompose: bool = False
+    search: bool = False
+    search_width: int = SEARCH_WIDTH
+    search_best: int = SEARCH_BEST
 
     def __post_init__(self) -> None:
         if self.scoring not in ("belief", "oracle"):
             raise ConfigError(f"unknown scoring {self.scoring!r}; choose belief or oracle")
-        for name in ("closed_loop", "decompose"):
+        for name in ("closed_loop", "decompose", "search"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        if self.closed_loop and self.decompose:
-            raise ConfigError(
-                "closed_loop and decompose cannot be combined: decompositions are open-loop plans "
-                "(closed-loop CRUX, in the robustness benchmark, chooses among tie-breaks instead)"
-            )
+        for name in ("decompose", "search"):
+            if self.closed_loop and getattr(self, name):
+                raise ConfigError(
+                    f"closed_loop and {name} cannot be combined: {name} gives open-loop plans "
+                    "(closed-loop CRUX, in the robustness benchmark, chooses among tie-breaks and the optimal policy instead)"
+                )
+        check_int("search_width", self.search_width, 1, MAX_SEARCH_WIDTH)
+        check_int("search_best", self.search_best, 1, MAX_CANDIDATES)
         check_int("max_candidates", self.max_candidates, 1, MAX_CANDIDATES)
         check_int("rollouts", self.rollouts, 1, MAX_ROLLOUTS)
         d = self.delta

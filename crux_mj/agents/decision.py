@@ -7,7 +7,11 @@ satisfies both "A then B" and "B then A"). With ``decompose`` on, each meaning o
 instruction (the base parse and each reading) also brings its *decompositions*
 (:mod:`crux_mj.logic.decompose`): other plans for the same task, localising in a corner
 first, with other tie-breaks or re-entering the goals, which differ in robustness, not in
-meaning. It scores them all on the same rollouts in one of two ways:
+meaning. With ``search`` on, each meaning also brings its *searched* plans
+(:func:`searched_candidates`): the few open-loop plans of highest exact success in the
+abstract model of the regime (:mod:`crux_mj.rollouts.plan_search`), which knows slip and
+start noise only; the model proposes, the rollouts still choose. It scores them all on the
+same rollouts in one of two ways:
 
 * ``belief`` (default): a plan's expected satisfaction under the belief over readings,
   ``sum_j w_j p-hat(rollout satisfies reading j)``; every reading is judged on the same
@@ -25,12 +29,17 @@ executed without noise from the nominal start, meets none of the tasks it is sco
 compliant plan's cannot buy a plan that breaks a hard constraint such as ``G !C``. Only
 where no candidate meets any of them (every plan cut short by the horizon) is the rule void,
 and the decision says so (``Decision.noise_free``).
+
+A third agent is the yardstick: ``optimal`` (:func:`decide_optimal`) executes the paper's
+M*_plan, the closed-loop policy of highest success within the horizon in the abstract model
+of the regime, for the true task. It needs a regime the abstract model knows (slip and start
+noise), runs no rollouts, and is the ceiling that every other agent's success is read against.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,8 +52,10 @@ from ..logic.automata import TaskAutomaton, compile_task, equivalent
 from ..logic.decompose import decompositions
 from ..logic.formulas import And, Formula, ordered_visit
 from ..logic.planner import Plan, plan
-from ..rollouts.request import ClosedLoop, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
-from ..world.grid import cell_index
+from ..rollouts.abstract_model import AbstractModel, optimal_policy, table_plan
+from ..rollouts.plan_search import search_plans
+from ..rollouts.request import ClosedLoop, MoveTable, OpenLoop, Policy, RolloutRequest, RolloutResult, WorldModel
+from ..world.grid import Cell, cell_index, step_cell
 from ..world.noise import NoiseBatch
 from ..world.physics import Physics
 
@@ -82,6 +93,10 @@ class CandidateScore:
         successes: Rollouts satisfying each scored task: each reading (belief), or the true task (oracle).
         rollouts: Rollouts run for it (0 for the baseline, which runs none).
         weights: The scored tasks' weights (the readings' priors; 1 for the true task).
+        table: A time-indexed closed-loop policy the candidate is executed by instead (the optimal policy),
+            or None; ``plan`` is then its path without noise.
+        value: The candidate's exact success in the abstract model where it comes from it (searched plans,
+            the optimal policy), or None.
     """
 
     candidate: Candidate
@@ -90,6 +105,8 @@ class CandidateScore:
     successes: tuple[int, ...] = ()
     rollouts: int = 0
     weights: tuple[float, ...] = ()
+    table: MoveTable | None = None
+    value: float | None = None
 
     @property
     def estimate(self) -> float | None:
@@ -97,7 +114,10 @@ class CandidateScore:
         return sum(w * s for w, s in zip(self.weights, self.successes)) / self.rollouts if self.rollouts else None
 
     def policy(self, closed_loop: bool) -> Policy:
-        """How the candidate is executed: its plan open loop, or its automaton closed loop."""
+        """How the candidate is executed: its move table if it has one (always closed loop), else its plan open loop
+        or its automaton closed loop."""
+        if self.table is not None:
+            return self.table
         return ClosedLoop(self.automaton) if closed_loop else OpenLoop(self.plan.actions)
 
 
@@ -106,7 +126,7 @@ class Decision:
     """What an agent decided for one task.
 
     Attributes:
-        agent: ``baseline`` or ``crux``.
+        agent: ``baseline``, ``crux`` or ``optimal``.
         scores: Every candidate considered, the base parse first.
         chosen_index: The one executed.
         scoring: ``belief`` or ``oracle`` (None for the baseline).
@@ -186,6 +206,89 @@ def decide_baseline(task: Task, horizon: int) -> Decision:
     return Decision("baseline", tuple(candidate_scores(task, [base], horizon)), 0)
 
 
+def abstract_model(task: Task, noise: NoiseConfig, physics_ignored: bool = False) -> AbstractModel:
+    """The abstract model of ``noise`` on the task's arena, from its nominal start (its slip and start noise).
+
+    Raises:
+        ConfigError: If the regime pushes the agent or varies its dynamics and ``physics_ignored`` is not set.
+    """
+    return AbstractModel.of(task.grid_size, task.start, noise, physics_ignored)
+
+
+def optimal_candidate(
+    task: Task, candidate: Candidate, automaton: TaskAutomaton, noise: NoiseConfig, horizon: int,
+    physics_ignored: bool = False,
+) -> CandidateScore:  # fmt: skip
+    """``candidate``'s optimal policy (M*_plan for its task ``automaton``) in the abstract model of ``noise``, as a
+    candidate executed by its move table; its plan is the table's path without noise, its value V*.
+
+    Raises:
+        ConfigError: As :func:`abstract_model`.
+    """
+    best = optimal_policy(abstract_model(task, noise, physics_ignored), automaton, horizon)
+    return CandidateScore(
+        candidate, table_plan(best.table, task.start, horizon), automaton, table=best.table, value=best.value
+    )
+
+
+def decide_optimal(task: Task, noise: NoiseConfig, horizon: int) -> Decision:
+    """The yardstick: the optimal policy for the true task in the abstract model of ``noise`` (module docstring).
+
+    Raises:
+        ConfigError: If the regime pushes the agent or varies its dynamics, which the abstract model knows nothing
+            of: its policy would not be optimal there.
+    """
+    if noise.needs_physics:
+        raise ConfigError(
+            "the optimal agent is optimal in the abstract model, which knows slip and start noise only; this regime "
+            "also pushes the agent or spreads its gain, mass or damping: choose a regime without them "
+            "(a preset such as moderate, or --push-rate 0 and no spreads)"
+        )
+    chosen = optimal_candidate(task, Candidate(task.true_goal, "optimal"), true_automaton(task), noise, horizon)
+    return Decision("optimal", (chosen,), 0)
+
+
+def searched_candidates(
+    task: Task,
+    meanings: list[CandidateScore],
+    noise: NoiseConfig,
+    horizon: int,
+    width: int,
+    best: int,
+    known: set[tuple[int, ...]] | frozenset = frozenset(),
+) -> list[CandidateScore]:
+    """Each meaning's ``best`` searched plans (:func:`~crux_mj.rollouts.plan_search.search_plans`, a beam of
+    ``width``) in the abstract model of ``noise``, seeded with the meaning's plan and its decompositions; origin
+    ``<meaning>+searched``, their exact values kept. A plan in ``known`` or found already is left out.
+
+    A regime that pushes the agent or varies its dynamics is searched by its slip and start noise alone (the
+    abstract model knows nothing else): the plans are then the best for that part of the noise, which the
+    rollouts judge under all of it.
+    """
+    model = abstract_model(task, noise, physics_ignored=True)
+    seen, out = set(known), []
+    for s in meanings:
+        seeds = [s.plan.actions] + [
+            d.plan.actions for d in decompositions(s.automaton, task.start, noise.start_radius, horizon)
+        ]
+        for found in search_plans(model, s.automaton, horizon, width, best, seeds):
+            if found.actions in seen:
+                continue
+            seen.add(found.actions)
+            path = Plan(found.actions, _cells(found.actions, task.start, task.grid_size))
+            origin = f"{s.candidate.origin}+searched"
+            out.append(CandidateScore(Candidate(s.candidate.goal, origin), path, s.automaton, value=found.value))
+    return out
+
+
+def _cells(actions: tuple[int, ...], start, grid_size: int) -> tuple:
+    """The cells an open-loop plan passes through without noise, the start first (a move into a wall stays)."""
+    cells = [Cell(*start)]
+    for a in actions:
+        cells.append(step_cell(cells[-1], a, grid_size))
+    return tuple(cells)
+
+
 def crux_candidates(
     task: Task,
     agent_cfg: AgentConfig,
@@ -194,10 +297,12 @@ def crux_candidates(
     readings: tuple[Reading, ...] = (),
     radius: int = 0,
     interpretations: int | None = None,
+    noise: NoiseConfig | None = None,
 ) -> list[CandidateScore]:
     """CRUX's candidates, at most K (``agent_cfg.max_candidates``) in all: the interpretations (the base parse,
-    the readings and their hedges, then the paper's reorderings), then, with ``agent_cfg.decompose``, the
-    decompositions of the base parse and of each reading.
+    the readings and their hedges, then the paper's reorderings), then, with ``agent_cfg.search``, the searched
+    plans of the base parse and of each reading (:func:`searched_candidates`, in the abstract model of ``noise``),
+    then, with ``agent_cfg.decompose``, their decompositions.
 
     An interpretation whose task is equivalent to an earlier one's on this layout is left out
     (:func:`distinct_meanings`), as is one that cannot be met on the layout, and a
@@ -208,6 +313,10 @@ def crux_candidates(
     Args:
         radius: The start perturbation's radius that localising decompositions absorb.
         interpretations: At most this many interpretations (K unless given), within the cap of K in all.
+        noise: The regime the plan search models (needed with ``agent_cfg.search``).
+
+    Raises:
+        ConfigError: If ``agent_cfg.search`` is set and ``noise`` is not given.
     """
     k_all = agent_cfg.max_candidates
     k_meanings = min(k_all, k_all if interpretations is None else interpretations)
@@ -221,10 +330,18 @@ def crux_candidates(
     for c in wanted:
         first.setdefault(c.goal, c)  # the first of equal formulas, before compiling
     scores = distinct_meanings(candidate_scores(task, list(first.values()), horizon))[:k_meanings]
+    meanings = [s for s in scores if s.candidate.origin in ("base", "reading")]
+    if agent_cfg.search:
+        if noise is None:
+            raise ConfigError("a plan search needs the noise regime it models")
+        known = {s.plan.actions for s in scores}
+        scores += searched_candidates(
+            task, meanings, noise, horizon, agent_cfg.search_width, agent_cfg.search_best, known
+        )
     if not agent_cfg.decompose:
-        return scores
+        return scores[:k_all]
     seen = {s.plan.actions for s in scores}
-    for s in [s for s in scores if s.candidate.origin in ("base", "reading")]:
+    for s in meanings:
         for d in decompositions(s.automaton, task.start, radius, horizon):
             if d.plan.actions not in seen:
                 seen.add(d.plan.actions)
@@ -288,8 +405,7 @@ def crux_decision(
     counts = ok[:, list(scored_judges)].sum(axis=2)
     n = ok.shape[2]
     scored = tuple(
-        CandidateScore(s.candidate, s.plan, s.automaton, tuple(int(c) for c in row), n, weights)
-        for s, row in zip(scores, counts)
+        replace(s, successes=tuple(int(c) for c in row), rollouts=n, weights=weights) for s, row in zip(scores, counts)
     )
     estimates = np.array([s.estimate for s in scored])
     may = np.ones(len(scored), bool) if allowed is None else np.asarray(allowed, bool)
@@ -330,7 +446,7 @@ def decide_crux(
     """
     task, scoring = physics.task, scoring or agent_cfg.scoring
     readings = tuple(read_instruction(task.instruction, task.labels)) if scoring == "belief" else ()
-    scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings, noise.start_radius)
+    scores = crux_candidates(task, agent_cfg, candidate_rng, horizon, readings, noise.start_radius, noise=noise)
     judged = judges(task, readings, scoring)
     request = crux_request(physics, scores, agent_cfg.closed_loop, (noise,), rollouts, horizon, keep_paths, judged)
     return crux_decision(scores, world_model.evaluate(request), 0, agent_cfg, judged, scoring, readings)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..config import AGENTS, RunConfig
+from ..config import EPISODE_AGENTS, RunConfig
 from ..errors import ConfigError
 from ..language.interpret import parse_instruction
 from ..language.reading import read_instruction
@@ -19,7 +19,7 @@ from ..world.grid import Action, Cell, cells_of, index_cell
 from ..world.noise import draw_noise, draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import STREAM_CANDIDATES, STREAM_EXECUTION, STREAM_SELECTION, STREAM_TASK, child, generator, root
-from .decision import CandidateScore, Decision, decide_baseline, decide_crux, true_automaton
+from .decision import CandidateScore, Decision, decide_baseline, decide_crux, decide_optimal, true_automaton
 
 
 @dataclass(frozen=True)
@@ -109,8 +109,9 @@ class EpisodeResult:
             "start": list(self.task.start),
             "noise": self.config.noise.to_json(),
             "horizon": self.config.task.horizon(self.config.arena),
-            "closed_loop": self.config.agent.closed_loop,
+            "closed_loop": self.config.agent.closed_loop or d.chosen.table is not None,
             "decompose": self.config.agent.decompose,
+            "search": self.config.agent.search,
             "scoring": d.scoring,
             "readings": [{"formula": str(r.goal), "weight": r.weight} for r in d.readings],
             "candidates": [
@@ -121,6 +122,7 @@ class EpisodeResult:
                     "plan_length": s.plan.length,
                     "score": s.estimate,
                     "rollouts": s.rollouts,
+                    "abstract_value": s.value,
                     "meets_a_scored_task_without_noise": ok,
                 }
                 for s, ok in zip(d.scores, d.noise_free or [None] * len(d.scores))
@@ -151,11 +153,14 @@ def decide(
     """Run one agent's decision on the live simulation (``keep_paths``: see :func:`~crux_mj.agents.decision.decide_crux`).
 
     Raises:
-        ConfigError: If the agent name is unknown.
+        ConfigError: If the agent name is unknown, or ``optimal`` is asked for under a regime the abstract model
+            does not know.
     """
     horizon = cfg.task.horizon(cfg.arena)
     if agent == "baseline":
         return decide_baseline(physics.task, horizon)
+    if agent == "optimal":
+        return decide_optimal(physics.task, cfg.noise, horizon)
     if agent == "crux":
         rollouts = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.agent.rollouts, horizon)
         return decide_crux(
@@ -168,13 +173,14 @@ def decide(
             horizon,
             keep_paths,
         )
-    raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(AGENTS)}")
+    raise ConfigError(f"unknown agent {agent!r}; choose one of: {', '.join(EPISODE_AGENTS)}")
 
 
 def execute(physics: Physics, cfg: RunConfig, chosen: CandidateScore, rng: np.random.Generator) -> Execution:
     """Execute a candidate in the live simulation under one draw of the episode's noise.
 
-    The plan runs open loop, as in the paper, unless ``cfg.agent.closed_loop`` is set.
+    The plan runs open loop, as in the paper, unless ``cfg.agent.closed_loop`` is set; a candidate with a move
+    table (the optimal policy) runs by its table.
     """
     horizon = cfg.task.horizon(cfg.arena)
     request = RolloutRequest(
@@ -237,7 +243,7 @@ def run_episode(
 
     Args:
         cfg: The run configuration.
-        agent: ``baseline`` or ``crux``.
+        agent: ``baseline``, ``crux`` or ``optimal``.
         seed: Fixes the task, the candidates and all noise.
         world_model: Where CRUX's counterfactual rollouts run.
         instruction: Replaces the sampled instruction (and so the true goal) when given.

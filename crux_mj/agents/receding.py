@@ -3,7 +3,10 @@
 Its candidates are closed-loop policies: each meaning of the instruction (the base parse,
 and each reading when scoring by belief) with each tie-break of
 :data:`~crux_mj.logic.planner.TIE_BREAKS`, i.e. which of the equally short moves towards
-acceptance it commands from the agent's physical cell. Before every action it reads the
+acceptance it commands from the agent's physical cell, and each meaning's optimal policy in
+the abstract model (:func:`optimal_candidates`, a time-indexed move table: the move that
+maximises the chance of meeting the task in the actions left, which may not be a shortest
+one). Before every action it reads the
 agent's cell from the live MuJoCo state, carries every candidate and judge on from the
 automaton state the executed path has reached, and, where the candidates would command
 different moves, runs counterfactual rollouts of each from a copy of the live state for
@@ -17,23 +20,29 @@ single candidate the agent is the closed-loop baseline, bit for bit (tested).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..config import NoiseConfig
 from ..language.interpret import Candidate
+from ..language.tasks import Task
 from ..logic.automata import TaskAutomaton
 from ..logic.planner import TIE_BREAKS, noise_free_cells, tie_broken
+from ..rollouts.abstract_model import table_cells
 from ..rollouts.reference import simulate
-from ..rollouts.request import ClosedLoop, RolloutRequest, WorldModel
-from ..rollouts.rules import start_cell, start_state
+from ..rollouts.request import ClosedLoop, MoveTable, RolloutRequest, WorldModel
+from ..rollouts.rules import start_cell, start_state, table_row
 from ..world.grid import cells_of
 from ..world.noise import NoiseBatch, l1_offsets
 from ..world.physics import Physics
 from ..world.seeding import child
 from .allocation import rollout_scores, successive_elimination
-from .decision import select_index
+from .decision import optimal_candidate, select_index
+
+#: A closed-loop candidate: a task automaton, executed by its ``first_move``, or a time-indexed move table.
+ClosedLoopCandidate = TaskAutomaton | MoveTable
 
 
 @dataclass(frozen=True)
@@ -62,9 +71,22 @@ def closed_loop_candidates(meanings: list[tuple[Candidate, TaskAutomaton]]) -> l
     ]
 
 
+def optimal_candidates(
+    task: Task, meanings: list[tuple[Candidate, TaskAutomaton]], noise: NoiseConfig, horizon: int
+) -> list[tuple[Candidate, MoveTable]]:
+    """Each meaning's optimal policy for ``horizon`` actions in the abstract model of ``noise``, origin
+    ``<meaning>+optimal``. A regime that pushes the agent or varies its dynamics is modelled by its slip and start
+    noise alone (the abstract model knows nothing else): the table is then optimal for that part of the noise."""
+    out = []
+    for c, a in meanings:
+        found = optimal_candidate(task, c, a, noise, horizon, physics_ignored=True)
+        out.append((replace(c, origin=f"{c.origin}+optimal"), found.table))
+    return out
+
+
 def run_receding(
     physics: Physics,
-    candidates: list[TaskAutomaton],
+    candidates: Sequence[ClosedLoopCandidate],
     judges: tuple[TaskAutomaton, ...],
     weights: tuple[float, ...],
     truth: TaskAutomaton,
@@ -79,7 +101,9 @@ def run_receding(
     """One episode of closed-loop CRUX in the live simulation, from the task's nominal start.
 
     Args:
-        candidates: The closed-loop policies' automata (:func:`closed_loop_candidates`).
+        candidates: The closed-loop policies: a task automaton for its closed-loop policy
+            (:func:`closed_loop_candidates`), a move table for its own (:func:`optimal_candidates`), whose row t
+            is read before action t of the episode.
         judges: What a rollout is scored against, with ``weights`` (the readings, or the truth alone).
         truth: The true task, for the verdict only.
         noise: The execution noise, of the episode and of the rollouts.
@@ -92,19 +116,23 @@ def run_receding(
     g, size = arena.grid_size, arena.cell_size_m
     _perturb_start(physics, noise, float(episode_draw.start_u[0]))
     here = _cell(physics)
-    own = [a.start(here) for a in candidates]
+    automata = [c.automaton if isinstance(c, MoveTable) else c for c in candidates]
+    tables = [c.moves if isinstance(c, MoveTable) else c.first_move[None] for c in candidates]
+    own = [a.start(here) for a in automata]
     judged = [a.start(here) for a in judges]
     q_truth = truth.start(here)
     step_noise = replace(noise, start_radius=0)
     chosen, decisions, used = [], 0, 0
     for t in range(horizon):
-        may = _meeting(candidates, own, judges, judged, here, horizon - t)
-        moves = {int(candidates[k].first_move[own[k], here]) for k in may if not candidates[k].accepting[own[k]]}
-        done = {k: bool(candidates[k].accepting[own[k]]) for k in may}
+        may = _meeting(candidates, own, judges, judged, here, t, horizon - t)
+        moves = {
+            int(tables[k][table_row(t, len(tables[k])), own[k], here]) for k in may if not automata[k].accepting[own[k]]
+        }
+        done = {k: bool(automata[k].accepting[own[k]]) for k in may}
         if len(moves) > 1 or (moves and any(done.values())):
             decisions += 1
             j, n = _choose(
-                physics, [candidates[k] for k in may], [own[k] for k in may], judges, judged, weights, world_model,
+                physics, [_from_here(candidates[k], own[k], t) for k in may], judges, judged, weights, world_model,
                 step_noise, child(streams, t), horizon - t, rollouts, adaptive,
             )  # fmt: skip
             k, used = may[j], used + n
@@ -113,32 +141,46 @@ def run_receding(
         if done[k]:
             break
         chosen.append(k)
-        policy = ClosedLoop(replace(candidates[k], initial=own[k]))
+        policy = _from_here(candidates[k], own[k], t)
         one = episode_draw.steps(t, 1)
         request = RolloutRequest(physics, physics.get_state(), (policy,), (truth,), (step_noise,), one, 1)
         positions = simulate(request, 0, 0, 0, physics.data).positions
         cells = cells_of(positions[1:], g, size).tolist()
-        own = [a.run(cells, q, last=here) for a, q in zip(candidates, own)]
+        own = [a.run(cells, q, last=here) for a, q in zip(automata, own)]
         judged = [a.run(cells, q, last=here) for a, q in zip(judges, judged)]
         q_truth = truth.run(cells, q_truth, last=here)
         here = cells[-1]
     return RecedingResult(bool(truth.accepting[q_truth]), len(chosen), decisions, used, tuple(chosen))
 
 
-def _meeting(candidates, own, judges, judged, here, actions_left) -> list[int]:
-    """The candidates whose noise-free continuation from here meets a judged task (decision.py's rule, closed
-    loop), or all of them where none does."""
+def _from_here(candidate: ClosedLoopCandidate, state: int, t: int) -> ClosedLoop | MoveTable:
+    """A candidate's policy from action ``t`` on, its automaton in ``state``: a table's rows from row ``t``."""
+    if isinstance(candidate, MoveTable):
+        moves = candidate.moves
+        return MoveTable(replace(candidate.automaton, initial=state), moves[min(t, len(moves) - 1) :])
+    return ClosedLoop(replace(candidate, initial=state))
+
+
+def _meeting(candidates, own, judges, judged, here, t, actions_left) -> list[int]:
+    """The candidates whose noise-free continuation from here, before action ``t``, meets a judged task
+    (decision.py's rule, closed loop), or all of them where none does."""
+
+    def continuation(c, q):
+        if isinstance(c, MoveTable):
+            return table_cells(c, t, q, here, actions_left)
+        return noise_free_cells(c, q, here, actions_left)
+
     meets = [
         k
-        for k, (a, q) in enumerate(zip(candidates, own))
-        if any(j.accepting[j.run(noise_free_cells(a, q, here, actions_left), s, last=here)] for j, s in zip(judges, judged))
+        for k, (c, q) in enumerate(zip(candidates, own))
+        if any(j.accepting[j.run(continuation(c, q), s, last=here)] for j, s in zip(judges, judged))
     ]
     return meets or list(range(len(candidates)))
 
 
-def _choose(physics, candidates, own, judges, judged, weights, world_model, noise, stream, horizon, rollouts, adaptive):
+def _choose(physics, policies, judges, judged, weights, world_model, noise, stream, horizon, rollouts, adaptive):
     """The candidate to execute now, and the rollouts run to choose it."""
-    policies = tuple(ClosedLoop(replace(a, initial=q)) for a, q in zip(candidates, own))
+    policies = tuple(policies)
     residual = tuple(replace(a, initial=q) for a, q in zip(judges, judged))
     scores = rollout_scores(world_model, physics, policies, residual, weights, noise, stream, horizon)
     if adaptive is None:

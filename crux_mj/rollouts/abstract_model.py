@@ -40,7 +40,8 @@ import numpy as np
 from ..config import NoiseConfig, check_int
 from ..errors import ConfigError
 from ..logic.automata import TaskAutomaton
-from ..world.grid import Cell, cell_index, neighbour_table
+from ..logic.planner import Plan
+from ..world.grid import Cell, cell_index, index_cell, neighbour_table
 from ..world.noise import l1_offsets
 from .request import CLOSED_LOOP, MoveTable, Policy, RolloutRequest
 from .rules import command, executed_move, start_cell, table_row
@@ -315,3 +316,38 @@ def optimal_policy(model: AbstractModel, automaton: TaskAutomaton, horizon: int)
     value = float(sum(start[c] * values[horizon, automaton.start(int(c)), c] for c in np.flatnonzero(start)))
     table = MoveTable(automaton, chosen[rows:0:-1].reshape(rows, q_n, c_n))
     return OptimalPolicy(value, values, table)
+
+
+def _noise_free(table: MoveTable, row: int, state: int, cell: int, limit: int) -> list[tuple[int, int]]:
+    """The (commanded move, cell entered) of each action a move table's policy makes without noise, from its
+    automaton's state ``state`` in cell ``cell`` before action ``row``, until its automaton accepts or ``limit``
+    actions are made: the table's entry (:func:`~crux_mj.rollouts.rules.command`), a move into a wall staying
+    in the cell and reading nothing (the stutter rule)."""
+    a, moves = table.automaton, table.moves
+    nbr = neighbour_table(a.grid_size)
+    out = []
+    for t in range(row, row + limit):
+        if a.accepting[state]:
+            break
+        move = command(True, 0, int(moves[table_row(t, len(moves)), state, cell]))
+        nxt = int(nbr[cell, move])
+        if nxt != cell:
+            state, cell = int(a.delta[state, nxt]), nxt
+        out.append((move, cell))
+    return out
+
+
+def table_cells(table: MoveTable, row: int, state: int, cell: int, limit: int) -> list[int]:
+    """The cells (row-major indices) a move table's policy enters without noise, from its automaton's state
+    ``state`` in cell ``cell`` before action ``row``, within ``limit`` actions (one per action, a wall's repeated)."""
+    return [c for _, c in _noise_free(table, row, state, cell, limit)]
+
+
+def table_plan(table: MoveTable, start: Cell, horizon: int) -> Plan:
+    """The path a move table's policy takes without noise from the nominal ``start`` within ``horizon`` actions, as
+    a :class:`~crux_mj.logic.planner.Plan` (its commanded moves and cells): what the noise-free rule of
+    :mod:`crux_mj.agents.decision` reads, and what an episode shows as its plan."""
+    g = table.automaton.grid_size
+    here = cell_index(Cell(*start), g)
+    steps = _noise_free(table, 0, table.automaton.start(here), here, horizon)
+    return Plan(tuple(m for m, _ in steps), (Cell(*start), *(index_cell(c, g) for _, c in steps)))
