@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 
@@ -251,3 +252,33 @@ def test_resume_refuses_tasks_without_their_config(tmp_path):
     (tmp_path / "config.json").unlink()
     with pytest.raises(ResultsMismatchError):
         run_reproduction(tiny(tasks=2), tmp_path, resume=True, progress=False)
+
+
+def test_the_ceiling_leaves_the_papers_tables_as_they_were_and_is_v_star_to_1e_9(tmp_path):
+    from crux_mj.agents.decision import abstract_model, true_automaton
+    from crux_mj.language.tasks import sample_task
+    from crux_mj.rollouts.abstract_model import optimal_policy
+    from crux_mj.study.protocol import task_setting
+    from crux_mj.world.seeding import STREAM_TASK, generator
+
+    cfg = tiny(tasks=3)
+    run_reproduction(cfg, tmp_path / "with", workers=1, progress=False)
+    run_reproduction(replace(cfg, closed_loop_extension=False), tmp_path / "without", workers=1, progress=False)
+    # the paper's tables do not read the extension, nor V*
+    for name in ("table1", "table2", "paired"):
+        for ext in ("json", "csv", "md"):
+            assert (tmp_path / "with" / f"{name}.{ext}").read_bytes() == (
+                tmp_path / "without" / f"{name}.{ext}"
+            ).read_bytes()
+    for line in read_tasks(tmp_path / "with" / TASKS_FILE):
+        arena, task_cfg, _, horizon, streams = task_setting(cfg, line["task"])
+        task = sample_task(arena, task_cfg, generator(streams, STREAM_TASK))
+        for name, noise in cfg.regimes().items():
+            v = optimal_policy(abstract_model(task, noise), true_automaton(task), horizon).value
+            cell = line["regimes"][name]
+            assert abs(cell["v_star"] - v) < 1e-9 and 0 <= cell["optimal_successes"] <= cfg.eval_rollouts
+    ext = {(r["regime"], r["agent"]): r for r in json.loads((tmp_path / "with" / "extension.json").read_text())}
+    assert ext["sweep_0.00", "optimal, exact (V*)"]["robust_success"] == pytest.approx(1.0)
+    assert ext["sweep_0.00", "optimal policy (MuJoCo)"]["robust_success"] == 1.0
+    assert "Optimal, exact (V*)" in (tmp_path / "with" / "extension.md").read_text()
+    assert not (tmp_path / "without" / "extension.json").exists()

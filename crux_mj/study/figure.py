@@ -49,10 +49,17 @@ def save_png(plt, fig, path: Path) -> bytes:
     return buf.getvalue()
 
 
-def figure1(path: Path, t1: list[dict], t2: list[dict]) -> bytes:
+def figure1(path: Path, t1: list[dict], t2: list[dict], ceiling: dict[float, float] | None = None) -> bytes:
     """Figure 1: (a) robust success against p_slip with CI bands, (b) moderate regime bars; written to ``path``,
-    returned as PNG bytes."""
+    returned as PNG bytes.
+
+    Args:
+        ceiling: V* (mean over tasks) per p_slip of the sweep, drawn in (a) as the ceiling, where given.
+    """
     plt, fig, (ax_a, ax_b) = two_panels()
+    if ceiling:
+        px = sorted(ceiling)
+        ax_a.plot(px, [ceiling[p] for p in px], "k--", lw=1.2, label="V* (optimal, abstract model)")
     colours = {"baseline": "#1f77b4", "crux": "#ff7f0e"}
     for agent in AGENTS:
         rows = sorted((r for r in t2 if r["agent"] == agent), key=lambda r: r["p_slip"])

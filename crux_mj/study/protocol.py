@@ -6,7 +6,11 @@ simulation (clean success), and *all* K candidates are scored on M fresh evaluat
 rollouts under the regime's noise, which are not the ones CRUX chose with. From those
 the per-task robust success of the baseline (the base candidate, which is the
 baseline's plan) and of CRUX (its chosen candidate) follow on the same noise draws
-(common random numbers), and so does the regret of Theorem 3.
+(common random numbers), and so does the regret of Theorem 3. Each regime the abstract
+model knows (slip and start noise) also gets its V*, the ceiling of every policy; the
+closed-loop extension runs the baseline's plan closed loop and the optimal policy (M*_plan)
+in MuJoCo on the same fresh draws. The paper's agents and their figures do not depend on
+either.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from ..agents.decision import (
     crux_decision,
     crux_request,
     decide_baseline,
+    decide_optimal,
     true_automaton,
 )
 from ..agents.episode import EpisodeResult, execute
@@ -43,7 +48,7 @@ from ..config import (
 from ..errors import ConfigError
 from ..language.tasks import sample_task
 from ..logic.formulas import visit_order
-from ..rollouts.request import WorldModel
+from ..rollouts.request import RolloutRequest, WorldModel
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import (
@@ -192,7 +197,8 @@ class ReproduceConfig(StudyConfig):
     Attributes:
         more: The "more noise" regime of Table 1.
         closed_loop_extension: Also score the baseline's plan executed closed loop
-            (re-planned from the physical cell before every action) on the same fresh draws.
+            (re-planned from the physical cell before every action) on the same fresh draws, and
+            the optimal policy for the true task in the abstract model (M*_plan, its move table).
     """
 
     more: NoiseConfig = field(default_factory=lambda: noise_preset("more"))
@@ -222,6 +228,10 @@ class RegimeOutcome:
         selection_successes: Each candidate's successes in CRUX's N selection rollouts.
         fresh_successes: Each candidate's successes in M fresh evaluation rollouts.
         closed_loop_successes: The baseline's plan executed closed loop, on the fresh draws (or None).
+        v_star: V*, the optimal value for the true task within the horizon in the abstract model of the regime
+            (exact, unrounded), or None where the regime pushes the agent or varies its dynamics.
+        optimal_successes: The optimal policy (its move table) in MuJoCo, on the fresh draws (or None: no
+            extension, or no V*).
     """
 
     baseline_clean: bool
@@ -231,10 +241,14 @@ class RegimeOutcome:
     selection_successes: tuple[int, ...]
     fresh_successes: tuple[int, ...]
     closed_loop_successes: int | None
+    v_star: float | None = None
+    optimal_successes: int | None = None
 
     def to_json(self) -> dict:
         """Plain data, in the order ``tasks.jsonl`` holds it."""
         return {
+            "v_star": self.v_star,
+            "optimal_successes": self.optimal_successes,
             "closed_loop_successes": self.closed_loop_successes,
             "baseline_clean": self.baseline_clean,
             "crux_clean": self.crux_clean,
@@ -255,6 +269,8 @@ class RegimeOutcome:
             selection_successes=tuple(data["selection_successes"]),
             fresh_successes=tuple(data["fresh_successes"]),
             closed_loop_successes=data.get("closed_loop_successes"),
+            v_star=data.get("v_star"),
+            optimal_successes=data.get("optimal_successes"),
         )
 
 
@@ -333,6 +349,14 @@ def run_task(
     if cfg.closed_loop_extension:
         closed_run = world_model.evaluate(crux_request(physics, scores[:1], True, noises, fresh, horizon))
         closed, steps = closed_run.successes(), steps + closed_run.steps
+    optimal = {name: decide_optimal(task, nz, horizon).chosen for name, nz in named.items() if not nz.needs_physics}
+    optimal_ok: dict[str, int] = {}
+    if cfg.closed_loop_extension:
+        for name, chosen in optimal.items():
+            run = world_model.evaluate(
+                RolloutRequest(physics, base_state, (chosen.table,), (truth,), (named[name],), fresh, horizon)
+            )
+            optimal_ok[name], steps = int(run.successes()[0, 0, 0]), steps + run.steps
     clean_cfg = cfg.run_config(NoiseConfig())
     clean: dict[tuple[int, ...], bool] = {}
 
@@ -356,6 +380,8 @@ def run_task(
             selection_successes=tuple(s.successes[0] for s in crux.scores),
             fresh_successes=tuple(int(v) for v in scored[:, 0, i]),
             closed_loop_successes=None if closed is None else int(closed[0, 0, i]),
+            v_star=optimal[name].value if name in optimal else None,
+            optimal_successes=optimal_ok.get(name),
         )
         if recorded and name in RECORDED_REGIMES:
             run_cfg = cfg.run_config(noise)
@@ -367,5 +393,6 @@ def run_task(
                 episodes.append((name, episode))
     physics.set_state(base_state)
     rollouts = len(noises) * (len(scores) * (selection.size + fresh.size) + (fresh.size if closed is not None else 0))
+    rollouts += len(optimal_ok) * fresh.size
     outcome = TaskOutcome(index, task.instruction, visit_order(task.true_goal), len(scores), regimes)
     return TaskRun(outcome, episodes, steps, rollouts)

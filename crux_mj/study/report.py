@@ -43,6 +43,8 @@ class RegimeSummary:
     gap: float
     tasks: int
     closed_loop: MeanCI | None
+    optimal: MeanCI | None = None
+    v_star: MeanCI | None = None
 
 
 def summarise(cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSummary]:
@@ -59,6 +61,8 @@ def summarise(cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSummary]:
         gaps = np.array([hoeffding_gap(len(f), n, cfg.delta) for f in fresh])
         sel = np.array([p.selection_successes[p.chosen] / n for p in per])
         closed = [p.closed_loop_successes for p in per]
+        optimal = [p.optimal_successes for p in per]
+        v_star = [p.v_star for p in per]
         out[name] = RegimeSummary(
             name=name,
             p_slip=noise.p_slip,
@@ -76,6 +80,9 @@ def summarise(cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSummary]:
             gap=float(gaps.max()),
             tasks=len(per),
             closed_loop=None if any(c is None for c in closed) else success_ci(np.array(closed) / m),
+            optimal=None if any(c is None for c in optimal) else success_ci(np.array(optimal) / m),
+            # a probability summed in floating point may pass 1 in its last bit
+            v_star=None if any(v is None for v in v_star) else success_ci(np.clip(v_star, 0.0, 1.0)),
         )
     return out
 
@@ -150,45 +157,60 @@ def paired_rows(s: dict[str, RegimeSummary]) -> list[dict]:
     ]
 
 
+#: The extension table's agents, in its column order.
+EXTENSION_AGENTS = (
+    "baseline (open loop)",
+    "crux (open loop)",
+    "baseline (closed loop)",
+    "optimal policy (MuJoCo)",
+    "optimal, exact (V*)",
+)
+EXTENSION_HEADERS = (
+    "Baseline open loop",
+    "CRUX open loop",
+    "Baseline closed loop",
+    "Optimal policy in MuJoCo",
+    "Optimal, exact (V*)",
+)
+
+
 def extension_rows(s: dict[str, RegimeSummary]) -> list[dict]:
-    """The baseline's plan open loop (paper) and closed loop (extension), per regime."""
+    """The baseline's plan open loop (paper) and closed loop (extension), the optimal policy in MuJoCo and its exact
+    value V* (where the regime has one), per regime."""
     rows = []
     for r in s.values():
         if r.closed_loop is None:
             continue
-        variants = (
-            ("baseline (open loop)", r.robust["baseline"]),
-            ("crux (open loop)", r.robust["crux"]),
-            ("baseline (closed loop)", r.closed_loop),
-        )
-        rows += [_robust_row(r, agent, ci, regime=r.name) for agent, ci in variants]
+        variants = zip(EXTENSION_AGENTS, (r.robust["baseline"], r.robust["crux"], r.closed_loop, r.optimal, r.v_star))
+        rows += [_robust_row(r, agent, ci, regime=r.name) for agent, ci in variants if ci is not None]
     return rows
 
 
 def extension_md(rows: list[dict]) -> str:
-    """Open-loop agents against the closed-loop baseline."""
+    """Open-loop agents against the closed-loop baseline and the optimal policy, V* the ceiling."""
     by = {(r["regime"], r["agent"]): r for r in rows}
     lines = [
-        "# Extension: closing the loop",
+        "# Extension: closing the loop, and the ceiling",
         "",
         "The paper's policies are open-loop action sequences. Here the baseline's plan is also executed closed loop:",
         "before every action it re-plans (BFS) from the agent's physical cell to its next unvisited subgoal,",
-        "under the same slip noise and on the same fresh noise draws.",
+        "under the same slip noise and on the same fresh noise draws. The optimal policy is the paper's M*_plan:",
+        "the closed-loop policy of highest success for the true task within the horizon in the abstract model",
+        "(the discrete slip-and-start model, by dynamic programming), run in MuJoCo on the same draws by its move",
+        "table; V* is its exact value there, the best any policy can do, beside MuJoCo's estimate of it.",
         "",
-        "| Regime | p_slip, r | Baseline open loop | CRUX open loop | Baseline closed loop |",
-        "|---|---|---|---|---|",
+        "| Regime | p_slip, r | " + " | ".join(EXTENSION_HEADERS) + " |",
+        "|---|---|" + "---|" * len(EXTENSION_AGENTS),
     ]
     for regime in dict.fromkeys(r["regime"] for r in rows):
-        o, c, cl = (
-            by[(regime, "baseline (open loop)")],
-            by[(regime, "crux (open loop)")],
-            by[(regime, "baseline (closed loop)")],
-        )
-        lines.append(
-            f"| {regime} | {o['p_slip']}, {o['start_radius']} | {o['robust_success']:.3f} {_ci(o['ci95'])} | "
-            f"{c['robust_success']:.3f} {_ci(c['ci95'])} | {cl['robust_success']:.3f} {_ci(cl['ci95'])} |"
-        )
-    lines += ["", f"{CI_METHODS}."]
+        cells = [by.get((regime, agent)) for agent in EXTENSION_AGENTS]
+        o = cells[0]
+        text = [f"{c['robust_success']:.3f} {_ci(c['ci95'])}" if c is not None else "—" for c in cells]
+        lines.append(f"| {regime} | {o['p_slip']}, {o['start_radius']} | " + " | ".join(text) + " |")
+    lines += [
+        "",
+        f"{CI_METHODS}. —: the regime pushes the agent or varies its dynamics, which the abstract model does not know.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -294,7 +316,12 @@ def write_reports(out: Path, cfg, rows: list[TaskOutcome]) -> dict[str, RegimeSu
     ext = extension_rows(s)
     if ext:
         write_table(out, "extension", ext, extension_md(ext))
-    png = figure1(out / "figure1.png", t1, t2)
+    png = figure1(
+        out / "figure1.png",
+        t1,
+        t2,
+        {r.p_slip: r.v_star.mean for r in s.values() if r.name.startswith("sweep_") and r.v_star},
+    )
     record_sweep(
         out / "sweep.rrd", [SweepPoint(r["p_slip"], r["agent"], r["robust_success"], *r["ci95"]) for r in t2], png
     )
