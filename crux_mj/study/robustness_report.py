@@ -234,7 +234,8 @@ def summary_md(
         "first actions slips, not which move a slip takes, the pushes or the dynamics, so its difference from "
         "`baseline_closed` is only partly paired. `optimal` is the abstract model's optimal policy (M*_plan) for the "
         "true task run in MuJoCo on the fresh draws; `optimal_exact` is its exact value V*, the ceiling, given only "
-        "where the abstract model knows the regime (slip and start noise). Under pushes the plan search, "
+        "where the abstract model knows the regime (slip and start noise); it bounds every agent within the "
+        "horizon, not `baseline_closed_slack`, which has more actions. Under pushes the plan search, "
         "`abstract_best`, `optimal` and closed-loop CRUX's optimal candidate model the regime's slip and start "
         "noise alone (pushes ignored). Every success but `optimal_exact`'s is MuJoCo's.",
         "",
