@@ -77,6 +77,9 @@ def test_the_optimal_agent_executes_the_optimal_table_and_reports_v_star(engine)
         assert np.allclose(path, result.execution.positions, atol=1e-9)
         summary = result.summary()
         assert summary["closed_loop"] and summary["candidates"][0]["abstract_value"] == best.value
+        from crux_mj.io.episode_recording import decision_markdown
+
+        assert f"V* = {best.value:.4f}" in decision_markdown(result, None)
 
 
 def test_the_optimal_agent_refuses_a_regime_the_abstract_model_does_not_know(cli):

@@ -250,9 +250,10 @@ def _episode_events(result: EpisodeResult) -> dict[str, list[tuple[int, str, str
     slips = []
     if tuple(targets[0]) != tuple(task.start):
         slips.append((0, "WARN", f"start perturbed from {tuple(task.start)} to {tuple(int(v) for v in targets[0])}"))
-    # Open loop, the commanded move of action t is the plan's; closed loop it depends on
+    # Open loop, the commanded move of action t is the plan's; closed loop (a move table too) it depends on
     # where the agent was, which the policy knows, so only the open-loop case is shown.
-    actions = () if cfg.agent.closed_loop else result.decision.chosen.plan.actions
+    chosen = result.decision.chosen
+    actions = () if cfg.agent.closed_loop or chosen.table is not None else chosen.plan.actions
     for t, a in enumerate(actions[: len(targets) - 1]):
         here, there = Cell(*targets[t]), Cell(*targets[t + 1])
         if step_cell(here, a, g) != there:
@@ -299,7 +300,15 @@ def decision_markdown(result: EpisodeResult, sample: list[tuple[np.ndarray, np.n
             f"| {k} | {describe(s.candidate.goal)} | {s.candidate.origin} | {s.plan.length} |"
             for k, s in enumerate(d.scores)
         ]
-        lines += ["", "The baseline executes the plan of its single parse; it runs no rollouts."]
+        if d.chosen.table is not None:
+            lines += [
+                "",
+                f"The optimal agent executes the optimal policy for the true task in the abstract model (V* = "
+                f"{d.chosen.value:.4f} there), closed loop by its move table; it runs no rollouts. Its plan is its "
+                "path without noise.",
+            ]
+        else:
+            lines += ["", "The baseline executes the plan of its single parse; it runs no rollouts."]
         return "\n".join(lines)
     h = d.hoeffding_gap / 2.0
     if d.scoring == "belief":
