@@ -23,8 +23,8 @@ MAX_ROLLOUTS = 100_000
 #: Largest candidate cap and horizon, far above anything the paper's setting needs.
 MAX_CANDIDATES = 256
 MAX_HORIZON = 10_000
-#: The candidate cap K of ``crux-mj episode --decompose`` unless given: above the paper's 8 interpretations
-#: and all their decompositions (about 40 on the paper's tasks).
+#: The candidate cap K of ``crux-mj episode --decompose`` (or ``--search``) unless given: above the paper's 8
+#: interpretations, all their decompositions (about 40 on the paper's tasks) and the searched plans (4 per meaning).
 DECOMPOSE_CANDIDATES = 64
 #: The plan search's beam width and plans per meaning unless given (:mod:`crux_mj.rollouts.plan_search`); a beam of
 #: 64 costs about 40 ms per meaning on the paper's tasks, and a wider one adds little (experiments/README.md).

@@ -120,7 +120,9 @@ def _run(cfg, noise, width, world_model) -> list[dict]:
         chosen = (0, decision.chosen_index, ranked)
         fresh = draw_noise_batch(child(streams, STREAM_EVALUATION), cfg.eval_rollouts, horizon)
         policies = tuple(OpenLoop(decision.scores[c].plan.actions) for c in chosen)
-        run = world_model.evaluate(RolloutRequest(physics, physics.get_state(), policies, (truth,), (noise,), fresh, horizon))
+        run = world_model.evaluate(
+            RolloutRequest(physics, physics.get_state(), policies, (truth,), (noise,), fresh, horizon)
+        )
         ok = run.successes()[:, 0, 0] / cfg.eval_rollouts
         searched = [s for s in decision.scores if s.candidate.origin.endswith("+searched")]
         rows.append(

@@ -185,6 +185,9 @@ def test_reports_on_hand_made_rows():
     assert "push" not in {r for r, _ in ceiling}
     assert ceiling["moderate", "crux_closed"]["diff_vs_v_star"] == pytest.approx((1.0 - 0.9 + 0.5 - 0.8) / 2)
     assert ceiling["moderate", "optimal"]["diff_vs_v_star"] == pytest.approx(0.8 - 0.85)
+    # against the optimal policy on the same draws: closed-loop CRUX's first two, [True, False] for both tasks
+    assert ceiling["moderate", "crux_closed"]["diff_vs_optimal_same_draws"] == pytest.approx((0.5 + 0.0) / 2)
+    assert ceiling["moderate", "optimal"]["diff_vs_optimal_same_draws"] == 0.0
     physics = {r["regime"]: r for r in physics_rows(cfg, rows)}
     assert physics["push"]["difference"] == pytest.approx(0.05) and physics["push"]["chose_differently"] == 0.5
     assert not physics["push"]["abstract_model_knows"] and physics["moderate"]["abstract_model_knows"]

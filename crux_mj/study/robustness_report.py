@@ -100,8 +100,10 @@ def summary_rows(cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[d
 
 
 def ceiling_rows(cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[dict]:
-    """Per regime the abstract model knows and per agent of :data:`CEILING_AGENTS`: its success, V*, and the
-    paired difference agent - V* over tasks (each task's success on its draws, V* exact)."""
+    """Per regime the abstract model knows and per agent of :data:`CEILING_AGENTS`: its success, V*, the paired
+    difference agent - V* over tasks (each task's success on its draws, V* exact), and agent - the optimal policy
+    in MuJoCo on the same draws (closed-loop CRUX's episodes are on the first draws only, which may be luckier or
+    unluckier than V* says: this difference is free of that)."""
     out = []
     for name, noise in cfg.regimes().items():
         if not _knows(rows, name):
@@ -110,6 +112,12 @@ def ceiling_rows(cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[d
         for agent in CEILING_AGENTS:
             mine = per_task(rows, name, agent)
             gap = difference_ci(mine - ceiling)
+            if agent in EPISODE_AGENTS:
+                cells = [(r.regimes[name]["optimal"], r.regimes[name][agent]) for r in rows]
+                optimal = np.array([np.mean(o["closed_draws"][: len(c["closed_draws"])]) for o, c in cells])
+            else:
+                optimal = per_task(rows, name, "optimal")
+            same = difference_ci(mine - optimal)
             out.append(
                 {
                     "regime": name,
@@ -120,6 +128,8 @@ def ceiling_rows(cfg: RobustnessConfig, rows: list[RobustnessOutcome]) -> list[d
                     "v_star": _r(ceiling.mean()),
                     "diff_vs_v_star": _r(gap.mean),
                     "ci95": [_r(gap.lo), _r(gap.hi)],
+                    "diff_vs_optimal_same_draws": _r(same.mean),
+                    "optimal_ci95": [_r(same.lo), _r(same.hi)],
                     "draws_per_task": len(rows[0].regimes[name][agent].get("closed_draws", []))
                     if agent in EPISODE_AGENTS
                     else rows[0].regimes[name][agent]["draws"],
@@ -253,15 +263,19 @@ def summary_md(
         "",
         "Against the ceiling: each agent's success minus V* (the optimal closed-loop value within the horizon in the "
         "abstract model, exact), paired over tasks, in the regimes the abstract model knows; closed-loop CRUX on its "
-        "episodes, the others on the fresh draws:",
+        "episodes, the others on the fresh draws. Beside it, the agent minus the optimal policy run in MuJoCo on "
+        "the same draws, which takes out how lucky those draws were (closed-loop CRUX's episodes are few):",
         "",
-        "| Regime | Agent | Success | V* | Agent - V* [95 % CI] | Draws / task |",
-        "|---|---|---|---|---|---|",
+        "| Regime | Agent | Success | V* | Agent - V* [95 % CI] | Agent - optimal policy, same draws [95 % CI] "
+        "| Draws / task |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in ceiling:
         lines.append(
             f"| {row['regime']} | {row['agent']} | {row['success']:.4f} | {row['v_star']:.4f} | "
-            f"{row['diff_vs_v_star']:+.4f} [{row['ci95'][0]:+.4f}, {row['ci95'][1]:+.4f}] | {row['draws_per_task']} |"
+            f"{row['diff_vs_v_star']:+.4f} [{row['ci95'][0]:+.4f}, {row['ci95'][1]:+.4f}] | "
+            f"{row['diff_vs_optimal_same_draws']:+.4f} [{row['optimal_ci95'][0]:+.4f}, {row['optimal_ci95'][1]:+.4f}] "
+            f"| {row['draws_per_task']} |"
         )
     lines += [
         "",
