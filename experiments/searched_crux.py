@@ -16,7 +16,8 @@ regime and beam width W, per task:
 
 Prints one JSON object: per regime and width, the means over tasks, the ratio of searched CRUX to the baseline
 and their paired difference with its 95 % CI (:func:`crux_mj.study.stats.difference_ci`), rollouts against the
-abstract model's ranking, the time per decision (mean, largest) and the search's share of it.
+abstract model's ranking, the time per decision (mean, largest) and that of the search alone (the base parse's
+searched plans, seeds and bound included, from cold, on one thread).
 
 Usage: python experiments/searched_crux.py [--tasks 30] [--widths 16,64,256] [--regimes moderate,more,...]
 """
@@ -31,7 +32,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from crux_mj.agents.decision import abstract_model, decide_crux, select_index, true_automaton
+from crux_mj.agents.decision import (
+    abstract_model,
+    decide_baseline,
+    decide_crux,
+    searched_candidates,
+    select_index,
+    true_automaton,
+)
 from crux_mj.config import MAX_CANDIDATES, NoiseConfig, noise_preset
 from crux_mj.environment import prepare
 from crux_mj.language.tasks import sample_task
@@ -98,18 +106,22 @@ def _decide(cfg, index, noise, width, world_model):
         agent_cfg, max_candidates=MAX_CANDIDATES, decompose=True, search=True, search_width=width, scoring="oracle"
     )
     selection = draw_noise_batch(child(streams, STREAM_SELECTION), cfg.selection_rollouts, horizon)
-    optimal_policy.cache_clear()  # from cold: the bound computed afresh, as for a new task
+    optimal_policy.cache_clear()  # from cold: the search alone, the bound computed afresh
+    t0 = time.perf_counter()
+    searched_candidates(task, [decide_baseline(task, horizon).chosen], noise, horizon, width, searching.search_best)
+    search_s = time.perf_counter() - t0
+    optimal_policy.cache_clear()  # from cold again: the whole decision, as for a new task
     t0 = time.perf_counter()
     decision = decide_crux(
         physics, world_model, noise, searching, generator(streams, STREAM_CANDIDATES), selection, horizon
     )
-    return task, physics, streams, horizon, decision, time.perf_counter() - t0
+    return task, physics, streams, horizon, decision, time.perf_counter() - t0, search_s
 
 
 def _run(cfg, noise, width, world_model) -> list[dict]:
     rows = []
     for index in range(cfg.tasks):
-        task, physics, streams, horizon, decision, spent = _decide(cfg, index, noise, width, world_model)
+        task, physics, streams, horizon, decision, spent, search_s = _decide(cfg, index, noise, width, world_model)
         truth = true_automaton(task)
         model = abstract_model(task, noise, physics_ignored=True)
         t0 = time.perf_counter()
@@ -137,6 +149,7 @@ def _run(cfg, noise, width, world_model) -> list[dict]:
                 "exact_searched_best": max((s.value for s in searched), default=None),
                 "candidates": len(decision.scores),
                 "decision_s": spent,
+                "search_s": search_s,
                 "ranking_s": ranking,
             }
         )
@@ -164,6 +177,8 @@ def _summary(rows: list[dict]) -> dict:
         "candidates": round(float(np.mean([r["candidates"] for r in rows])), 1),
         "decision_s_mean": round(float(spent.mean()), 3),
         "decision_s_max": round(float(spent.max()), 3),
+        "search_s_mean": round(float(np.mean([r["search_s"] for r in rows])), 3),
+        "search_s_max": round(float(np.max([r["search_s"] for r in rows])), 3),
         "per_task": rows,
     }
 
