@@ -39,3 +39,15 @@ def test_differential_review_finds_no_mismatch_on_a_few_cases():
     r = _run("differential_review.py", "0", "3")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "3 run, 0 mismatches" in r.stdout
+
+
+def test_searched_crux_reports_each_width_with_its_decision_time():
+    r = _run("searched_crux.py", "--tasks", "1", "--widths", "4", "--regimes", "moderate")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)["per_regime"]["moderate"]["4"]
+    assert set(out) >= {"baseline", "crux_searched", "ratio", "paired_ci95", "abstract_best", "decision_s_mean"}
+    row = out["per_task"][0]
+    assert 0.0 <= row["baseline"] <= 1.0 and 0.0 <= row["crux_searched"] <= 1.0
+    assert 0.0 < row["search_s"] < row["decision_s"] and row["candidates"] > 8
+    bad = _run("searched_crux.py", "--tasks", "0")
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr
