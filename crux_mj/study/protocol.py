@@ -48,8 +48,9 @@ from ..config import (
 from ..errors import ConfigError
 from ..language.tasks import sample_task
 from ..logic.formulas import visit_order
-from ..rollouts.request import RolloutRequest, WorldModel
-from ..world.noise import draw_noise_batch
+from ..logic.automata import TaskAutomaton
+from ..rollouts.request import MoveTable, RolloutRequest, WorldModel
+from ..world.noise import NoiseBatch, draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import (
     STREAM_CANDIDATES,
@@ -315,6 +316,33 @@ def task_setting(
     return arena, task_cfg, cfg.agent_config(), task_cfg.horizon(arena), child(root(cfg.seed), index)
 
 
+def tables_in_mujoco(
+    world_model: WorldModel,
+    physics: Physics,
+    base_state: np.ndarray,
+    truth: TaskAutomaton,
+    tables: dict[str, tuple[MoveTable, NoiseConfig]],
+    draws: NoiseBatch,
+    horizon: int,
+) -> tuple[dict[str, np.ndarray], int]:
+    """Each regime's move table (the optimal policy of its slip and start noise) rolled out under that regime on
+    ``draws``, judged by ``truth``: per regime name, the verdict of every draw, and the physics steps simulated.
+
+    Regimes whose tables are equal share one request (the optimal table depends on the slip probability, not on
+    the start distribution, which weighs only V*), so the engine shares their physics while it agrees.
+    """
+    groups: dict[bytes, list[str]] = {}
+    for name, (table, _) in tables.items():
+        groups.setdefault(table.moves.tobytes(), []).append(name)
+    out, steps = {}, 0
+    for names in groups.values():
+        table, regimes = tables[names[0]][0], tuple(tables[n][1] for n in names)
+        run = world_model.evaluate(RolloutRequest(physics, base_state, (table,), (truth,), regimes, draws, horizon))
+        out.update({n: run.success[0, 0, i] for i, n in enumerate(names)})
+        steps += run.steps
+    return out, steps
+
+
 def run_task(
     cfg: ReproduceConfig, index: int, world_model: WorldModel
 ) -> tuple[TaskOutcome, list[tuple[str, EpisodeResult]], int]:
@@ -352,11 +380,9 @@ def run_task(
     optimal = {name: decide_optimal(task, nz, horizon).chosen for name, nz in named.items() if not nz.needs_physics}
     optimal_ok: dict[str, int] = {}
     if cfg.closed_loop_extension:
-        for name, chosen in optimal.items():
-            run = world_model.evaluate(
-                RolloutRequest(physics, base_state, (chosen.table,), (truth,), (named[name],), fresh, horizon)
-            )
-            optimal_ok[name], steps = int(run.successes()[0, 0, 0]), steps + run.steps
+        tables = {name: (chosen.table, named[name]) for name, chosen in optimal.items()}
+        verdicts, ran = tables_in_mujoco(world_model, physics, base_state, truth, tables, fresh, horizon)
+        optimal_ok, steps = {name: int(v.sum()) for name, v in verdicts.items()}, steps + ran
     clean_cfg = cfg.run_config(NoiseConfig())
     clean: dict[tuple[int, ...], bool] = {}
 

@@ -63,7 +63,7 @@ from ..rollouts.request import ClosedLoop, OpenLoop, RolloutRequest, RolloutResu
 from ..world.noise import draw_noise_batch
 from ..world.physics import Physics
 from ..world.seeding import STREAM_CANDIDATES, STREAM_EVALUATION, STREAM_SELECTION, STREAM_TASK, child, generator
-from .protocol import StudyConfig, TaskRun, task_setting
+from .protocol import StudyConfig, TaskRun, tables_in_mujoco, task_setting
 from .runner import Study, run_study
 
 #: Closed-loop CRUX's decision rollouts: one child per action of an evaluation episode.
@@ -371,26 +371,24 @@ def _closed_loop(cfg, task, physics, base_state, truth, streams, fresh, horizon,
         out[name]["baseline_closed"] = _row(int(verdicts.sum()), m, 0, 0, wall)
         out[name]["baseline_closed"]["closed_draws"] = [bool(v) for v in verdicts[:d_c]]
         out[name]["baseline_closed_slack"] = _row(int(slacked.sum()), m, 0, 0, wall)
-    v_star = {}
+    v_star, tables = {}, {}
+    t0 = time.perf_counter()
     for name, noise in regimes.items():
-        t0 = time.perf_counter()
         best = optimal_policy(abstract_model(task, noise, physics_ignored=True), truth, horizon)
-        exact_s = time.perf_counter() - t0
-        run = world_model.evaluate(
-            RolloutRequest(physics, base_state, (best.table,), (truth,), (noise,), fresh, horizon)
-        )
-        verdicts = run.success[0, 0, 0]
-        steps, rollouts = steps + run.steps, rollouts + m
-        out[name]["optimal"] = _row(int(verdicts.sum()), m, 0, 0, time.perf_counter() - t0)
-        out[name]["optimal"]["closed_draws"] = [bool(v) for v in verdicts[:d_c]]
+        tables[name] = (best.table, noise)
         if not noise.needs_physics:
             v_star[name] = best.value
-            out[name]["optimal_exact"] = {
-                "value": best.value,
-                "rollouts": 0,
-                "decisions": 0,
-                "wall_s": round(exact_s, 4),
-            }
+            out[name]["optimal_exact"] = {"value": best.value, "rollouts": 0, "decisions": 0}
+    exact_s = (time.perf_counter() - t0) / len(regimes)
+    t0 = time.perf_counter()
+    verdicts, ran = tables_in_mujoco(world_model, physics, base_state, truth, tables, fresh, horizon)
+    wall = (time.perf_counter() - t0) / len(regimes) + exact_s
+    steps, rollouts = steps + ran, rollouts + m * len(regimes)
+    for name in regimes:
+        out[name]["optimal"] = _row(int(verdicts[name].sum()), m, 0, 0, wall)
+        out[name]["optimal"]["closed_draws"] = [bool(v) for v in verdicts[name][:d_c]]
+        if name in v_star:
+            out[name]["optimal_exact"]["wall_s"] = round(exact_s, 4)
     for name, noise in regimes.items():
         policies = ties + [t for _, t in optimal_candidates(task, meaning, noise, horizon)]
         for agent, adaptive, draws in (
