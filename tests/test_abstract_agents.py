@@ -15,6 +15,7 @@ from crux_mj.agents.episode import run_episode
 from crux_mj.agents.receding import closed_loop_candidates, optimal_candidates, run_receding
 from crux_mj.config import AgentConfig, ArenaConfig, NoiseConfig, RunConfig, TaskConfig, noise_preset
 from crux_mj.errors import ConfigError
+from crux_mj.io.episode_recording import decision_markdown
 from crux_mj.language.interpret import Candidate
 from crux_mj.language.tasks import sample_task
 from crux_mj.logic.decompose import decompositions
@@ -22,8 +23,9 @@ from crux_mj.logic.planner import plan
 from crux_mj.rollouts.abstract_model import exact_success, optimal_policy, table_cells, table_plan
 from crux_mj.rollouts.request import ClosedLoop, MoveTable, OpenLoop, RolloutRequest
 from crux_mj.world.grid import cell_index, step_cell
-from crux_mj.world.noise import draw_noise_batch
+from crux_mj.world.noise import draw_noise, draw_noise_batch
 from crux_mj.world.physics import Physics
+from crux_mj.world.seeding import STREAM_EXECUTION, generator, root
 
 ARENA, H = ArenaConfig(), 30
 MODERATE = noise_preset("moderate")
@@ -62,9 +64,6 @@ def test_the_optimal_agent_executes_the_optimal_table_and_reports_v_star(engine)
         assert result.decision.agent == "optimal" and chosen.value == best.value
         assert np.array_equal(chosen.table.moves, best.table.moves)
         # the same draw through the engine gives the same verdict and the same path
-        from crux_mj.world.seeding import STREAM_EXECUTION, generator, root
-        from crux_mj.world.noise import draw_noise
-
         draw = draw_noise(generator(root(seed), STREAM_EXECUTION), H)
         physics = Physics(ARENA, task)
         req = RolloutRequest(
@@ -77,8 +76,6 @@ def test_the_optimal_agent_executes_the_optimal_table_and_reports_v_star(engine)
         assert np.allclose(path, result.execution.positions, atol=1e-9)
         summary = result.summary()
         assert summary["closed_loop"] and summary["candidates"][0]["abstract_value"] == best.value
-        from crux_mj.io.episode_recording import decision_markdown
-
         assert f"V* = {best.value:.4f}" in decision_markdown(result, None)
 
 

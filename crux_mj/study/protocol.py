@@ -47,8 +47,8 @@ from ..config import (
 )
 from ..errors import ConfigError
 from ..language.tasks import sample_task
-from ..logic.formulas import visit_order
 from ..logic.automata import TaskAutomaton
+from ..logic.formulas import visit_order
 from ..rollouts.request import MoveTable, RolloutRequest, WorldModel
 from ..world.noise import NoiseBatch, draw_noise_batch
 from ..world.physics import Physics
