@@ -30,6 +30,8 @@ def test_all_zero_or_all_one_gets_a_wilson_interval_of_positive_width_inside_0_1
         ci = success_ci(values)
         assert 0.0 <= ci.lo < ci.hi <= 1.0 and ci.lo <= ci.mean <= ci.hi
         assert (ci.lo, ci.hi) == wilson(float(np.mean(values)), n)
+    near = success_ci([1.0 - 2e-16, 1.0, 1.0 - 1e-12])  # exact values a rounding error below 1
+    assert near.lo < 0.9 and near.hi == pytest.approx(1.0)
     lo, hi = wilson(1.0, 30)
     assert hi == pytest.approx(1.0) and lo == pytest.approx(30 / (30 + Z95**2))  # Wilson's closed form at p = 1
 

@@ -24,6 +24,8 @@ from ..errors import ConfigError
 
 #: Two-sided 95 % normal quantile.
 Z95 = 1.959963984540054
+#: How close to 0 or 1 a success rate counts as at the bound (exact values carry rounding errors).
+BOUND_TOLERANCE = 1e-9
 #: How the intervals are made, for a table's caption.
 CI_METHODS = (
     "95 % CIs over tasks: Student t, within [0, 1] for success rates and [-1, 1] for paired differences; "
@@ -113,7 +115,9 @@ def success_ci(values: Sequence[float] | np.ndarray) -> MeanCI:
     x = _values(values)
     if ((x < 0) | (x > 1)).any():
         raise ConfigError("a success rate lies in [0, 1]")
-    if np.isin(x, (0.0, 1.0)).all() or (x == x[0]).all():
+    # exact values (V*, by dynamic programming) may sit a rounding error off 0 or 1: that is still at the bound
+    at_bound = (np.abs(x) <= BOUND_TOLERANCE) | (np.abs(1.0 - x) <= BOUND_TOLERANCE)
+    if at_bound.all() or (np.abs(x - x[0]) <= BOUND_TOLERANCE).all():
         mean = float(x.mean())
         return MeanCI(mean, *wilson(mean, int(x.size)), int(x.size))
     return _t_interval(x, 0.0, 1.0)
