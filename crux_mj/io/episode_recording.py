@@ -379,7 +379,7 @@ def record_episode(result: EpisodeResult, path: Path, rollout_sample: int = 16, 
     Args:
         result: The episode; its decision's kept rollout paths (if any) are drawn.
         path: Target ``.rrd`` file (overwritten if it exists; check first with
-            :func:`~crux_mj.io.recorder.check_output_path` to refuse).
+            :func:`~crux_mj.io.files.check_output_file` to refuse).
         rollout_sample: How many of each candidate's kept rollouts to draw; 0 draws none.
         render: Also log MuJoCo camera frames, one per action. Needs an offscreen OpenGL
             context: on headless Linux, ``MUJOCO_GL=egl`` set before ``mujoco`` is first

@@ -33,15 +33,6 @@ STATUS_COMPLETE = "complete"
 STATUS_PROPERTY = "status"
 
 
-def check_output_path(path: Path, overwrite: bool = True) -> Path:
-    """Validate a recording's path before anything is recorded (:func:`~crux_mj.io.files.check_output_file`, ``.rrd``).
-
-    Raises:
-        OutputPathError: If the path cannot take a new ``.rrd`` file.
-    """
-    return check_output_file(path, ".rrd", overwrite)
-
-
 class Recorder:
     """The life cycle of one ``.rrd`` file: open, log through :attr:`stream`, finalise.
 
@@ -60,7 +51,7 @@ class Recorder:
     """
 
     def __init__(self, path: Path, name: str, blueprint: rrb.Blueprint, application_id: str) -> None:
-        self.path = check_output_path(Path(path))
+        self.path = check_output_file(Path(path), ".rrd")
         self._tmp = self.path.with_name(f".{self.path.name}.{uuid.uuid4().hex[:8]}.part")
         self._closed = False
         #: The stream to log to; always pass it explicitly, never the global one.

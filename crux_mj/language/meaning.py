@@ -290,11 +290,6 @@ def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:
     raise InstructionError(f"the reader cannot tell what {left[0].text!r} forbids in this sentence{about}")
 
 
-def _negations_behind(post: list[Token]) -> int:
-    """Negations behind a group after a copula ("A is not to be visited", "A and C are forbidden")."""
-    return sum(1 for t in _behind_copula(post) if t.kind == "NEG")
-
-
 def _behind_copula(post: list[Token]) -> list[Token]:
     for i, t in enumerate(post):
         if t.kind == "COPULA":
