@@ -220,6 +220,20 @@ def test_relation_words_order_their_objects_the_right_way_round(text, order):
     assert any(agrees(top, parse_formula(f), "ABC") for f in (loose, strict)), str(top)
 
 
+@pytest.mark.parametrize(
+    ("text", "meant"),
+    [
+        ("Go A to C or B to C.", "F((A | B) & F C)"),
+        ("Move from A to D or C to B.", "F(A & F D) | F(C & F B)"),
+        ("Go through A or C into B.", "F((A | C) & F B)"),  # one route with a choice of way: no split
+        ("Go to A or B to C.", "F((A | B) & F C)"),
+    ],
+)
+def test_an_or_between_two_routes_joins_the_routes_not_their_objects(text, meant):
+    # "A to C or B to C" once grouped "C or B", and read A, then C or B, then C
+    assert agrees(read_instruction(text, "ABCD")[0].goal, parse_formula(meant), "ABCD")
+
+
 def test_a_conjunction_between_a_verb_and_its_object_is_refused_not_skipped():
     # "going though C" (for "through"): skipping the word would read "Enter A, going to C" and invert the order
     with pytest.raises(InstructionError, match="'though'"):

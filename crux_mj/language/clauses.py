@@ -217,6 +217,7 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     if any(t.kind == "NEG" for t in prefix):  # "do not go to C and go to A": a verb again is a new clause
         repeats = {r for r in repeats if phrase_at(r.split(), 0, set())[0] == "NEG"}
     objects, joins, used = [tok.label], set(), [tok]
+    route_end = i >= 2 and _route_start(tokens, i - 2)
     i += 1
     while i < len(tokens):
         j, seen = i, []
@@ -238,11 +239,24 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
             break  # "A before C and B after C": the object after "and" starts a relation of its own
         if len(objects) == 1 and seen and seen[0].kind == "COMMA" and any(t.kind in ("AND", "OR") for t in seen):
             break  # "after A, and C after B": a comma and a conjunction after one object start a clause
+        if route_end and _route_start(tokens, j):
+            break  # "A to C or B to C": the list word joins two routes, not two objects
         joins.update(t.kind for t in seen if t.kind in _GLUE)
         objects.append(tokens[j].label)
         used += seen + [tokens[j]]
         i = j + 1
     return Group(tuple(objects), frozenset(joins), tokens=used), i
+
+
+def _route_start(tokens: list[Token], i: int) -> bool:
+    """Whether the object at ``i`` starts a route to another object: "B to C", "B into C"."""
+    return (
+        i + 2 < len(tokens)
+        and tokens[i].kind == "OBJ"
+        and tokens[i + 1].kind == "VISIT"
+        and tokens[i + 1].text.lower() in ("to", "into")
+        and tokens[i + 2].kind == "OBJ"
+    )
 
 
 def _introduction(tokens: list[Token], role: int) -> int:
