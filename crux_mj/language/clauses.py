@@ -214,9 +214,11 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     role = next((t.text.lower() for t in reversed(prefix) if t.kind in ("VISIT", "PATH", "NEG", "FIRST", "LAST")), "")
     repeats = {role, role.split()[-1]} if role else set()  # "go to A and to B": the verb, or its preposition
     relation = any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in prefix)
+    if relation:  # "before A and before B": the relation word again keeps the group
+        repeats.add(next(t.text.lower() for t in reversed(prefix) if t.kind in ("AFTER", "BEFORE", "UNTIL")))
     if any(t.kind == "NEG" for t in prefix):  # "do not go to C and go to A": a verb again is a new clause
         repeats = {r for r in repeats if phrase_at(r.split(), 0, set())[0] == "NEG"}
-    objects, joins, used = [tok.label], set(), [tok]
+    objects, joins, used, first = [tok.label], set(), [tok], i
     route_end = i >= 2 and _route_start(tokens, i - 2)
     i += 1
     while i < len(tokens):
@@ -245,6 +247,8 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
         objects.append(tokens[j].label)
         used += seen + [tokens[j]]
         i = j + 1
+    if relation and joins == {"COMMA"}:  # "After B, A.": no list word, so the comma ends the relation's object
+        return Group(tuple(objects[:1]), frozenset(), tokens=used[:1]), first + 1
     return Group(tuple(objects), frozenset(joins), tokens=used), i
 
 

@@ -137,7 +137,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
     "ONLY": _words("only | only ever | solely | strictly only"),
     "AND": _words(
-        "and | as well as | plus | along with | together with | and also | & | in addition to | while | whilst"
+        "and | as well as | plus | along with | together with | & | in addition to | while | whilst"
     ),
     "OR": _words("or | or else | alternatively | or otherwise"),
     "EITHER": _words("either"),
@@ -174,7 +174,10 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | any of these | any of the following | all of these | all of the following | each of these | these objects
         | the following objects | one of these | either of these | both of these"""
     ),
-    "SEPARATELY": _words("separately | independently"),
+    "SEPARATELY": _words(
+        "separately | independently | also | and also | at some point | at some other point | at another point"
+        " | at some stage | at some time | at some other time | sometime | some time"
+    ),
     "ANY_ORDER": _words(
         """in any order | in either order | in no particular order | no particular order | in whatever order
         | in whichever order | any order | either order | whatever order | whichever order | order does not matter
@@ -200,8 +203,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | that | this | these ones | so | and so | such | as | if | if you could | if you can | if possible
         | whatever happens | no matter what | oh | okay | ok | well | now | here | here's | here is
         | right | right away | straight | straight away | straightaway | directly | immediately | quickly
-        | slowly | carefully | safely | also | too | as well | again | just | simply | really | actually
-        | eventually | sometime | some time | at some point | somewhere | in the middle
+        | slowly | carefully | safely | too | as well | again | just | simply | really | actually
+        | eventually | somewhere | in the middle
         | the middle | middle | between | sure | make sure | ensure | be sure | be careful | careful | want
         | wants | wanted | need | needs | needed | like | would like | love | have | has | had | do | does | did
         | doing | done | finished | complete | completed | try | tries | attempt | aim | plan | plans | task

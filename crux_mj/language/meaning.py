@@ -266,7 +266,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         last=last,
         seq=seq,
         alt=alt,
-        separately=any(t.kind == "SEPARATELY" for t in markers),
+        separately=any(t.kind == "SEPARATELY" for t in markers + phrase.post),
         pre=any(t.kind == "PRE" for t in markers) or any(t.kind == "PRE" for t in phrase.post),
         clause_start=index == 0 or split >= 0,
         own=own,

@@ -44,6 +44,9 @@ from .speaker import construction_weights
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
 
 
+#: Words that put a step on the way to the goal before it.
+_ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
+
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
 _CONDITIONS = frozenset(
     ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
@@ -332,12 +335,12 @@ def _anchor(live: list[Said], k: int, s: Said) -> None:
         s.anchors = [previous]  # "A after B after C": C is before B
         return
     later = [x for x in live[k + 1 :] if x.relation is None]
-    if s.clause_start and later and _opens_clause(live, later[0]):
+    if s.clause_start and later and _opens_clause(live, later[0]) and not _opens_new_clause(later[0]):
         s.front = True
         first = live.index(later[0])
         for x in live[first:]:
-            if x.relation is not None or x.pre or (x is not later[0] and _opens_new_clause(x)):
-                break
+            if x.relation is not None or x.pre or (x is not later[0] and (_opens_new_clause(x) or x.polarity == "avoid")):
+                break  # past a break, or at an avoidance joined on ("and keep clear of C"): for the whole episode
             if x.node is not None or x.polarity == "avoid":
                 s.anchors.append(x)
         return
@@ -349,6 +352,8 @@ def _anchor(live: list[Said], k: int, s: Said) -> None:
 def _continues(s: Said) -> bool:
     """Whether a step goes on a relation's target by a sequence word alone ("after B and then C")."""
     kinds = {t.kind for t in s.phrase.prefix}
+    if any(t.text.lower() == "followed by" for t in s.phrase.prefix):
+        return False  # "C is preceded by B and followed by A": the passive speaks of the subject, C
     return "SEQ" in kinds and not kinds & {"COMMA", "BREAK", "NUM"} and not s.first and not s.last
 
 
@@ -487,8 +492,8 @@ def _dangling(s: Said, steps: list[Said], out: Structure) -> None:
 def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
     """ "Go to C through D": a waypoint said behind its goal, with no "then" between, comes before the goal."""
     for k, s in enumerate(live):
-        if s.role != "path" or s not in steps or s.seq or k == 0:
-            continue
+        if s.role != "path" or s not in steps or s.seq or k == 0 or (_own_clause(s) and not _on_the_way(s)):
+            continue  # "Stop by B, and also by D": a clause of its own, not the way to B
         goal = live[k - 1]
         if goal not in steps or goal.role == "path":
             continue
@@ -498,6 +503,16 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
         steps.remove(s)
         out.relations.append(Relation("after", goal.node, s.node, None, True))
         _explain(out, f"{_describe(s.node)} on the way to {_describe(goal.node)}", s)
+
+
+def _own_clause(s: Said) -> bool:
+    """Whether "also" joins the phrase on as a step of its own ("and also by D")."""
+    return any(t.kind == "SEPARATELY" for t in s.phrase.prefix)
+
+
+def _on_the_way(s: Said) -> bool:
+    """Whether the phrase says it is on the way ("a detour through B on the way")."""
+    return any(t.text.lower() in _ON_THE_WAY for t in s.own + s.phrase.post)
 
 
 def _separately(steps: list[Said]) -> None:
