@@ -50,7 +50,10 @@ _DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ"))
 #: Words that repeated between two objects keep them in one group ("to A and to B").
 _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
 #: The only fillers a list may hold between its objects ("A, B and the C"); "but" and the like end it.
-_IN_LISTS = frozenset(("the", "also", "then also", "of course"))
+_IN_LISTS = frozenset(
+    ("the", "also", "then also", "of course", "site", "room", "box", "area", "object", "spot", "station", "zone", "square",
+     "location", "point", "place", "cell", "marker", "tile", "checkpoint", "waypoint")
+)  # fmt: skip  (a noun naming the object before it: "the A site and the D site")
 _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "rooms", "places", "three", "four"))
 #: Conjunctions that never stand right before an object; there, they are some other word mistyped.
 _CONJUNCTIONS = frozenset(("though", "although", "however"))

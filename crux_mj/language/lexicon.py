@@ -51,14 +51,15 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | on the way to | on your way to | en route to | when proceeding to | while proceeding to
         | when going to | while going to | while heading to | when heading to | in going towards
         | in going to | on its way to | on the way into | up to | over to | down to | on to | trip to
-        | a trip to | a stop at | stop off at | hop over to | run to | roll to | roll over to""",
+        | a trip to | a stop at | stop off at | grab | pick up | fetch | deliver | drop off | photograph | inspect | refuel
+        | recharge | hop over to | run to | roll to | roll over to""",
     ),
     "PATH": _words(
         """through | thru | throught | via | by way of | pass through | passes through | passing through
         | passed through | passed | pass | passes | passing | pass by | passing by | cross | crosses | crossing
         | crossed | across | use | uses | using | used | take | takes | taking | took | traverse | traversing
         | from | starting from | route through | swing past | go past | goes past | going past | drive past | move past | by going through | by passing through | by using
-        | by taking | go through | goes through | going through | went through | travel through
+        | by taking | cut across | cut through | cutting across | cutting through | go through | goes through | going through | went through | travel through
         | move through | moving through | walk through | drive through | in from | out of | by | detour through | a detour through | detour via | a detour via | detour by | follow | follows the path
         | follow the path""",
     ),
@@ -83,7 +84,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
         | unvisited | left alone | leave alone | leave it alone | a miss | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
         | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
-        | out of the question | nor | keep your distance from | at a distance from | far from""",
+        | out of the question | off the table | hazard | hazards | a hazard | danger | a danger | trap | a trap
+        | rather not | i'd rather not | rather you didn't | i'd rather you didn't | i'd prefer you didn't | prefer not to | nor | keep your distance from | at a distance from | far from""",
     ),
     "POSTPONE": _words("hold off on | hold off | wait to | wait before | postpone | delay | put off"),
     "OPTIONAL": _words(
@@ -100,7 +102,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "FIRST": _words(
         """first | firstly | first of all | at first | initially | to begin | to begin with | to start
         | to start with | begin | begins | begin with | begin at | begin by | start | starts | start with
-        | start at | start by | start off at | start off by | starting with | starting at | kick off
+        | start at | start by | start off at | start off by | start off with | lead off with | lead with | open with | kick off with | starting with | starting at | kick off
         | kick off at | kick things off | kick things off at | as a first step | first step | first stop
         | the first stop | step one | 1st | before anything else | first thing | the first thing
         | first object | the first object | your first stop | first destination""",
@@ -165,7 +167,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "ANY": _words(
         """any one of | one of | exactly one of | precisely one of | any of | either of | at least one of
         | one of the following | any single one | any one | whichever one | any | some | just one of | only one of
-        | a single one of | either one | anything | anywhere | any place | any object | any room | choose between | pick between | select between | decide between"""
+        | a single one of | whichever of | either one of | either one | anything | anywhere | any place | any object | any room | choose between | pick between | select between | decide between"""
     ),
     "PRON": _words(
         """it | them | those | these | there | doing so | do so | that one | this one | both of those
@@ -194,7 +196,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         """is | are | be | being | was | were | must | should | may | might | can | could | will | would | shall
         | has to be | have to be | needs to be | need to be | has to | have to | needs to | need to | ought to
         | is supposed to | remain | remains | stay | stays | is to be | are to be
-        | must be | should be | must remain | should remain | gets | 's | is being | are being | has been | have been"""
+        | must be | should be | must remain | should remain | gets | 's | is being | are being | has been | have been | been"""
     ),
     "FILLER": _words(
         """the | a | an | please | kindly | pls | robot | robots | you | your | yours | you're | youre | you've
@@ -259,7 +261,12 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | it doesn't matter which | it does not matter which | not important | is not important | unimportant
         | not specified | is not specified | no matter which | don't worry | do not worry | never mind
         | no problem | no worries | without delay | without stopping | without hesitation | without hesitating
-        | no rush | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
+        | no rush | site | sites | station | stations | marker | markers | tile | tiles | checkpoint | checkpoints
+        | waypoint | waypoints | corner | pad | pads | node | nodes | beacon | beacons | at least once | hoping | hoped
+        | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
+        | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
+        | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
+        | measurement | plot | chart | map out | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
     ),
 }
 
@@ -366,4 +373,6 @@ def is_enumerator(words: list[str], i: int) -> bool:
     if word.isdigit():
         return True
     after = words[i + 1] if i + 1 < len(words) else ""
+    if after == "." and _ROMAN.match(word):  # "i. go to B ii. go to A": roman numerals numbering items
+        return len(word) > 1 or any(w == "ii" and v == "." for w, v in zip(words, words[1:]))
     return after == ")" and (len(word) == 1 and word.islower() or bool(_ROMAN.match(word)))

@@ -274,7 +274,19 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         negations=counted + [t for t in markers if t.kind == "POSTPONE"] + ([markers[flipped]] if flipped >= 0 else []),
         modifiers=mods,
         back_modifiers=back,
+        avoid_others=relation is None and polarity == "visit" and _restricted(own, sentence.phrases[index + 1 :]),
     )
+
+
+def _restricted(own: list[Token], after: list[Phrase]) -> bool:
+    """Whether "only" stands right before the group or its role word ("only touch A", "passing only through B"):
+    the objects named are the only ones to touch, so every other is forbidden. Before a relation that follows
+    ("only go to C after A") it is the relation's."""
+    close = [t for t in own if not (t.kind == "FILLER" and t.text.lower() in ("the", "a", "an"))][-2:]
+    if not any(t.kind == "ONLY" for t in close):
+        return False
+    following = next(iter(after), None)
+    return following is None or not any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in following.prefix)
 
 
 def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:

@@ -35,7 +35,9 @@ _NEGATIONS_AFTER_OBJECTS = frozenset(("not", "never", "without", "except", "but"
 #: Verbs that follow an object as their subject ("A needs to come first"), never an article.
 _VERBS_OF_OBJECTS = frozenset(("needs", "has", "gets", "comes", "goes", "stays", "remains", "lies", "sits"))
 #: After "I", the modals and copulas of a pronoun ("I must", "I would") do not make it an object; "I is" does.
-_PRONOUN_VERBS = frozenset(("must", "should", "may", "might", "can", "could", "will", "would", "shall", "am", "have"))
+_PRONOUN_VERBS = frozenset(
+    ("must", "should", "may", "might", "can", "could", "will", "would", "shall", "am", "have", "was", "were", "had")
+)
 
 
 def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+import itertools
 from itertools import pairwise
 
 from ..errors import InstructionError
@@ -46,6 +47,8 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 
 #: Words that put a step on the way to the goal before it.
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
+
+_ON_YOUR_WAY_TO = frozenset(("on the way to", "on your way to", "en route to", "on its way to"))
 
 #: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
 _CONDITIONS = frozenset(
@@ -491,8 +494,15 @@ def _dangling(s: Said, steps: list[Said], out: Structure) -> None:
 
 def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
     """ "Go to C through D": a waypoint said behind its goal, with no "then" between, comes before the goal."""
+    first = live[0] if live else None
+    if first in steps and len(steps) > 1 and first.clause_start and _on_your_way_to(first) and steps[1].polarity == "visit":
+        steps.remove(first)  # "On your way to D, swing by B": D after the step that follows
+        out.relations.append(Relation("before", steps[0].node, first.node, None, True))
+        _explain(out, f"{_describe(steps[0].node)} on the way to {_describe(first.node)}", first)
     for k, s in enumerate(live):
-        if s.role != "path" or s not in steps or s.seq or k == 0 or (_own_clause(s) and not _on_the_way(s)):
+        if not (s.role == "path" or _on_the_way(s)) or s not in steps or s.seq or k == 0:
+            continue
+        if _own_clause(s) and not _on_the_way(s):
             continue  # "Stop by B, and also by D": a clause of its own, not the way to B
         goal = live[k - 1]
         if goal not in steps or goal.role == "path":
@@ -500,9 +510,11 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
         following = live[k + 1] if k + 1 < len(live) else None
         if following is not None and following in steps and following.role != "path" and not following.seq:
             continue  # "through D to C": the goal follows
-        steps.remove(s)
-        out.relations.append(Relation("after", goal.node, s.node, None, True))
-        _explain(out, f"{_describe(s.node)} on the way to {_describe(goal.node)}", s)
+        way = [s] + list(itertools.takewhile(lambda x: x in steps and _continues(x), live[k + 1 :]))
+        for x in way:  # "Reach A, routing through B and then C": C is on the way too
+            steps.remove(x)
+            out.relations.append(Relation("after", goal.node, x.node, None, True))
+            _explain(out, f"{_describe(x.node)} on the way to {_describe(goal.node)}", x)
 
 
 def _own_clause(s: Said) -> bool:
@@ -513,6 +525,11 @@ def _own_clause(s: Said) -> bool:
 def _on_the_way(s: Said) -> bool:
     """Whether the phrase says it is on the way ("a detour through B on the way")."""
     return any(t.text.lower() in _ON_THE_WAY for t in s.own + s.phrase.post)
+
+
+def _on_your_way_to(s: Said) -> bool:
+    """Whether the phrase's role is "on your way to" (or "en route to" ...)."""
+    return any(t.kind == "VISIT" and t.text.lower() in _ON_YOUR_WAY_TO for t in s.own)
 
 
 def _separately(steps: list[Said]) -> None:
