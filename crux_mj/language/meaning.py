@@ -274,19 +274,30 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         negations=counted + [t for t in markers if t.kind == "POSTPONE"] + ([markers[flipped]] if flipped >= 0 else []),
         modifiers=mods,
         back_modifiers=back,
-        avoid_others=relation is None and polarity == "visit" and _restricted(own, sentence.phrases[index + 1 :]),
+        avoid_others=relation is None
+        and polarity == "visit"
+        and _restricted(own, sentence.phrases[index + 1 :])
+        and role != "path",
     )
 
 
 def _restricted(own: list[Token], after: list[Phrase]) -> bool:
-    """Whether "only" stands right before the group or its role word ("only touch A", "passing only through B"):
+    """Whether "only" stands right before the group or its role word ("only touch A", "touch only B"):
     the objects named are the only ones to touch, so every other is forbidden. Before a relation that follows
-    ("only go to C after A") it is the relation's."""
-    close = [t for t in own if not (t.kind == "FILLER" and t.text.lower() in ("the", "a", "an"))][-2:]
-    if not any(t.kind == "ONLY" for t in close):
-        return False
+    ("only go to C after A", "only go to D by entering B") it is the relation's or the way's; on a way ("go only through A or B to C") it says the way must
+    be one of them (as GLTL's commands use it), so it forbids nothing there."""
     following = next(iter(after), None)
-    return following is None or not any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in following.prefix)
+    if following is not None and any(t.kind in ("AFTER", "BEFORE", "UNTIL", "PATH") for t in following.prefix):
+        return False  # "only go to D by first entering B": the way's
+    close = [t for t in own if not (t.kind == "FILLER" and t.text.lower() in ("the", "a", "an"))][-2:]
+    if any(t.kind == "ONLY" for t in close):
+        return True
+    if any(t.kind == "ONLY" for t in own):  # "The only objects you may pass on your way to A are B and D"
+        raise InstructionError(
+            "the reader cannot tell which objects 'only' restricts here; say it next to them, "
+            "e.g. 'touch only B and D on your way to A'"
+        )
+    return False
 
 
 def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:
