@@ -76,6 +76,8 @@ def test_the_blind_corpus_development_part_reads_as_meant_with_no_polarity_error
         "reader_cases_4.jsonl",
         "reader_cases_5.jsonl",
         "reader_cases_6.jsonl",
+        "reader_cases_7.jsonl",
+        "reader_cases_8.jsonl",
     ],
 )
 def test_the_review_cases_and_our_own_corpora_read_as_meant(name):
