@@ -134,6 +134,10 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
             kind = "UNKNOWN"  # "going though C": a conjunction between a verb and its object is a word mistyped
         tokens.append(Token(kind, " ".join(words[i : i + n]), i, i + n))
         i += n
+    for k, tok in enumerate(tokens):  # "until you've done both.": "both" with no object after it is a pronoun
+        after = tokens[k + 1].kind if k + 1 < len(tokens) else "STOP"
+        if tok.kind == "BOTH" and k > 0 and tokens[k - 1].kind in ("FILLER", "VISIT") and after in ("STOP", "COMMA", "BREAK"):
+            tokens[k] = Token("PRON", tok.text, tok.start, tok.end)
     return tokens
 
 

@@ -352,6 +352,8 @@ def _resolve_pronouns(everything: list[Said]) -> None:
             satellite = nxt.phrase.group.pronoun is not None and nxt.relation is not None and not nxt.clause_start
             if satellite or (candidate.polarity == "avoid" and s.polarity == "visit" and s.relation is None):
                 continue  # "go to B but do not use D to get there": where to go is not what to avoid
+            if s.phrase.group.pronoun.text.lower() == "both" and len(candidate.phrase.group.objects) < 2:
+                continue  # "stay out of B until you've done both": both of a pair
             if candidate.phrase.group.pronoun is None:
                 s.ref = candidate
                 break
