@@ -230,7 +230,8 @@ def _formula(structure: Structure, combo: list[str]) -> Formula:
     untils += [Until(Not(Prop(x)), Prop(o)) for x, n in structure.untils if n.combine == "and" for o in n.objects]
     not_after = [Not(Eventually(And(_node_formula(n), Eventually(Prop(x))))) for x, n in structure.not_after]
     forbidden = [Always(Not(Prop(o))) for o in dict.fromkeys(structure.avoided)]
-    return conjunction(list(dict.fromkeys(chains + exclusive + alternatives + untils + not_after + forbidden)))
+    free = [Eventually(_node_formula(n)) for n in structure.free]
+    return conjunction(list(dict.fromkeys(chains + exclusive + alternatives + free + untils + not_after + forbidden)))
 
 
 def _visits(places: list[list[tuple[tuple[str, ...], bool]]]) -> tuple[list[Formula], list[Formula]]:

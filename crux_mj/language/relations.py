@@ -113,6 +113,7 @@ class Structure:
         avoided: Objects never to touch.
         untils: ``(X, node)``: X is not touched until the node's visit (``!X U node``).
         not_after: ``(X, node)``: X is not touched after the node's visit.
+        free: Visits with no place in the order: the target of "not X until Y" said alone in its sentence.
         alternatives: Clause-level "or": each entry is the branches, each a chain of steps.
         allowed: Objects excepted from "avoid all but ...": neither asked for nor forbidden.
         choices: Each ambiguity's readings and their weights (the speaker model's posterior).
@@ -125,6 +126,7 @@ class Structure:
     avoided: list[str] = field(default_factory=list)
     untils: list[tuple[str, Node]] = field(default_factory=list)
     not_after: list[tuple[str, Node]] = field(default_factory=list)
+    free: list[Node] = field(default_factory=list)
     alternatives: list[list[list[Node]]] = field(default_factory=list)
     allowed: list[str] = field(default_factory=list)
     choices: list[dict[str, float]] = field(default_factory=list)
@@ -228,6 +230,9 @@ def _sentence(said: list[Said], out: Structure) -> None:
         if r.inner and r.anchor in nodes:
             k = nodes.index(r.anchor)
             r.inner = (r.kind == "after" and k > 0) or (r.kind == "before" and k < len(nodes) - 1)
+    if len(steps) == 1 and steps[0].relation in ("until", "before") and steps[0].anchors and out.sentences:
+        if all(a.polarity == "avoid" for a in steps[0].anchors):  # "Visit B and C. Do not go to C until A.":
+            out.free.append(steps.pop().node)  # A is ordered by the until alone, not after B and C
     _alternatives(steps, out)
 
 
