@@ -421,10 +421,16 @@ def _exceptions(said: list[list[Said]]) -> None:
     """ "nothing except C": C is visited and no other object; "every object except C": C is not."""
     for sentence_said in said:
         for a, b in pairwise(sentence_said):
-            if not a.phrase.group.quantifier or not b.own or b.own[0].text.lower() not in _EXCEPT:
+            quantifier = a.phrase.group.tokens[0].text.lower().split() if a.phrase.group.quantifier else []
+            said_after = bool(b.own) and b.own[0].text.lower() in _EXCEPT
+            said_in = bool(quantifier) and not b.own and quantifier[-1] in _EXCEPT  # "nothing but A"
+            if not a.phrase.group.quantifier or not (said_after or said_in):
                 continue
             b.exception = True
-            if a.phrase.group.quantifier == "NONE":
+            if a.phrase.group.quantifier == "NONE" and _participle(a) and a is not sentence_said[0]:
+                b.polarity = "allowed"  # "Travel to B, touching nothing except A": a manner of the way, A may be
+                a.avoid_others = True  # touched, not must
+            elif a.phrase.group.quantifier == "NONE":
                 b.polarity = "visit"
                 a.avoid_others = True
             elif a.polarity == "avoid":  # "avoid all but C": C is allowed, the others are not
@@ -432,6 +438,11 @@ def _exceptions(said: list[list[Said]]) -> None:
                 a.avoid_others = True
             else:  # "visit all objects but B": B is not visited, nor touched
                 b.polarity = "avoid"
+
+
+def _participle(s: Said) -> bool:
+    """Whether the phrase's verb is a participle ("touching nothing", "passing nothing but A")."""
+    return any(t.kind in ("VISIT", "PATH") and t.text.lower().split()[0].endswith("ing") for t in s.own)
 
 
 def _check_negations_used(tokens: list[Token], said: list[list[Said]], vetted: list[Token]) -> None:
