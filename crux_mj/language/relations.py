@@ -509,7 +509,10 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
             continue
         if _own_clause(s) and not _on_the_way(s):
             continue  # "Stop by B, and also by D": a clause of its own, not the way to B
-        goal = live[k - 1]
+        j = k - 1
+        while j > 0 and live[j].polarity == "avoid" and live[j].role == "path":
+            j -= 1  # "Do not enter B through D but by A": the way not taken stands between the goal and the way
+        goal = live[j]
         if goal not in steps or goal.role == "path":
             continue
         following = live[k + 1] if k + 1 < len(live) else None
