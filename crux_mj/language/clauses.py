@@ -300,6 +300,8 @@ def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token]
         tokens_about = tokens
     while cut < len(tokens_about):
         kind = tokens[cut].kind
+        if kind == "ONLY" and cut + 1 < len(tokens) and tokens[cut + 1].kind in ("AFTER", "BEFORE", "UNTIL"):
+            break  # "Visit B only after A": the "only" is the relation's
         copula = copula or kind == "COPULA" or (kind == "NEG" and tokens[cut].text.lower().split()[0] in _COPULAS)
         if kind == "NEG" and cut + 1 < len(tokens_about) and tokens[cut + 1].kind == "COPULA":
             copula = True  # "C never gets visited": the negation before the copula is about C too

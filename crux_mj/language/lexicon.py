@@ -233,7 +233,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | on the way | on your way | on the route | en route | at the same time | keep | keeps | keeping
         | make | makes | making | made | give | gives | giving | pay | paying | set | sets | be | being
         | wheels | foot | feet | hand | hands | floor | ground | inside | outside | within | in there
-        | go in | head in | get in | come in | enter it | one square | first square | square you end up on
+        | go in | head in | get in | come in | one square | first square | square you end up on
         | which leads | leads to | that leads | it takes | takes you | while being | being sure | sure to
         | stepping | instead | them all | both | either one | a single | single | any single | at least
         | at one point | at first glance | as you please | as you like

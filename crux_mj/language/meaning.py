@@ -196,6 +196,10 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         if all(t.kind in ("AFTER", "BEFORE", "UNTIL", "ONLY", "AND") for t in part):
             carried += [t for t in part if t.kind in ("AFTER", "BEFORE", "UNTIL")]  # "after, and only after, B"
         carried += [t for t in part if t.kind == "NEG" and emphatic]
+    heading = prefix[: reset + 1]
+    if index == 0 and heading and heading[-1].kind == "BREAK":  # "First: go to D.", "last stop: A.": a label
+        if all(t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK") for t in heading):
+            carried += [t for t in heading if t.kind in ("FIRST", "LAST")]
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
     if dropped and not any(t.kind in ("NEG", "POSTPONE") for t in markers):

@@ -30,6 +30,8 @@ _GOES_WITH_OBJECTS = frozenset(
         "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY", "COPULA",
     )
 )  # fmt: skip
+#: The words of a list around its items.
+_LIST_WORDS = frozenset((",", "and", "or", "then"))
 #: Negations that may follow an object ("go to a, not b"); others ("a no-go zone") follow an article.
 _NEGATIONS_AFTER_OBJECTS = frozenset(("not", "never", "without", "except", "but", "nor", "avoiding", "other"))
 #: Verbs that follow an object as their subject ("A needs to come first"), never an article.
@@ -54,6 +56,8 @@ def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:
         letters = [i for i in range(start, end) if _letter(words, i)]
         capitals = [i for i in letters if words[i].isupper() and not _word_not_object(words, i, start)]
         chosen = capitals if capitals else [i for i in letters if words[i].islower()]
+        if capitals:  # "visit c, A, and b": a small letter in a list beside capitals names an object too
+            chosen = sorted(chosen + [i for i in letters if words[i].islower() and _listed(words, i, known)])
         for i in chosen:
             if _word_not_object(words, i, start):
                 continue
@@ -66,6 +70,15 @@ def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:
     return found
 
 
+def _listed(words: list[str], i: int, known: dict[str, str]) -> bool:
+    """Whether the small letter at ``i`` is an arena's object between list words ("c, A, and b"); never "a" or "i"."""
+    if words[i] in ("a", "i") or words[i] not in known:
+        return False
+    before = words[i - 1].lower() if i > 0 else ""
+    after = words[i + 1].lower() if i + 1 < len(words) else ""
+    return before in _LIST_WORDS or after in _LIST_WORDS
+
+
 def _letter(words: list[str], i: int) -> bool:
     word = words[i]
     return len(word) == 1 and word.isascii() and word.isalpha() and not is_enumerator(words, i)
@@ -76,7 +89,7 @@ def _word_not_object(words: list[str], i: int, sentence_start: int) -> bool:
     word = words[i]
     if word not in ("a", "A", "i", "I") or (word == "A" and i != sentence_start):
         return False
-    if i + 1 >= len(words) or words[i + 1] in PUNCTUATION or _letter(words, i + 1):
+    if i + 1 >= len(words) or words[i + 1] in PUNCTUATION or _letter(words, i + 1) or is_enumerator(words, i + 1):
         return False
     following = words[i + 1].lower()
     if following[:1].isdigit():  # "1. A 2. C": a number follows an object, not an article
