@@ -113,7 +113,7 @@ class Structure:
         avoided: Objects never to touch.
         untils: ``(X, node)``: X is not touched until the node's visit (``!X U node``).
         not_after: ``(X, node)``: X is not touched after the node's visit.
-        free: Visits with no place in the order: the target of "not X until Y" said alone in its sentence.
+        free: Visits with no place in the order: the target of "not X until Y" where X is visited too.
         alternatives: Clause-level "or": each entry is the branches, each a chain of steps.
         allowed: Objects excepted from "avoid all but ...": neither asked for nor forbidden.
         choices: Each ambiguity's readings and their weights (the speaker model's posterior).
@@ -230,9 +230,14 @@ def _sentence(said: list[Said], out: Structure) -> None:
         if r.inner and r.anchor in nodes:
             k = nodes.index(r.anchor)
             r.inner = (r.kind == "after" and k > 0) or (r.kind == "before" and k < len(nodes) - 1)
-    if len(steps) == 1 and steps[0].relation in ("until", "before") and steps[0].anchors and out.sentences:
-        if all(a.polarity == "avoid" for a in steps[0].anchors):  # "Visit B and C. Do not go to C until A.":
-            out.free.append(steps.pop().node)  # A is ordered by the until alone, not after B and C
+    visited = {o for sentence in out.sentences for n in sentence for o in _objects(n)}
+    for s in list(steps):  # "Visit B and C. Do not go to C until A.": A is ordered by the until alone, not after C
+        if s.relation not in ("until", "before") or not s.anchors or not all(a.polarity == "avoid" for a in s.anchors):
+            continue
+        kept = {o for a in s.anchors for o in (a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects)}
+        if kept <= visited | {o for x in steps if x is not s and x.node is not None for o in _objects(x.node)}:
+            steps.remove(s)
+            out.free.append(s.node)
     _alternatives(steps, out)
 
 
@@ -523,6 +528,11 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
             steps.remove(x)
             out.relations.append(Relation("after", goal.node, x.node, None, True))
             _explain(out, f"{_describe(x.node)} on the way to {_describe(goal.node)}", x)
+
+
+def _objects(node: Node) -> tuple[str, ...]:
+    """The objects a step visits, its parts' included."""
+    return node.objects + tuple(o for p in node.parts for o in _objects(p))
 
 
 def _own_clause(s: Said) -> bool:
