@@ -255,6 +255,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     if first and last:  # "first ... last" in one phrase: the later word wins
         position = [t for t in markers + phrase.post if t.kind in ("FIRST", "LAST")][-1].kind
         first, last = position == "FIRST", position == "LAST"
+    pre = any(t.kind == "PRE" for t in markers + phrase.post)  # "before that": "sometime before that" is no "also"
     split = max((i for i, t in enumerate(prefix) if t.kind in RESETS | {"COMMA"}), default=-1)
     back = [t for t in prefix[: split + 1] if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
     mods = [t for t in prefix[split + 1 :] + phrase.post if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
@@ -270,8 +271,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         last=last,
         seq=seq,
         alt=alt,
-        separately=any(t.kind == "SEPARATELY" for t in markers + phrase.post),
-        pre=any(t.kind == "PRE" for t in markers) or any(t.kind == "PRE" for t in phrase.post),
+        separately=any(t.kind == "SEPARATELY" for t in markers + phrase.post) and relation is None and not pre,
+        pre=pre,
         clause_start=index == 0 or split >= 0,
         own=own,
         word=word,
