@@ -70,7 +70,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | avoids | avoided | avoiding | except | excepting | excluding | exclude | but not | other than
         | rather than | instead of | opposite of | the opposite of | non | none of | skip | skips | skipping
         | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
-        | goes around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
+        | goes around | detour around | a detour around | route around | steer around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
         | forget | forgetting | ignore | ignoring | omit | omitting | leave out | steer clear of
         | steering clear of | steers clear of | stay clear of | staying clear of | steer well clear of | steering well clear of | steer away from | steering away from | move away from
         | stay away | keep away | steer completely clear of | stay completely clear of

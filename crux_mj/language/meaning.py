@@ -228,6 +228,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     negations = min(len(particles), 1) + len(counted) - len(particles)
     if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
         negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
+    if relation is not None and negations % 2 and word.lower().split()[0] == "having":
+        relation = None  # "having avoided A all along": a manner, not an order; the avoidance holds throughout
     if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
         words = " ".join(t.text for t in own + phrase.group.tokens)
         raise InstructionError(

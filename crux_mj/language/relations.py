@@ -357,7 +357,8 @@ def _anchor(live: list[Said], k: int, s: Said) -> None:
             if x.node is not None or x.polarity == "avoid":
                 s.anchors.append(x)
         return
-    before = [x for x in live[:k] if x.relation is None and (x.node is not None or x.polarity == "avoid")]
+    joined = any(t.kind == "AND" for t in s.phrase.prefix)  # "avoid A ... and having visited B": not about A
+    before = [x for x in live[:k] if x.relation is None and (x.node is not None or (x.polarity == "avoid" and not joined))]
     if before:
         s.anchors = [before[-1]]
 
