@@ -266,7 +266,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | only need to | only needs to | only have to | only has to | you only need | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
+        | measurement | plot | chart | map out | no exceptions | no exception | without exception | spend | spend time | linger | sticking | stick | only need to | only needs to | only have to | only has to | you only need | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
     ),
 }
 

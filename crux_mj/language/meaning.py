@@ -87,7 +87,7 @@ _MODIFIERS = frozenset(("ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "ANY", "
 
 _ORDER_WORDS = (
     "any", "whatever", "whichever", "either", "no ", "not", "matter", "irrelevant", "pick", "choose", "choice",
-    "up to you", "free", "flexible", "random", "like", "please", "want",
+    "up to you", "free", "flexible", "random", "like", "please", "want", "call", "discretion", "preference",
 )  # fmt: skip
 
 
@@ -247,6 +247,10 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         polarity = "optional"  # "if you like", "is fine to touch"; but "is not allowed to skip C" asks for C
     else:
         polarity = "visit"
+    # "A is the only other object you may touch": behind a copula, "only" makes the group the only one allowed
+    only_behind = bool(phrase.post) and phrase.post[0].kind == "COPULA" and any(t.kind == "ONLY" for t in phrase.post)
+    if only_behind and polarity == "optional":
+        polarity = "allowed"
     roles = [t for t in markers + _behind_copula(phrase.post) if t.kind in ("VISIT", "PATH", "FIRST", "LAST")]
     role = "bare" if not roles else ("path" if roles[-1].kind == "PATH" else "goal")
     if phrase.group.quantifier in ("ALL", "REST") and role == "bare" and polarity == "visit":
@@ -282,9 +286,10 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         modifiers=mods,
         back_modifiers=back,
         avoid_others=relation is None
-        and polarity == "visit"
-        and _restricted(own, sentence.phrases[index + 1 :])
-        and role != "path",
+        and (
+            (polarity == "visit" and _restricted(own, sentence.phrases[index + 1 :]) and role != "path")
+            or (only_behind and polarity in ("visit", "allowed"))
+        ),
     )
 
 
