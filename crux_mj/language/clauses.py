@@ -49,11 +49,12 @@ _AFTER_COPULA = frozenset(("NEG", "VISIT", "PATH", "ANY"))
 _DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ"))
 #: Words that repeated between two objects keep them in one group ("to A and to B").
 _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
-#: The only fillers a list may hold between its objects ("A, B and the C"); "but" and the like end it.
+#: The only fillers a list may hold between its objects ("A, B and the C", "the A site and the D site");
+#: "but" and the like end it.
 _IN_LISTS = frozenset(
-    ("the", "also", "then also", "of course", "site", "room", "box", "area", "object", "spot", "station", "zone", "square",
-     "location", "point", "place", "cell", "marker", "tile", "checkpoint", "waypoint")
-)  # fmt: skip  (a noun naming the object before it: "the A site and the D site")
+    ("the", "also", "then also", "of course", "site", "room", "box", "area", "object", "spot", "station", "zone",
+     "square", "location", "point", "place", "cell", "marker", "tile", "checkpoint", "waypoint")
+)  # fmt: skip
 _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "rooms", "places", "three", "four"))
 #: Conjunctions that never stand right before an object; there, they are some other word mistyped.
 _CONJUNCTIONS = frozenset(("though", "although", "however"))
@@ -136,7 +137,12 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
         i += n
     for k, tok in enumerate(tokens):  # "until you've done both.": "both" with no object after it is a pronoun
         after = tokens[k + 1].kind if k + 1 < len(tokens) else "STOP"
-        if tok.kind == "BOTH" and k > 0 and tokens[k - 1].kind in ("FILLER", "VISIT") and after in ("STOP", "COMMA", "BREAK"):
+        if (
+            tok.kind == "BOTH"
+            and k > 0
+            and tokens[k - 1].kind in ("FILLER", "VISIT")
+            and after in ("STOP", "COMMA", "BREAK")
+        ):
             tokens[k] = Token("PRON", tok.text, tok.start, tok.end)
     return tokens
 

@@ -138,9 +138,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
     "ONLY": _words("only | only ever | solely | strictly only"),
-    "AND": _words(
-        "and | as well as | plus | along with | together with | & | in addition to | while | whilst"
-    ),
+    "AND": _words("and | as well as | plus | along with | together with | & | in addition to | while | whilst"),
     "OR": _words("or | or else | alternatively | or otherwise"),
     "EITHER": _words("either"),
     "BOTH": _words("both"),

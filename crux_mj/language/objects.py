@@ -98,4 +98,9 @@ def _word_not_object(words: list[str], i: int, sentence_start: int) -> bool:
     if word.lower() == "i":
         return following in _PRONOUN_VERBS or not (kind in _GOES_WITH_OBJECTS or following in _NEGATIONS_AFTER_OBJECTS)
     negation = kind == "NEG" and following not in ("no", "non")  # "A must not be entered": A is the subject
-    return not (kind in _GOES_WITH_OBJECTS or negation or following in _NEGATIONS_AFTER_OBJECTS or following in _VERBS_OF_OBJECTS)
+    return not (
+        kind in _GOES_WITH_OBJECTS
+        or negation
+        or following in _NEGATIONS_AFTER_OBJECTS
+        or following in _VERBS_OF_OBJECTS
+    )

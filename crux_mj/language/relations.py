@@ -7,21 +7,27 @@ relates the phrases (rules 2 to 5):
    an even one visits it; "if you like" makes it optional.
 2. **Relations.** ``after`` / ``before`` / ``until`` (and their synonyms: once, having, prior to,
    ahead of, later than, precedes ...) make a group a *target* that is ordered against an
-   *anchor*: the steps that follow when the relation is stated first ("Before C, go to A"), the
-   relation before it in a chain ("A after B after C"), else the step before it ("Go to C, but
-   only after A"). Against a forbidden anchor, ``until`` / ``before`` keep it away only until
-   the target ("avoid C until A": ``!C U A``) and ``after`` forbids it after ("!F(A & F C)").
-   "only after" / "not before" also keep the anchor away until the target. "before that" / "before
-   doing so" order a clause's steps before the step said just before it. A target that is
-   already a step is the same visit, so relations may anchor a middle step from both sides.
+   *anchor*: the steps that follow when the relation is stated first ("Before C, go to A"; not
+   past a break, nor an avoidance joined on by "and"), the relation before it in a chain ("A
+   after B after C"), else the step before it ("Go to C, but only after A"). Against a forbidden
+   anchor, ``until`` / ``before`` keep it away only until the target ("avoid C until A":
+   ``!C U A``) and ``after`` forbids it after ("!F(A & F C)"); where the object kept away is
+   visited too, the target has no place of its own in the written order. "only after" / "not
+   before" also keep the anchor away until the target. "before that" / "before doing so" order
+   a clause's steps before the step said just before it. A target that is already a step is the
+   same visit, so relations may anchor a middle step from both sides.
 3. **Order.** Otherwise steps follow each other as written; ``first`` / ``last`` (start with,
-   end at, final stop ...) put a step at the front or the back; "through X" / "via X" behind a
-   goal puts X before it; "in any order", "order does not matter" (and the like) let a group,
-   or the steps before, be visited in any order; "separately" lets two steps be.
+   end at, final stop ...) put a step at the front or the back; "through X" / "via X" (with its
+   "and then Y") or "X on the way" behind a goal puts X before it, as does "On your way to D,
+   X"; "in any order", "order does not matter" (and the like) let a group, or the steps before,
+   be visited in any order; "separately", "also" and "at some point" let two steps be.
 4. **Groups.** "A and B" and "A or B" follow the speaker model's ambiguities; "both", "in any
    order", "or both", "but not both", "one of" settle them. A clause-level "or" ("Go to A then
-   B, or go to B then C") makes alternatives. Quantifiers: "every object" (all not forbidden),
-   "the others", "nothing except X" / "nowhere else" (X, and no other object), "any room".
+   B, or go to B then C", "A to C or B to C") makes alternatives. Quantifiers: "every object"
+   (all not forbidden), "the others", "nothing except X" / "nowhere else" (X, and no other
+   object; behind a goal, "touching nothing except X" allows X), "any room". "only" right
+   before a visit's group or verb ("only touch A and B"), or behind a copula ("A is the only
+   object you may touch"), forbids every other object.
 5. **Pronouns** ("it", "there", "them", "doing so") stand for the group named before, so a
    label before a colon takes what is said of it ("A: avoid it").
 
@@ -34,8 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-import itertools
-from itertools import pairwise
+from itertools import pairwise, takewhile
 
 from ..errors import InstructionError
 from .meaning import Said, group_names, read_phrases
@@ -234,7 +239,9 @@ def _sentence(said: list[Said], out: Structure) -> None:
     for s in list(steps):  # "Visit B and C. Do not go to C until A.": A is ordered by the until alone, not after C
         if s.relation not in ("until", "before") or not s.anchors or not all(a.polarity == "avoid" for a in s.anchors):
             continue
-        kept = {o for a in s.anchors for o in (a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects)}
+        kept = {
+            o for a in s.anchors for o in (a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects)
+        }
         if kept <= visited | {o for x in steps if x is not s and x.node is not None for o in _objects(x.node)}:
             steps.remove(s)
             out.free.append(s.node)
@@ -352,13 +359,19 @@ def _anchor(live: list[Said], k: int, s: Said) -> None:
         s.front = True
         first = live.index(later[0])
         for x in live[first:]:
-            if x.relation is not None or x.pre or (x is not later[0] and (_opens_new_clause(x) or x.polarity == "avoid")):
+            if (
+                x.relation is not None
+                or x.pre
+                or (x is not later[0] and (_opens_new_clause(x) or x.polarity == "avoid"))
+            ):
                 break  # past a break, or at an avoidance joined on ("and keep clear of C"): for the whole episode
             if x.node is not None or x.polarity == "avoid":
                 s.anchors.append(x)
         return
     joined = any(t.kind == "AND" for t in s.phrase.prefix)  # "avoid A ... and having visited B": not about A
-    before = [x for x in live[:k] if x.relation is None and (x.node is not None or (x.polarity == "avoid" and not joined))]
+    before = [
+        x for x in live[:k] if x.relation is None and (x.node is not None or (x.polarity == "avoid" and not joined))
+    ]
     if before:
         s.anchors = [before[-1]]
 
@@ -506,7 +519,13 @@ def _dangling(s: Said, steps: list[Said], out: Structure) -> None:
 def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
     """ "Go to C through D": a waypoint said behind its goal, with no "then" between, comes before the goal."""
     first = live[0] if live else None
-    if first in steps and len(steps) > 1 and first.clause_start and _on_your_way_to(first) and steps[1].polarity == "visit":
+    if (
+        first in steps
+        and len(steps) > 1
+        and first.clause_start
+        and _on_your_way_to(first)
+        and steps[1].polarity == "visit"
+    ):
         steps.remove(first)  # "On your way to D, swing by B": D after the step that follows
         out.relations.append(Relation("before", steps[0].node, first.node, None, True))
         _explain(out, f"{_describe(steps[0].node)} on the way to {_describe(first.node)}", first)
@@ -524,7 +543,7 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
         following = live[k + 1] if k + 1 < len(live) else None
         if following is not None and following in steps and following.role != "path" and not following.seq:
             continue  # "through D to C": the goal follows
-        way = [s] + list(itertools.takewhile(lambda x: x in steps and _continues(x), live[k + 1 :]))
+        way = [s] + list(takewhile(lambda x: x in steps and _continues(x), live[k + 1 :]))
         for x in way:  # "Reach A, routing through B and then C": C is on the way too
             steps.remove(x)
             out.relations.append(Relation("after", goal.node, x.node, None, True))
