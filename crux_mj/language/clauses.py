@@ -60,6 +60,8 @@ _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "r
 _CONJUNCTIONS = frozenset(("though", "although", "however"))
 _SUBJECT_VERBS = frozenset(("has", "have", "had", "needs", "need", "does", "did", "do", "will", "would", "gets"))
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
+#: Prepositions that put a quantifier's things at an object ("anything at C", "everything in B").
+_AT = frozenset(("at", "in", "on", "from", "to", "inside", "near", "by"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
 _COPULAS = frozenset(
     ("is", "isn't", "isnt", "are", "aren't", "arent", "must", "mustn't", "mustnt", "should", "shouldn't", "shouldnt",
@@ -190,7 +192,8 @@ def _starts_group(tokens: list[Token], i: int) -> bool:
     if kind in ("OBJ", "PRON", "REST", "NONE"):
         return not (kind == "PRON" and _subject_pronoun(tokens, i))
     if kind in ("ALL", "ANY"):  # "every object", "any room": a quantifier unless objects follow ("one of A and B")
-        return _next_object(tokens, i + 1) is None
+        at = i + 2 < len(tokens) and tokens[i + 1].text.lower() in _AT and tokens[i + 2].kind == "OBJ"
+        return _next_object(tokens, i + 1) is None and not at  # "anything at C": the things at C, so C
     return False
 
 
@@ -225,7 +228,8 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
     if tok.kind in _QUANTIFIERS:
         return Group((), quantifier=tok.kind, tokens=[tok]), i + 1
     role = next((t.text.lower() for t in reversed(prefix) if t.kind in ("VISIT", "PATH", "NEG", "FIRST", "LAST")), "")
-    repeats = {role, role.split()[-1]} if role else set()  # "go to A and to B": the verb, or its preposition
+    # "go to A and to B", "stay out of C and also out of D": the verb, or its preposition
+    repeats = {" ".join(role.split()[k:]) for k in range(len(role.split()))} if role else set()
     relation = any(t.kind in ("AFTER", "BEFORE", "UNTIL") for t in prefix)
     if relation:  # "before A and before B": the relation word again keeps the group
         repeats.add(next(t.text.lower() for t in reversed(prefix) if t.kind in ("AFTER", "BEFORE", "UNTIL")))
@@ -240,7 +244,7 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
             tokens[j].kind in _GLUE
             or tokens[j].kind in ("EITHER", "BOTH")
             or tokens[j].text.lower() in repeats
-            or (tokens[j].kind == "FILLER" and tokens[j].text.lower() in _IN_LISTS)
+            or (tokens[j].kind in ("FILLER", "SEPARATELY") and tokens[j].text.lower() in _IN_LISTS)
         ):
             seen.append(tokens[j])
             j += 1
@@ -254,6 +258,8 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
             break  # "A before C and B after C": the object after "and" starts a relation of its own
         if len(objects) == 1 and seen and seen[0].kind == "COMMA" and any(t.kind in ("AND", "OR") for t in seen):
             break  # "after A, and C after B": a comma and a conjunction after one object start a clause
+        if role and all(t.kind == "COMMA" for t in seen) and j + 1 < len(tokens) and tokens[j + 1].kind == "COPULA":
+            break  # "Go to A, C is off limits": the object after the comma is the subject of a clause of its own
         if route_end and _route_start(tokens, j):
             break  # "A to C or B to C": the list word joins two routes, not two objects
         joins.update(t.kind for t in seen if t.kind in _GLUE)

@@ -138,7 +138,9 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
     "ONLY": _words("only | only ever | solely | strictly only"),
-    "AND": _words("and | as well as | plus | along with | together with | & | in addition to | while | whilst"),
+    "AND": _words(
+        "and | as well as | plus | along with | together with | and also | & | in addition to | while | whilst"
+    ),
     "OR": _words("or | or else | alternatively | or otherwise"),
     "EITHER": _words("either"),
     "BOTH": _words("both"),
@@ -175,7 +177,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | the following objects | one of these | either of these | both of these"""
     ),
     "SEPARATELY": _words(
-        "separately | independently | also | and also | at some point | at some other point | at another point"
+        "separately | independently | also | at some point | at some other point | at another point"
         " | at some stage | at some time | at some other time | sometime | some time"
     ),
     "ANY_ORDER": _words(
@@ -264,7 +266,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | no exceptions | no exception | without exception | spend | spend time | linger | sticking | stick | only need to | only needs to | only have to | only has to | you only need | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
+        | measurement | plot | chart | map out | no exceptions | no exception | without exception | spend | spend time | linger | only need to | only needs to | only have to | only has to | you only need | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
     ),
 }
 

@@ -67,6 +67,13 @@ _POINTING_AHEAD = frozenset(
 )  # fmt: skip
 
 
+#: Negations that describe an object as bad rather than deny: they never cancel another negation.
+_DESCRIBING = frozenset(
+    ("hazard", "hazards", "a hazard", "danger", "a danger", "trap", "a trap", "lava", "dangerous", "hazardous",
+     "unsafe", "closed", "blocked", "broken", "restricted", "toxic", "repaired", "under repair", "out of order",
+     "off limits", "forbidden", "prohibited", "banned", "taboo", "out of bounds", "no go", "off the table",
+     "out of the question", "untouched", "unvisited")
+)  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
     ("not", "no", "never", "don't", "dont", "do not", "does not", "doesn't", "doesnt", "did not", "didn't", "isn't",
@@ -78,7 +85,7 @@ _PARTICLES = frozenset(
 
 
 #: Words that say a group is told what the group before it was ("C too").
-_ALSO = frozenset(("too", "as well", "also", "likewise", "either"))
+_ALSO = frozenset(("too", "as well", "also", "and also", "likewise", "either"))
 _LEAVE = frozenset(("leave", "let", "leaving", "left"))
 
 
@@ -224,8 +231,12 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     counted += [t for t in _behind_copula(phrase.post) if t.kind == "NEG"]
     # "not" and its kind count once however often they are said ("Don't, under no circumstances, visit A");
     # a negative word after one cancels it ("don't miss B", "never forget C", "can't finish without B")
-    particles = [t for t in counted if t.kind == "NEITHER" or t.text.lower() in _PARTICLES]
-    negations = min(len(particles), 1) + len(counted) - len(particles)
+    # a word that says the object is bad ("the hazard at C", "the forbidden C") cancels no "avoid": it counts
+    # only alone, and once
+    describing = [t for t in counted if t.text.lower() in _DESCRIBING]
+    scored = [t for t in counted if t not in describing] or describing[:1]
+    particles = [t for t in scored if t.kind == "NEITHER" or t.text.lower() in _PARTICLES]
+    negations = min(len(particles), 1) + len(scored) - len(particles)
     if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
         negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
     if relation is not None and negations % 2 and word.lower().split()[0] == "having":
@@ -261,6 +272,7 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     if first and last:  # "first ... last" in one phrase: the later word wins
         position = [t for t in markers + phrase.post if t.kind in ("FIRST", "LAST")][-1].kind
         first, last = position == "FIRST", position == "LAST"
+    and_also = reset >= 0 and prefix[reset].text.lower() == "and also"  # "and also by D": a step of its own
     pre = any(t.kind == "PRE" for t in markers + phrase.post)  # "before that": "sometime before that" is no "also"
     split = max((i for i, t in enumerate(prefix) if t.kind in RESETS | {"COMMA"}), default=-1)
     back = [t for t in prefix[: split + 1] if t.kind in _MODIFIERS and t.kind != "SEPARATELY"]
@@ -277,7 +289,9 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         last=last,
         seq=seq,
         alt=alt,
-        separately=any(t.kind == "SEPARATELY" for t in markers + phrase.post) and relation is None and not pre,
+        separately=(any(t.kind == "SEPARATELY" for t in markers + phrase.post) or and_also)
+        and relation is None
+        and not pre,
         pre=pre,
         clause_start=index == 0 or split >= 0,
         own=own,
@@ -299,8 +313,9 @@ def _restricted(own: list[Token], after: list[Phrase]) -> bool:
     ("only go to C after A", "only go to D by entering B") it is the relation's or the way's; on a way ("go only through A or B to C") it says the way must
     be one of them (as GLTL's commands use it), so it forbids nothing there."""
     following = next(iter(after), None)
-    if following is not None and any(t.kind in ("AFTER", "BEFORE", "UNTIL", "PATH") for t in following.prefix):
-        return False  # "only go to D by first entering B": the way's
+    joined = following is not None and not any(t.kind in ("COMMA", "BREAK", "AND", "OR") for t in following.prefix)
+    if joined and any(t.kind in ("AFTER", "BEFORE", "UNTIL", "PATH") for t in following.prefix):
+        return False  # "only go to D by first entering B": the way's; but not "touch only A, but not before B"
     close = [t for t in own if not (t.kind == "FILLER" and t.text.lower() in ("the", "a", "an"))][-2:]
     if any(t.kind == "ONLY" for t in close):
         return True
@@ -397,10 +412,17 @@ def _resolve_pronouns(everything: list[Said]) -> None:
 def _ellipses(everything: list[Said]) -> None:
     """ "A is off limits, C too": a bare group with "too" / "as well" / "also" is told what the one before was."""
     for previous, s in pairwise(everything):
-        words = {t.text.lower() for t in s.own + s.phrase.post}
-        bare = s.role == "bare" and s.relation is None and not s.negations and words & _ALSO
+        words = {t.text.lower() for t in s.own + s.phrase.post + s.phrase.prefix[-1:]}  # "..., and also D"
+        so_is = len(s.own) >= 2 and s.own[-2].text.lower() in ("so", "as", "and so") and s.own[-1].kind == "COPULA"
+        bare = s.role == "bare" and s.relation is None and not s.negations and (words & _ALSO or so_is)
         if bare and previous.polarity in ("avoid", "optional") and previous.relation is None:
             s.polarity = previous.polarity
+        # "Keep away from D, and also from C": the preposition of the negation again, without a verb
+        said_again = [t for t in s.own if t.kind in ("VISIT", "PATH")]
+        negated = [t.text.lower() for t in previous.negations if t.kind == "NEG"]
+        if said_again and previous.polarity == "avoid" and s.polarity == "visit" and s.relation is None:
+            if not s.negations and all(any(n.endswith(" " + t.text.lower()) for n in negated) for t in said_again):
+                s.polarity = "avoid"
 
 
 def _manner(said: list[list[Said]]) -> None:

@@ -30,6 +30,11 @@ _GOES_WITH_OBJECTS = frozenset(
         "ANY_ORDER", "IN_ORDER", "OR_BOTH", "NOT_BOTH", "OPTIONAL", "SEPARATELY", "COPULA",
     )
 )  # fmt: skip
+#: The first words of negations that deny a verb ("A must not", "A is never"), not describe a noun ("A dangerous").
+_VERBAL = frozenset(
+    ("not", "never", "must", "mustn't", "cannot", "can't", "can", "should", "shouldn't", "is", "isn't", "are", "aren't",
+     "will", "won't", "may", "does", "doesn't", "do", "don't", "did", "didn't", "would", "wouldn't")
+)  # fmt: skip
 #: The words of a list around its items.
 _LIST_WORDS = frozenset((",", "and", "or", "then"))
 #: Negations that may follow an object ("go to a, not b"); others ("a no-go zone") follow an article.
@@ -38,7 +43,23 @@ _NEGATIONS_AFTER_OBJECTS = frozenset(("not", "never", "without", "except", "but"
 _VERBS_OF_OBJECTS = frozenset(("needs", "has", "gets", "comes", "goes", "stays", "remains", "lies", "sits"))
 #: After "I", the modals and copulas of a pronoun ("I must", "I would") do not make it an object; "I is" does.
 _PRONOUN_VERBS = frozenset(
-    ("must", "should", "may", "might", "can", "could", "will", "would", "shall", "am", "have", "was", "were", "had")
+    (
+        "must",
+        "should",
+        "may",
+        "might",
+        "can",
+        "could",
+        "will",
+        "would",
+        "shall",
+        "am",
+        "have",
+        "was",
+        "were",
+        "had",
+        "also",
+    )
 )
 
 
@@ -57,7 +78,8 @@ def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:
         capitals = [i for i in letters if words[i].isupper() and not _word_not_object(words, i, start)]
         chosen = capitals if capitals else [i for i in letters if words[i].islower()]
         if capitals:  # "visit c, A, and b": a small letter in a list beside capitals names an object too
-            chosen = sorted(chosen + [i for i in letters if words[i].islower() and _listed(words, i, known)])
+            listed = [i for i in letters if words[i].islower() and _listed(words, i, known)]
+            chosen = sorted(chosen + [i for i in listed if not _word_not_object(words, i, start)])
         for i in chosen:
             if _word_not_object(words, i, start):
                 continue
@@ -71,8 +93,8 @@ def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:
 
 
 def _listed(words: list[str], i: int, known: dict[str, str]) -> bool:
-    """Whether the small letter at ``i`` is an arena's object between list words ("c, A, and b"); never "a" or "i"."""
-    if words[i] in ("a", "i") or words[i] not in known:
+    """Whether the small letter at ``i`` is an arena's object between list words ("c, A, and b", "never c or a")."""
+    if words[i] not in known:
         return False
     before = words[i - 1].lower() if i > 0 else ""
     after = words[i + 1].lower() if i + 1 < len(words) else ""
@@ -97,7 +119,7 @@ def _word_not_object(words: list[str], i: int, sentence_start: int) -> bool:
     kind, _ = phrase_at(words, i + 1, set())
     if word.lower() == "i":
         return following in _PRONOUN_VERBS or not (kind in _GOES_WITH_OBJECTS or following in _NEGATIONS_AFTER_OBJECTS)
-    negation = kind == "NEG" and following not in ("no", "non")  # "A must not be entered": A is the subject
+    negation = kind == "NEG" and following in _VERBAL  # "A must not be entered": A is the subject
     return not (
         kind in _GOES_WITH_OBJECTS
         or negation

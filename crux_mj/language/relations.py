@@ -355,7 +355,7 @@ def _anchor(live: list[Said], k: int, s: Said) -> None:
         s.anchors = [previous]  # "A after B after C": C is before B
         return
     later = [x for x in live[k + 1 :] if x.relation is None]
-    if s.clause_start and later and _opens_clause(live, later[0]) and not _opens_new_clause(later[0]):
+    if s.clause_start and later and _opens_clause(live, later[0]) and not _after_semicolon(later[0]):
         s.front = True
         first = live.index(later[0])
         for x in live[first:]:
@@ -390,6 +390,10 @@ def _opens_clause(live: list[Said], x: Said) -> bool:
     return not any(
         t.kind in ("AND", "OR", "SEQ", "ORDINAL", "NUM") or t.text.lower() in ("but", "and") for t in x.phrase.prefix
     )
+
+
+def _after_semicolon(x: Said) -> bool:
+    return any(t.text == ";" for t in x.phrase.prefix)
 
 
 def _opens_new_clause(x: Said) -> bool:
@@ -432,8 +436,8 @@ def _relate(s: Said, steps: list[Said], out: Structure) -> None:
             else:
                 out.not_after += [(x, target) for x in objects]
                 _explain(out, f"not {' or '.join(objects)} after {_describe(target)}", s)
-        if s.new and (s.relation in ("until", "before") or not visits):
-            steps.insert(_position(steps, s), s)  # "avoid C until A": A is a visit, where it is written
+        if s.new and not visits:  # "avoid C until A": A is a visit, where it is written; with visits among the
+            steps.insert(_position(steps, s), s)  # anchors, the order below places it
         if not visits and not any(a.polarity == "postpone" for a in s.anchors):
             return
     for a in s.anchors:
@@ -524,7 +528,10 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
         and len(steps) > 1
         and first.clause_start
         and _on_your_way_to(first)
+        and len(live) > 1
+        and live[1] is steps[1]
         and steps[1].polarity == "visit"
+        and not (steps[1].seq or steps[1].first or steps[1].last)
     ):
         steps.remove(first)  # "On your way to D, swing by B": D after the step that follows
         out.relations.append(Relation("before", steps[0].node, first.node, None, True))
@@ -543,7 +550,7 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
         following = live[k + 1] if k + 1 < len(live) else None
         if following is not None and following in steps and following.role != "path" and not following.seq:
             continue  # "through D to C": the goal follows
-        way = [s] + list(takewhile(lambda x: x in steps and _continues(x), live[k + 1 :]))
+        way = [s] + list(takewhile(lambda x: x in steps and _continues(x) and x.role == "bare", live[k + 1 :]))
         for x in way:  # "Reach A, routing through B and then C": C is on the way too
             steps.remove(x)
             out.relations.append(Relation("after", goal.node, x.node, None, True))
@@ -557,7 +564,7 @@ def _objects(node: Node) -> tuple[str, ...]:
 
 def _own_clause(s: Said) -> bool:
     """Whether "also" joins the phrase on as a step of its own ("and also by D")."""
-    return any(t.kind == "SEPARATELY" for t in s.phrase.prefix)
+    return any(t.kind == "SEPARATELY" or t.text.lower() == "and also" for t in s.phrase.prefix)
 
 
 def _on_the_way(s: Said) -> bool:
