@@ -139,6 +139,8 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
         i += n
     for k, tok in enumerate(tokens):  # "until you've done both.": "both" with no object after it is a pronoun
         after = tokens[k + 1].kind if k + 1 < len(tokens) else "STOP"
+        if tok.kind == "AFTER" and tok.text.lower() == "after" and after == "VISIT" and k and tokens[k - 1].kind == "AND":
+            tokens[k] = Token("SEQ", tok.text, tok.start, tok.end)  # "go to B and after to A": afterwards
         if (
             tok.kind == "BOTH"
             and k > 0
@@ -201,6 +203,8 @@ def _subject_pronoun(tokens: list[Token], i: int) -> bool:
     """Whether the pronoun at ``i`` is a clause's subject ("it needs to visit A", "it is closed"): not an object."""
     if tokens[i].text.lower() not in ("it", "they", "this", "that", "these", "those", "there", "which"):
         return False
+    if tokens[i].text.lower() == "there":  # "there is ...": a subject only before a copula ("done there head to A")
+        return i + 1 < len(tokens) and tokens[i + 1].kind == "COPULA"
     before = tokens[i - 1].kind if i > 0 else "BREAK"
     after = tokens[i + 1].kind if i + 1 < len(tokens) else "BREAK"
     if tokens[i].text.lower() == "which":  # a relative pronoun only after a comma: ", which you must not touch"

@@ -170,7 +170,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | a single one of | whichever of | either one of | either one | anything | anywhere | any place | any object | any room | choose between | pick between | select between | decide between"""
     ),
     "PRON": _words(
-        """it | them | those | these | there | doing so | do so | that one | this one | both of those
+        """it | them | those | these | there | doing so | do so | do this | do that | doing this | doing that | that one | this one | both of those
         | both of them | either of them | one of them | each of them | which | that is done | that's done
         | this is done | that is finished | it is done | that place | that object | the latter | the following
         | any of these | any of the following | all of these | all of the following | each of these | these objects
