@@ -38,6 +38,7 @@ visit.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise, takewhile
@@ -50,6 +51,12 @@ from .speaker import construction_weights
 _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single one of", "precisely one of"))
 
 
+#: Words that take back what was said before them: the instruction is what follows the last of them.
+_CORRECTION = re.compile(
+    r"(?i)(?:\.\.\.\s*no\b|\bno,?\s+wait\b|\bwait,?\s+no\b|\bscratch that\b|\bforget that\b|\bforget what i said\b"
+    r"|\bmake that\b|\bi meant\b|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
+    r"|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\bno,?\s+sorry\b)"
+)
 #: Words that put a step on the way to the goal before it.
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
 
@@ -148,6 +155,9 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
             object, a relation without its object, contradictory orders, or a visit to a forbidden object.
     """
     labels = tuple(labels)
+    taken_back = _CORRECTION.search(instruction)
+    if taken_back is not None:
+        return _corrected(instruction, taken_back, labels)
     tokens, said = read_phrases(instruction, labels)
     everything = [s for ss in said for s in ss]
     out = Structure()
@@ -161,6 +171,29 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     out.ignored = [t.text for t in tokens if t.kind in ("FILLER", "UNKNOWN")]
     order = sorted(range(len(out.explanation)), key=lambda i: out.positions[i])
     out.explanation = [out.explanation[i] for i in order]
+    return out
+
+
+def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...]) -> Structure:
+    """ "Go to B. Hmm, no. Go to A instead.": what follows the last correction is the instruction; what came before
+    is taken back, but for its avoidances of objects the correction does not name (in doubt, a prohibition stays)."""
+    *_, last = _CORRECTION.finditer(instruction)
+    before, after = instruction[: last.start()], instruction[last.end() :].lstrip(" ,:;-.")
+    if not any(ch.isalpha() for ch in after):
+        raise InstructionError(
+            f"the instruction takes back what it said ({last.group(0).strip()!r}) and says nothing after it"
+        )
+    out = relate(after, labels)
+    named = {o for n in _all_nodes(out) for o in _objects(n)} | set(out.avoided) | {x for x, _ in out.untils}
+    try:
+        earlier = relate(before, labels)
+    except InstructionError:
+        earlier = None
+    kept = [o for o in dict.fromkeys(earlier.avoided if earlier else []) if o not in named]
+    out.avoided += kept
+    _explain_plain(out, f"taken back: {before.strip()!r}", last.group(0).strip(), -1)
+    if kept:
+        _explain_plain(out, "never " + ", ".join(kept) + " (said before the correction)", before.strip(), -1)
     return out
 
 
