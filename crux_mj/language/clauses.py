@@ -139,7 +139,13 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
         i += n
     for k, tok in enumerate(tokens):  # "until you've done both.": "both" with no object after it is a pronoun
         after = tokens[k + 1].kind if k + 1 < len(tokens) else "STOP"
-        if tok.kind == "AFTER" and tok.text.lower() == "after" and after == "VISIT" and k and tokens[k - 1].kind == "AND":
+        if (
+            tok.kind == "AFTER"
+            and tok.text.lower() == "after"
+            and after == "VISIT"
+            and k
+            and tokens[k - 1].kind == "AND"
+        ):
             tokens[k] = Token("SEQ", tok.text, tok.start, tok.end)  # "go to B and after to A": afterwards
         if (
             tok.kind == "BOTH"

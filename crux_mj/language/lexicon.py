@@ -51,7 +51,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | on the way to | on your way to | en route to | when proceeding to | while proceeding to
         | when going to | while going to | while heading to | when heading to | in going towards
         | in going to | on its way to | on the way into | up to | over to | down to | on to | trip to
-        | a trip to | a stop at | stop off at | grab | pick up | fetch | deliver | drop off | photograph | inspect | refuel
+        | a trip to | a stop at | stop off at | grab | pick up | fetch | deliver | drop off | bring | bring it to | take it to | photograph | inspect | refuel
         | recharge | hop over to | run to | roll to | roll over to""",
     ),
     "PATH": _words(
@@ -59,7 +59,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | passed through | passed | pass | passes | passing | pass by | passing by | cross | crosses | crossing
         | crossed | across | use | uses | using | used | take | takes | taking | took | traverse | traversing
         | from | starting from | route through | swing past | go past | goes past | going past | drive past | move past | by going through | by passing through | by using
-        | by taking | cut across | cut through | cutting across | cutting through | go through | goes through | going through | went through | travel through
+        | by taking | past | route past | the route past | cut across | cut through | cutting across | cutting through | go through | goes through | going through | went through | travel through
         | move through | moving through | walk through | drive through | in from | out of | by | detour through | a detour through | detour via | a detour via | detour by | follow | follows the path
         | follow the path""",
     ),
@@ -67,7 +67,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't
         | isnt | aren't | arent | is not | are not | must not | mustn't | mustnt | should not | shouldn't
         | shouldnt | may not | cannot | can't | cant | can not | won't | wont | will not | wouldn't | wouldnt | couldn't | couldnt | without | avoid
-        | avoids | avoided | avoiding | except | excepting | excluding | exclude | but not | other than
+        | avoids | avoided | avoiding | except | excepting | excluding | apart from | aside from | exclude | but not | other than
         | rather than | instead of | opposite of | the opposite of | non | none of | skip | skips | skipping
         | skipped | bypass | bypasses | bypassing | circumvent | circumventing | go around | going around
         | goes around | detour around | a detour around | route around | steer around | around | dodge | dodging | evade | evading | shun | shunning | miss | missing
@@ -84,7 +84,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
         | unvisited | left alone | leave alone | leave it alone | a miss | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
         | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
-        | out of the question | off the table | hazard | hazards | a hazard | danger | a danger | trap | a trap
+        | out of the question | off the table | slippery | wet | flooded | icy | muddy | on fire | fragile | occupied
+        | locked | hazard | hazards | a hazard | danger | a danger | trap | a trap
         | rather not | i'd rather not | rather you didn't | i'd rather you didn't | i'd prefer you didn't | prefer not to | nor | keep your distance from | at a distance from | far from""",
     ),
     "POSTPONE": _words("hold off on | hold off | wait to | wait before | postpone | delay | put off"),
@@ -147,7 +148,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "NEITHER": _words("neither"),
     "OR_BOTH": _words("or both | or even both | possibly both | or maybe both | and or"),
     "NOT_BOTH": _words(
-        "but not both | not both | and not both | never both | but never both | only one of them | just one of them"
+        "but not both | never both of them | not both of them | but not both of them | not both | and not both | never both | but never both | only one of them | just one of them"
     ),
     "ALL": _words(
         """every object | every one | everything | all objects | all the objects | all of the objects
@@ -266,7 +267,11 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | no exceptions | no exception | without exception | spend | spend time | linger | only need to | only needs to | only have to | only has to | you only need | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
+        | measurement | plot | chart | map out | charger | the charger | charging station | sorted | is sorted | safety
+        | for safety reasons | safety reasons | reasons | reason | so kind as to | be so kind as to | kind enough to
+        | if you wouldn't mind | if you don't mind | if you do not mind | if it's not too much trouble
+        | if it is not too much trouble | not too much trouble | anything goes | goes off | go off | objective
+        | objectives | alarm | battery | low | parcel at | the parcel | no exceptions | no exception | without exception | spend | spend time | linger | only need to | only needs to | only have to | only has to | you only need | don't hurry | don't rush | not necessarily | no need to hurry | if not | not only""",
     ),
 }
 

@@ -50,7 +50,18 @@ _EMPHASIS = frozenset(
 
 #: Negations that, right after a quantifier, name its exception ("every object except C").
 _EXCEPT = frozenset(
-    ("except", "excepting", "excluding", "other than", "but not", "rather than", "but", "apart from", "save for")
+    (
+        "except",
+        "excepting",
+        "excluding",
+        "other than",
+        "but not",
+        "rather than",
+        "but",
+        "apart from",
+        "aside from",
+        "save for",
+    )
 )
 
 
@@ -72,7 +83,8 @@ _DESCRIBING = frozenset(
     ("hazard", "hazards", "a hazard", "danger", "a danger", "trap", "a trap", "lava", "dangerous", "hazardous",
      "unsafe", "closed", "blocked", "broken", "restricted", "toxic", "repaired", "under repair", "out of order",
      "off limits", "forbidden", "prohibited", "banned", "taboo", "out of bounds", "no go", "off the table",
-     "out of the question", "untouched", "unvisited")
+     "out of the question", "untouched", "unvisited", "slippery", "wet", "flooded", "icy", "muddy", "on fire",
+     "fragile", "occupied", "locked")
 )  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
