@@ -78,6 +78,11 @@ _POINTING_AHEAD = frozenset(
 )  # fmt: skip
 
 
+#: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
+CONDITIONS = frozenset(
+    ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
+     "on the condition that", "on condition that", "unless")
+)  # fmt: skip
 #: Negations that describe an object as bad rather than deny: they never cancel another negation.
 _DESCRIBING = frozenset(
     ("hazard", "hazards", "a hazard", "danger", "a danger", "trap", "a trap", "lava", "dangerous", "hazardous",
@@ -251,8 +256,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     negations = min(len(particles), 1) + len(scored) - len(particles)
     if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
         negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
-    if relation is not None and negations % 2 and word.lower().split()[0] == "having":
-        relation = None  # "having avoided A all along": a manner, not an order; the avoidance holds throughout
+    if relation is not None and negations % 2 and (word.lower().split()[0] == "having" or word.lower() in CONDITIONS):
+        relation = None  # "having avoided A all along", "provided you never touch C": the avoidance holds throughout
     if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
         words = " ".join(t.text for t in own + phrase.group.tokens)
         raise InstructionError(
@@ -470,7 +475,10 @@ def _exceptions(said: list[list[Said]]) -> None:
             quantifier = a.phrase.group.tokens[0].text.lower().split() if a.phrase.group.quantifier else []
             said_after = bool(b.own) and b.own[0].text.lower() in _EXCEPT
             said_in = bool(quantifier) and not b.own and quantifier[-1] in _EXCEPT  # "nothing but A"
-            if not a.phrase.group.quantifier or not (said_after or said_in):
+            fronted = bool(a.own) and a.own[0].text.lower() in _EXCEPT and bool(b.phrase.group.quantifier)
+            if fronted and not a.phrase.group.quantifier:  # "Except for C, don't visit anything": the same, said first
+                a, b = b, a
+            elif not a.phrase.group.quantifier or not (said_after or said_in):
                 continue
             b.exception = True
             if a.phrase.group.quantifier == "NONE" and _participle(a) and a is not sentence_said[0]:

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from itertools import pairwise, takewhile
 
 from ..errors import InstructionError
-from .meaning import Said, group_names, read_phrases
+from .meaning import CONDITIONS, Said, group_names, read_phrases
 from .speaker import construction_weights
 
 #: Quantifiers that ask for one object of a group and no other of it.
@@ -61,12 +61,6 @@ _CORRECTION = re.compile(
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
 
 _ON_YOUR_WAY_TO = frozenset(("on the way to", "on your way to", "en route to", "on its way to"))
-
-#: Relation words of condition rather than time: they order visits, but put no time limit on an avoidance.
-_CONDITIONS = frozenset(
-    ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
-     "on the condition that", "on condition that", "unless")
-)  # fmt: skip
 
 
 @dataclass(eq=False)
@@ -304,6 +298,11 @@ def _pronoun(s: Said, out: Structure) -> bool:
         return True
     ref.node.first = ref.node.first or s.first
     ref.node.last = ref.node.last or s.last
+    said = {t.kind for t in s.modifiers + s.own}
+    if ref.node.combine == "and" and said & {"IN_ORDER", "ANY_ORDER"}:  # "B, C, A. Do them in order."
+        ref.node.ordered, ref.node.and_choice = "IN_ORDER" in said, None
+    if ref.node.combine == "or" and said & {"NOT_BOTH", "OR_BOTH"}:  # "A or C, but never both of them"
+        ref.node.exclusive, ref.node.or_choice = "NOT_BOTH" in said, None
     s.node = ref.node
     return False
 
@@ -448,7 +447,7 @@ def _relate(s: Said, steps: list[Said], out: Structure) -> None:
         )
     if s.word.lower() == "unless":  # "avoid C unless you have been to A": until A
         pass
-    elif s.word.lower() in _CONDITIONS and any(a.polarity == "avoid" for a in s.anchors):
+    elif s.word.lower() in CONDITIONS and any(a.polarity == "avoid" for a in s.anchors):
         # "avoid A, as long as you end at C": a condition is no time limit on the avoidance
         for a in s.anchors:
             if a.polarity == "avoid":
