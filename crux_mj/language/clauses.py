@@ -139,14 +139,10 @@ def tokenize(text: str, labels: Sequence[str]) -> list[Token]:
         i += n
     for k, tok in enumerate(tokens):  # "until you've done both.": "both" with no object after it is a pronoun
         after = tokens[k + 1].kind if k + 1 < len(tokens) else "STOP"
-        if (
-            tok.kind == "AFTER"
-            and tok.text.lower() == "after"
-            and after == "VISIT"
-            and k
-            and tokens[k - 1].kind == "AND"
-        ):
-            tokens[k] = Token("SEQ", tok.text, tok.start, tok.end)  # "go to B and after to A": afterwards
+        before = tokens[k - 1].kind if k > 0 else ""
+        alone = (before == "AND" and after in ("VISIT", "COMMA")) or (before == "COMMA" and after == "COMMA")
+        if tok.kind == "AFTER" and tok.text.lower() == "after" and alone:
+            tokens[k] = Token("SEQ", tok.text, tok.start, tok.end)  # "go to B and after to A", "and after, A"
         if (
             tok.kind == "BOTH"
             and k > 0
@@ -333,8 +329,11 @@ def _split_between(tokens: list[Token], last: bool = False) -> tuple[list[Token]
             or (kind == "NEG" and tokens[cut].text.lower() in _PREDICATES)
         ):
             cut += 1
-        elif last and kind in _DANGLING and all(t.kind in _POST for t in tokens[cut + 1 :]):
-            cut += 1  # "C comes after.": about C, with nothing after it
+        elif kind in _DANGLING and (
+            (last and all(t.kind in _POST for t in tokens[cut + 1 :]))
+            or (cut == len(tokens_about) - 1 and len(tokens_about) < len(tokens) and tokens[cut + 1].kind == "COMMA")
+        ):
+            cut += 1  # "C comes after.", "go C after, never go A": about C, with nothing after it in its clause
         else:
             break
     return tokens[:cut], tokens[cut:]

@@ -138,7 +138,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         " | on your way there | en route there | on its way there | along the way there"
     ),
     "UNTIL": _words("until | till | 'til | til | unless | up until | until after | till after"),
-    "ONLY": _words("only | only ever | solely | strictly only"),
+    "ONLY": _words("only | only ever | solely | strictly only | stick to | keep to | confine yourself to"),
     "AND": _words(
         "and | as well as | plus | along with | together with | and also | & | in addition to | while | whilst"
     ),

@@ -83,6 +83,8 @@ CONDITIONS = frozenset(
     ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
      "on the condition that", "on condition that", "unless")
 )  # fmt: skip
+#: Words of permission: with "only" behind the group, they allow it and forbid the rest.
+_PERMISSIONS = frozenset(("allowed", "permitted", "may", "can"))
 #: Negations that describe an object as bad rather than deny: they never cancel another negation.
 _DESCRIBING = frozenset(
     ("hazard", "hazards", "a hazard", "danger", "a danger", "trap", "a trap", "lava", "dangerous", "hazardous",
@@ -277,7 +279,10 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         polarity = "visit"
     # "A is the only other object you may touch": behind a copula, "only" makes the group the only one allowed
     only_behind = bool(phrase.post) and phrase.post[0].kind == "COPULA" and any(t.kind == "ONLY" for t in phrase.post)
-    if only_behind and polarity == "optional":
+    # "You're allowed at B and C only": a permission with "only" behind the group, the same
+    permitted = any(t.text.lower() in _PERMISSIONS for t in own) and phrase.post[:1] and phrase.post[0].kind == "ONLY"
+    only_behind = only_behind or bool(permitted)
+    if only_behind and polarity in ("optional", "visit") and (permitted or polarity == "optional"):
         polarity = "allowed"
     roles = [t for t in markers + _behind_copula(phrase.post) if t.kind in ("VISIT", "PATH", "FIRST", "LAST")]
     role = "bare" if not roles else ("path" if roles[-1].kind == "PATH" else "goal")
