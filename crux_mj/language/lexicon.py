@@ -267,7 +267,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | charger | the charger | charging station | sorted | is sorted | safety
+        | measurement | plot | chart | map out | otherwise | given that | seeing that | fall | falls | falls after | charger | the charger | charging station | sorted | is sorted | safety
         | for safety reasons | safety reasons | reasons | reason | so kind as to | be so kind as to | kind enough to
         | if you wouldn't mind | if you don't mind | if you do not mind | if it's not too much trouble
         | if it is not too much trouble | not too much trouble | anything goes | goes off | go off | objective

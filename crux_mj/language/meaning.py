@@ -83,6 +83,8 @@ CONDITIONS = frozenset(
     ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
      "on the condition that", "on condition that", "unless")
 )  # fmt: skip
+#: Words that give a reason or a consequence: what follows them in their clause is no task.
+_REASONS = frozenset(("because", "since", "cause", "otherwise", "given that", "seeing that"))
 #: Words of permission: with "only" behind the group, they allow it and forbid the rest.
 _PERMISSIONS = frozenset(("allowed", "permitted", "may", "can"))
 #: Negations that describe an object as bad rather than deny: they never cancel another negation.
@@ -162,6 +164,7 @@ def read_phrases(instruction: str, labels: tuple[str, ...]) -> tuple[list[Token]
     sentences = split_sentences(tokens)
     said = [[_analyse(p, i, sentence) for i, p in enumerate(sentence.phrases)] for sentence in sentences]
     vetted = [t for sentence, ss in zip(sentences, said) for t in _left_over_negation(sentence, ss)]
+    _reasons(said)
     _apply_modifiers(sentences, said)
     everything = [s for ss in said for s in ss]
     _resolve_pronouns(everything)
@@ -349,6 +352,20 @@ def _restricted(own: list[Token], after: list[Phrase]) -> bool:
     return False
 
 
+def _reasons(said: list[list[Said]]) -> None:
+    """ "Visit C, then A, because the parcel at C goes to A": a reason's visits are no tasks (its prohibitions are),
+    up to the next conjunction, sequence word or break."""
+    for sentence_said in said:
+        giving = False
+        for s in sentence_said:
+            kinds = [t.kind for t in s.phrase.prefix]
+            joint = max((i for i, k in enumerate(kinds) if k in ("AND", "OR", "SEQ", "BREAK", "NUM")), default=-1)
+            because = [i for i, t in enumerate(s.phrase.prefix) if t.text.lower() in _REASONS]
+            giving = bool(because) and because[-1] > joint or (giving and joint < 0)
+            if giving and s.polarity == "visit" and s.relation is None:
+                s.polarity = "mention"
+
+
 def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:
     """A negation at a sentence's end that no group took ("Visit B, and never.") is refused, not dropped; but "Keep
     out of C, it is closed today" says again of a forbidden object that it is forbidden."""
@@ -357,6 +374,12 @@ def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:
         return []
     subject = next((t for t in sentence.trailing if t.kind not in ("COMMA", "BREAK", "FILLER")), None)
     if said and said[-1].polarity == "avoid" and subject is not None and subject.kind == "PRON":
+        return left
+    first, rest = sentence.trailing[0], sentence.trailing[1:]
+    plain = said and said[-1].role == "bare" and said[-1].relation is None and said[-1].polarity == "visit"
+    if plain and first.text.lower() in ("not", "never") and all(t.kind == "FILLER" for t in rest):
+        said[-1].polarity = "avoid"  # "... and C not at all.": the negation right behind its object
+        said[-1].negations = said[-1].negations + [first]
         return left
     about = f"; say it next to the object, e.g. 'never touch {group_names(said[-1].phrase.group)}'" if said else ""
     raise InstructionError(f"the reader cannot tell what {left[0].text!r} forbids in this sentence{about}")
