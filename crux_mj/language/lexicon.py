@@ -90,7 +90,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     ),
     "POSTPONE": _words("hold off on | hold off | wait to | wait before | postpone | delay | put off"),
     "OPTIONAL": _words(
-        "if you like | if you want | if you wish | if you feel like it | optionally | optional | is optional"
+        "if you like | if you want | if you wish | if you feel like it | optionally | optional | is optional | is fine"
+        " | is okay | is ok | are fine | are okay | is acceptable"
     ),
     "PERMIT": _words("fine to | ok to | okay to | allowed to | free to | permitted to"),
     "SEQ": _words(

@@ -270,12 +270,16 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
             "e.g. 'visit A after B' and 'never touch C'"
         )
     kinds = {t.kind for t in markers} | {t.kind for t in phrase.post}
+    fine = any(t.kind == "OPTIONAL" and t.text.lower().split()[0] in ("is", "are") for t in phrase.post)
+    choosing = "OR" in phrase.group.joins or any(t.kind in ("ANY", "EITHER") for t in prefix)
     if phrase.group.quantifier == "NONE":
         polarity = "visit"  # "nothing else", "nowhere else": read by the quantifier rule
     elif "POSTPONE" in kinds and negations % 2 == 0:
         polarity = "postpone"
     elif negations % 2:
         polarity = "avoid"
+    elif choosing and fine:
+        polarity = "visit"  # "Either of B or D is acceptable": the choice is the task
     elif "OPTIONAL" in kinds or ("PERMIT" in kinds and not negations and "NEG" not in kinds):
         polarity = "optional"  # "if you like", "is fine to touch"; but "is not allowed to skip C" asks for C
     else:
@@ -342,8 +346,8 @@ def _restricted(own: list[Token], after: list[Phrase]) -> bool:
     if joined and any(t.kind in ("AFTER", "BEFORE", "UNTIL", "PATH") for t in following.prefix):
         return False  # "only go to D by first entering B": the way's; but not "touch only A, but not before B"
     close = [t for t in own if not (t.kind == "FILLER" and t.text.lower() in ("the", "a", "an"))][-2:]
-    if any(t.kind == "ONLY" for t in close):
-        return True
+    if any(t.kind == "ONLY" for t in close) or (any(t.kind == "ONLY" for t in own) and own[-1].kind == "COPULA"):
+        return True  # "only touch A", "the only object the robot may enter is B"
     if any(t.kind == "ONLY" for t in own):  # "The only objects you may pass on your way to A are B and D"
         raise InstructionError(
             "the reader cannot tell which objects 'only' restricts here; say it next to them, "
