@@ -66,10 +66,16 @@ def test_the_blind_corpus_development_part_reads_as_meant_with_no_polarity_error
     assert right == len(items), [i["id"] for i, r, *_ in judged if not r]  # the level reached: every item
 
 
-def test_the_second_blind_corpus_reads_at_the_level_reached():
-    # 310 items written blind (/work/blind2); its held-out quarter was measured once, when the reader was done:
-    # 71/78. Both parts were then open to development; these are the levels reached, with no polarity error.
-    for name, n, level in (("blind2_dev.jsonl", 232, 228), ("blind2_heldout.jsonl", 78, 75)):
+def test_the_second_and_third_blind_corpora_read_at_the_level_reached():
+    # 310 and 300 items written blind (/work/blind2, /work/blind3); each held-out quarter was measured once, when
+    # the reader was done: 71/78 and 57/75. All parts were then open to development; these are the levels reached,
+    # with no polarity error.
+    for name, n, level in (
+        ("blind2_dev.jsonl", 232, 228),
+        ("blind2_heldout.jsonl", 78, 75),
+        ("blind3_dev.jsonl", 225, 213),
+        ("blind3_heldout.jsonl", 75, 57),
+    ):
         items = corpus(name)
         assert len(items) == n
         judged = verdicts(items)
@@ -427,7 +433,14 @@ def test_a_negation_no_rule_used_is_refused_not_dropped():
 
 def test_no_polarity_error_on_the_whole_blind_corpus():
     """Development and held-out parts alike: a forbidden object is never read as allowed (a refusal is no error)."""
-    for name in ("blind_dev.jsonl", "blind_heldout.jsonl", "blind2_dev.jsonl", "blind2_heldout.jsonl"):
+    for name in (
+        "blind_dev.jsonl",
+        "blind_heldout.jsonl",
+        "blind2_dev.jsonl",
+        "blind2_heldout.jsonl",
+        "blind3_dev.jsonl",
+        "blind3_heldout.jsonl",
+    ):
         for item in corpus(name):
             try:
                 top = read_instruction(item["instruction"], tuple(item["objects"]))[0].goal
