@@ -51,7 +51,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | on the way to | on your way to | en route to | when proceeding to | while proceeding to
         | when going to | while going to | while heading to | when heading to | in going towards
         | in going to | on its way to | on the way into | up to | over to | down to | on to | trip to
-        | a trip to | a stop at | stop off at | grab | pick up | fetch | deliver | drop off | bring | bring it to | take it to | photograph | inspect | refuel
+        | a trip to | a stop at | stop off at | grab | pick up | fetch | deliver | drop off | bring | bring it to | take it to | drop it at | drop it off at | drop it in | photograph | inspect | refuel
         | recharge | hop over to | run to | roll to | roll over to""",
     ),
     "PATH": _words(
@@ -84,14 +84,15 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
         | unvisited | left alone | leave alone | leave it alone | a miss | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
         | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
-        | out of the question | off the table | slippery | wet | flooded | icy | muddy | on fire | fragile | occupied
+        | out of the question | off the table | spill | a spill | slippery | wet | flooded | icy | muddy | on fire | fragile | occupied
         | locked | hazard | hazards | a hazard | danger | a danger | trap | a trap
         | rather not | i'd rather not | rather you didn't | i'd rather you didn't | i'd prefer you didn't | prefer not to | nor | keep your distance from | at a distance from | far from""",
     ),
     "POSTPONE": _words("hold off on | hold off | wait to | wait before | postpone | delay | put off"),
     "OPTIONAL": _words(
         "if you like | if you want | if you wish | if you feel like it | optionally | optional | is optional | is fine"
-        " | is okay | is ok | are fine | are okay | is acceptable"
+        " | is okay | is ok | are fine | are okay | is acceptable | no need to avoid | don't need to avoid"
+        " | do not need to avoid | needn't avoid | don't bother with | do not bother with"
     ),
     "PERMIT": _words("fine to | ok to | okay to | allowed to | free to | permitted to"),
     "SEQ": _words(
@@ -268,7 +269,9 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | otherwise | given that | seeing that | fall | falls | falls after | charger | the charger | charging station | sorted | is sorted | safety
+        | measurement | plot | chart | map out | sensor | sensor check | swap | battery swap | camera | checking
+        | needs checking | opens | door | get round to it | get around to it | whenever you get round to it
+        | whenever you get around to it | er | erm | um | uh | oops | otherwise | given that | seeing that | fall | falls | falls after | charger | the charger | charging station | sorted | is sorted | safety
         | for safety reasons | safety reasons | reasons | reason | so kind as to | be so kind as to | kind enough to
         | if you wouldn't mind | if you don't mind | if you do not mind | if it's not too much trouble
         | if it is not too much trouble | not too much trouble | anything goes | goes off | go off | objective

@@ -93,7 +93,7 @@ _DESCRIBING = frozenset(
      "unsafe", "closed", "blocked", "broken", "restricted", "toxic", "repaired", "under repair", "out of order",
      "off limits", "forbidden", "prohibited", "banned", "taboo", "out of bounds", "no go", "off the table",
      "out of the question", "untouched", "unvisited", "slippery", "wet", "flooded", "icy", "muddy", "on fire",
-     "fragile", "occupied", "locked")
+     "fragile", "occupied", "locked", "spill", "a spill")
 )  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
@@ -189,7 +189,9 @@ def _order_words(tokens: list[Token]) -> list[Token]:
         words = {t.text.lower() for t in run}
         text = " " + " ".join(t.text.lower() for t in run) + " "
         if run and {"order", "sequence"} & words and not any(t.kind in ("ANY_ORDER", "IN_ORDER", "OBJ") for t in run):
-            permissive = any(w in text for w in _ORDER_WORDS) or any(t.kind == "NEG" for t in run)
+            cues = [w for w in _ORDER_WORDS if w in text]
+            negated = any(t.kind == "NEG" for t in run)
+            permissive = negated or bool(cues) and cues != ["matter"]  # "this order matters": it is kept
             kind = "ANY_ORDER" if permissive else "IN_ORDER"
             i = next(i for i in range(start, end) if out[i].text.lower() in ("order", "sequence"))
             out[i] = Token(kind, out[i].text, out[i].start, out[i].end)
@@ -379,6 +381,9 @@ def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:
     subject = next((t for t in sentence.trailing if t.kind not in ("COMMA", "BREAK", "FILLER")), None)
     if said and said[-1].polarity == "avoid" and subject is not None and subject.kind == "PRON":
         return left
+    reason = any(t.text.lower() in _REASONS for t in sentence.trailing + (said[-1].phrase.post if said else []))
+    if said and said[-1].polarity == "avoid" and reason and all(t.text.lower() in _DESCRIBING for t in left):
+        return left  # "Skip C because it's wet": the reason says again that C is to be avoided
     first, rest = sentence.trailing[0], sentence.trailing[1:]
     plain = said and said[-1].role == "bare" and said[-1].relation is None and said[-1].polarity == "visit"
     if plain and first.text.lower() in ("not", "never") and all(t.kind == "FILLER" for t in rest):

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from itertools import pairwise, takewhile
 
 from ..errors import InstructionError
+from .clauses import tokenize
 from .meaning import CONDITIONS, Said, group_names, read_phrases
 from .speaker import construction_weights
 
@@ -54,8 +55,8 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 #: Words that take back what was said before them: the instruction is what follows the last of them.
 _CORRECTION = re.compile(
     r"(?i)(?:\.\.\.\s*no\b|\bno,?\s+wait\b|\bwait,?\s+no\b|\bscratch that\b|\bforget that\b|\bforget what i said\b"
-    r"|\bmake that\b|\bi meant\b|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
-    r"|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\bno,?\s+sorry\b)"
+    r"|\bmake that\b|\bi meant\b(?!\s+it\b)|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
+    r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\bno,?\s+sorry\b)"
 )
 #: Words that put a step on the way to the goal before it.
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
@@ -178,7 +179,7 @@ def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...])
             f"the instruction takes back what it said ({last.group(0).strip()!r}) and says nothing after it"
         )
     out = relate(after, labels)
-    named = {o for n in _all_nodes(out) for o in _objects(n)} | set(out.avoided) | {x for x, _ in out.untils}
+    named = {t.label for t in tokenize(after, labels) if t.kind == "OBJ"}  # "B is fine" names B too
     try:
         earlier = relate(before, labels)
     except InstructionError:
