@@ -73,8 +73,8 @@ def test_the_second_and_third_blind_corpora_read_at_the_level_reached():
     for name, n, level in (
         ("blind2_dev.jsonl", 232, 228),
         ("blind2_heldout.jsonl", 78, 75),
-        ("blind3_dev.jsonl", 225, 213),
-        ("blind3_heldout.jsonl", 75, 57),
+        ("blind3_dev.jsonl", 225, 215),
+        ("blind3_heldout.jsonl", 75, 68),
     ):
         items = corpus(name)
         assert len(items) == n

@@ -193,7 +193,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "IN_ORDER": _words(
         """in that order | in this order | in order | in the order given | in the order listed | in sequence
         | one after the other | one after another | respectively | in turn | sequentially | consecutively
-        | in the given order | in the stated order | in the same order | in the order written"""
+        | in the given order | in the stated order | in the same order | in the order written
+        | in alphabetical order | alphabetical order | alphabetically"""
     ),
     "COPULA": _words(
         """is | are | be | being | was | were | must | should | may | might | can | could | will | would | shall

@@ -240,7 +240,17 @@ def _sentence(said: list[Said], out: Structure) -> None:
                 s.avoid_others = True  # "stay away from the others": every object not to be visited
                 _explain(out, "never any other object", s)
                 continue
-            _avoid(s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects, s, out)
+            objects = s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects
+            earlier = [x.node for x in steps if live.index(x) < live.index(s)] or [
+                n for sentence in out.sentences for n in sentence
+            ]
+            before_that = any(t.kind == "PRE" and "way" not in t.text.lower() for t in s.own + s.phrase.post)
+            if before_that and earlier:  # "Get to A. Don't go to C before that.": not C until A ("on the way"
+                # there" keeps its avoidance for the whole episode)
+                out.untils += [(x, earlier[-1]) for x in objects]
+                _explain(out, f"not {' or '.join(objects)} until {_describe(earlier[-1])}", s)
+                continue
+            _avoid(objects, s, out)
     for s in live:
         if s.relation is not None:
             _relate(s, steps, out)
