@@ -74,7 +74,7 @@ def test_the_second_and_third_blind_corpora_read_at_the_level_reached():
         ("blind2_dev.jsonl", 232, 228),
         ("blind2_heldout.jsonl", 78, 75),
         ("blind3_dev.jsonl", 225, 215),
-        ("blind3_heldout.jsonl", 75, 68),
+        ("blind3_heldout.jsonl", 75, 69),
     ):
         items = corpus(name)
         assert len(items) == n
