@@ -1,7 +1,7 @@
 """How phrases relate: visits, the order between them, and what is forbidden (the reader's few rules).
 
 What each phrase says is read by :mod:`crux_mj.language.meaning` (rule 1 below); this module
-relates the phrases (rules 2 to 5):
+relates the phrases (rules 2 to 6):
 
 1. **Polarity** (:mod:`crux_mj.language.meaning`): an odd count of negations forbids the group,
    an even one visits it; "if you like" makes it optional.
@@ -30,6 +30,11 @@ relates the phrases (rules 2 to 5):
    object you may touch"), forbids every other object.
 5. **Pronouns** ("it", "there", "them", "doing so") stand for the group named before, so a
    label before a colon takes what is said of it ("A: avoid it").
+
+6. **Corrections and reasons.** What follows the last self-correction ("no wait", "scratch that",
+   "I mean", "other way round" ...) is the instruction; what came before is taken back, but for
+   its avoidances of objects the correction does not name. A reason or consequence ("because",
+   "since", "otherwise") asks for no visit; its prohibitions stand.
 
 A word the reader does not know, in the clause of an object whose role it could decide, is
 refused with its name (:class:`~crux_mj.errors.InstructionError`): it never silently becomes a
