@@ -85,6 +85,26 @@ def test_the_second_and_third_blind_corpora_read_at_the_level_reached():
         assert right >= level, [i["id"] for i, r, *_ in judged if not r]
 
 
+def test_the_reviewers_attempts_to_break_the_new_rules_find_no_polarity_error():
+    # 464 instructions a reviewer wrote to break the reader's newer rules, each reading fixed before running it;
+    # 44 were polarity errors when written. A polarity error counts only against every acceptable reading.
+    items = corpus("review_cases_2.jsonl")
+    assert len(items) == 464
+    right, errors = 0, []
+    for item in items:
+        labels = "".join(item["objects"])
+        meant = [parse_formula(f) for f in [item["intended"], *item.get("also_acceptable", [])]]
+        try:
+            top = read_instruction(item["instruction"], labels)[0].goal
+        except InstructionError:
+            continue
+        right += any(agrees(top, m, labels) for m in meant)
+        if all(polarity_errors(top, m, labels) for m in meant):
+            errors.append(item["id"])
+    assert errors == []
+    assert right >= 374  # the level reached
+
+
 @pytest.mark.parametrize(
     "name",
     [

@@ -260,7 +260,8 @@ def _group(tokens: list[Token], i: int, prefix: list[Token]) -> tuple[Group, int
             break  # "A the B": objects with no list word between are joined only directly ("A B C")
         if any(t.text.lower() in repeats for t in seen) and not any(t.kind in ("AND", "OR", "NOR") for t in seen):
             break  # "visit B, visit C": a verb again after a comma alone starts a clause
-        if relation and j + 1 < len(tokens) and tokens[j + 1].kind in ("AFTER", "BEFORE", "UNTIL"):
+        related = j + 1 < len(tokens) and tokens[j + 1].kind in ("AFTER", "BEFORE", "UNTIL")
+        if related and (relation or all(t.kind == "COMMA" for t in seen)):  # "A and B, B after A" too
             break  # "A before C and B after C": the object after "and" starts a relation of its own
         if len(objects) == 1 and seen and seen[0].kind == "COMMA" and any(t.kind in ("AND", "OR") for t in seen):
             break  # "after A, and C after B": a comma and a conjunction after one object start a clause
