@@ -183,8 +183,11 @@ def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...])
         raise InstructionError(
             f"the instruction takes back what it said ({last.group(0).strip()!r}) and says nothing after it"
         )
-    out = relate(after, labels)
     named = {t.label for t in tokenize(after, labels) if t.kind == "OBJ"}  # "B is fine" names B too
+    placing = {t.kind for t in tokenize(after, labels)} & {"FIRST", "LAST"}
+    if placing and len(named) == 1:  # "Go to C, no hang on, A first": an amendment, A goes first
+        return relate(before.rstrip(" ,;:-.") + ". " + after, labels)
+    out = relate(after, labels)
     try:
         earlier = relate(before, labels)
     except InstructionError:
@@ -584,6 +587,11 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
         steps.remove(first)  # "On your way to D, swing by B": D after the step that follows
         out.relations.append(Relation("before", steps[0].node, first.node, None, True))
         _explain(out, f"{_describe(steps[0].node)} on the way to {_describe(first.node)}", first)
+    if live and live[0] in steps and _on_the_way(live[0]) and out.sentences and out.sentences[-1]:
+        s, goal = live[0], out.sentences[-1][-1]  # "Going to A? Stop at C en route.": on the way to A
+        steps.remove(s)
+        out.relations.append(Relation("after", goal, s.node, None, True))
+        _explain(out, f"{_describe(s.node)} on the way to {_describe(goal)}", s)
     for k, s in enumerate(live):
         if not (s.role == "path" or _on_the_way(s)) or s not in steps or s.seq or k == 0:
             continue
