@@ -234,7 +234,8 @@ def _sentence(said: list[Said], out: Structure) -> None:
             out.allowed.extend(s.phrase.group.objects)
             _explain(out, f"{group_names(s.phrase.group)} allowed", s)
         else:
-            _explain(out, f"{group_names(s.phrase.group)} is not required", s)
+            what = "only mentioned" if s.polarity == "mention" else "not required"  # a reason, a statement
+            _explain(out, f"{group_names(s.phrase.group)} is {what}", s)
     for k, s in enumerate(live):
         if s.relation is not None:
             _anchor(live, k, s)
