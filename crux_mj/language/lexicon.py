@@ -84,7 +84,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | prohibited | banned | not allowed | disallowed | out of bounds | no go | taboo | untouched
         | unvisited | left alone | leave alone | leave it alone | a miss | a wide berth | wide berth | lava | dangerous | hazardous | unsafe
         | closed | blocked | broken | restricted | toxic | repaired | under repair | out of order
-        | out of the question | off the table | spill | a spill | slippery | wet | flooded | icy | muddy | on fire | fragile | occupied
+        | out of the question | off the table | spill | a spill | being repaired | slippery | wet | flooded | icy | muddy | on fire | fragile | occupied
         | locked | hazard | hazards | a hazard | danger | a danger | trap | a trap
         | rather not | i'd rather not | rather you didn't | i'd rather you didn't | i'd prefer you didn't | prefer not to | nor | keep your distance from | at a distance from | far from""",
     ),
@@ -92,7 +92,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
     "OPTIONAL": _words(
         "if you like | if you want | if you wish | if you feel like it | optionally | optional | is optional | is fine"
         " | is okay | is ok | are fine | are okay | is acceptable | no need to avoid | don't need to avoid"
-        " | do not need to avoid | needn't avoid | don't bother with | do not bother with"
+        " | do not need to avoid | needn't avoid | don't bother with | do not bother with | is not needed"
+        " | isn't needed | is not necessary | isn't necessary | is not required | isn't required"
     ),
     "PERMIT": _words("fine to | ok to | okay to | allowed to | free to | permitted to"),
     "SEQ": _words(
@@ -270,7 +271,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | sensor | sensor check | swap | battery swap | camera | checking
+        | measurement | plot | chart | map out | keys | key | fell | something fell | boss | report | a report
+        | closes | closes later | far apart | apart | that's it | that is it | so please | sensor | sensor check | swap | battery swap | camera | checking
         | needs checking | opens | door | get round to it | get around to it | whenever you get round to it
         | whenever you get around to it | er | erm | um | uh | oops | otherwise | given that | seeing that | fall | falls | falls after | charger | the charger | charging station | sorted | is sorted | safety
         | for safety reasons | safety reasons | reasons | reason | so kind as to | be so kind as to | kind enough to
@@ -324,6 +326,7 @@ def normalise(text: str) -> str:
     """
     text = text.replace("\u2019", "'").replace("\u2018", "'").replace("\u02bc", "'")
     text = re.sub(r"[\u201c\u201d\"`]", " ", text)
+    text = re.sub(r"'([A-Za-z])'", r"\1", text)  # "go to 'A'": a quoted label
     text = re.sub(r"[\u2010-\u2015\u2212]", " - ", text)
     text = re.sub(r"(?<=[^\W\d_])-(?=[^\W\d_])", " ", text)
     text = re.sub(r"\band\s*/\s*or\b", " or both ", text, flags=re.IGNORECASE)

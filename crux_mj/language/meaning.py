@@ -93,7 +93,7 @@ _DESCRIBING = frozenset(
      "unsafe", "closed", "blocked", "broken", "restricted", "toxic", "repaired", "under repair", "out of order",
      "off limits", "forbidden", "prohibited", "banned", "taboo", "out of bounds", "no go", "off the table",
      "out of the question", "untouched", "unvisited", "slippery", "wet", "flooded", "icy", "muddy", "on fire",
-     "fragile", "occupied", "locked", "spill", "a spill")
+     "fragile", "occupied", "locked", "spill", "a spill", "being repaired")
 )  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
@@ -229,8 +229,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         carried += [t for t in part if t.kind == "NEG" and emphatic]
     heading = prefix[: reset + 1]
     if index == 0 and heading and heading[-1].kind == "BREAK":  # "First: go to D.", "last stop: A.": a label
-        if all(t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK") for t in heading):
-            carried += [t for t in heading if t.kind in ("FIRST", "LAST")]
+        if all(t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK", "NEG") for t in heading):
+            carried += [t for t in heading if t.kind in ("FIRST", "LAST", "NEG")]  # "Don't: C."
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
     if dropped and not any(t.kind in ("NEG", "POSTPONE") for t in markers):
@@ -263,6 +263,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     negations = min(len(particles), 1) + len(scored) - len(particles)
     if any(t.text.lower() == "alone" for t in phrase.post) and any(t.text.lower() in _LEAVE for t in markers):
         negations += 1  # "leave C alone"; but "visit A alone" is no prohibition
+    if relation is not None and word.lower() in CONDITIONS and any(t.kind == "SEPARATELY" for t in own + phrase.post):
+        relation = None  # "Go to B, as long as you also visit A at some point": a visit, in no order
     if relation is not None and negations % 2 and (word.lower().split()[0] == "having" or word.lower() in CONDITIONS):
         relation = None  # "having avoided A all along", "provided you never touch C": the avoidance holds throughout
     if relation is not None and negations % 2:  # "never ... after B": what is forbidden, the order or the object?
@@ -383,9 +385,8 @@ def _left_over_negation(sentence: Sentence, said: list[Said]) -> list[Token]:
     subject = next((t for t in sentence.trailing if t.kind not in ("COMMA", "BREAK", "FILLER")), None)
     if said and said[-1].polarity == "avoid" and subject is not None and subject.kind == "PRON":
         return left
-    reason = any(t.text.lower() in _REASONS for t in sentence.trailing + (said[-1].phrase.post if said else []))
-    if said and said[-1].polarity == "avoid" and reason and all(t.text.lower() in _DESCRIBING for t in left):
-        return left  # "Skip C because it's wet": the reason says again that C is to be avoided
+    if said and said[-1].polarity == "avoid" and all(t.text.lower() in _DESCRIBING for t in left):
+        return left  # "Skip C because it's wet", "keep away from A, it's slippery": said again of C
     first, rest = sentence.trailing[0], sentence.trailing[1:]
     plain = said and said[-1].role == "bare" and said[-1].relation is None and said[-1].polarity == "visit"
     if plain and first.text.lower() in ("not", "never") and all(t.kind == "FILLER" for t in rest):
@@ -456,7 +457,8 @@ def _resolve_pronouns(everything: list[Said]) -> None:
         if points_ahead and (s.ref is None or s.phrase.group.pronoun.text.lower() in _POINTING_AHEAD):
             # "Never visit these: A and B.": what the pronoun is told applies to the list after it
             ahead.polarity, ahead.role, ahead.first, ahead.last = s.polarity, s.role, s.first, s.last
-            ahead.modifiers += [t for t in s.own if t.kind == "ANY"]
+            said_of = s.own + s.modifiers + ahead.back_modifiers  # "Visit these, in this order: C, B."
+            ahead.modifiers += [t for t in said_of if t.kind in ("ANY", "IN_ORDER", "ANY_ORDER")]
             if s.phrase.group.pronoun.text.lower().split()[0] in ("any", "one", "either"):
                 ahead.modifiers.append(Token("ANY", s.phrase.group.pronoun.text, -1, -1))
             ahead.negations = ahead.negations + s.negations

@@ -60,7 +60,7 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 #: Words that take back what was said before them: the instruction is what follows the last of them.
 _CORRECTION = re.compile(
     r"(?i)(?:\.\.\.\s*no\b|\bno,?\s+wait\b|\bwait,?\s+no\b|\bscratch that\b|\bforget that\b|\bforget what i said\b"
-    r"|\bmake that\b|\bi meant\b(?!\s+it\b)|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
+    r"|\bmake that\b|\bno,?\s+make it\b|\bi meant\b(?!\s+it\b)|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
     r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\bno,?\s+sorry\b)"
 )
 #: Words that put a step on the way to the goal before it.
@@ -192,7 +192,7 @@ def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...])
         earlier = relate(before, labels)
     except InstructionError:
         earlier = None
-    kept = [o for o in dict.fromkeys(earlier.avoided if earlier else []) if o not in named]
+    kept = [o for o in dict.fromkeys(earlier.avoided if earlier and not out.avoided else []) if o not in named]
     out.avoided += kept
     _explain_plain(out, f"taken back: {before.strip()!r}", last.group(0).strip(), -1)
     if kept:
@@ -397,6 +397,11 @@ def _avoid(objects: tuple[str, ...], s: Said, out: Structure) -> None:
 def _anchor(live: list[Said], k: int, s: Said) -> None:
     """What a relation phrase qualifies (rule 2): the steps after it, the relation before it, or the step before."""
     previous = live[k - 1] if k > 0 else None
+    between = (previous.phrase.post if previous is not None else []) + s.phrase.prefix
+    joined = any(t.kind == "AND" or t.text.lower() in ("but", "and") for t in between)
+    if previous is not None and previous.relation is not None and previous.front and joined and not s.clause_start:
+        s.anchors, s.front = list(previous.anchors), True  # "After A but before C, pay B a visit": both about B
+        return
     if (
         previous is not None
         and previous.relation is not None
