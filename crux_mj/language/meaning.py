@@ -83,6 +83,8 @@ CONDITIONS = frozenset(
     ("provided", "provided that", "as long as", "only if", "if and only if", "but only if", "when", "whenever",
      "on the condition that", "on condition that", "unless")
 )  # fmt: skip
+#: Words that state what there is, not what to do.
+_THERE_ARE = frozenset(("there is", "there are", "there's", "here is", "here are", "here's"))
 #: Words that give a reason or a consequence: what follows them in their clause is no task.
 _REASONS = frozenset(("because", "since", "cause", "otherwise", "given that", "seeing that"))
 #: Words of permission: with "only" behind the group, they allow it and forbid the rest.
@@ -299,6 +301,8 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
     role = "bare" if not roles else ("path" if roles[-1].kind == "PATH" else "goal")
     if phrase.group.quantifier in ("ALL", "REST") and role == "bare" and polarity == "visit":
         polarity = "mention"  # "Everything except C is fine": a statement, not a task
+    if role == "bare" and polarity == "visit" and any(t.text.lower() in _THERE_ARE for t in active):
+        polarity = "mention"  # "There are four objects here, A, B, C and D": a statement
     in_relation = relation is not None
     first = not in_relation and any(t.kind == "FIRST" for t in markers + phrase.post)
     last = not in_relation and any(t.kind == "LAST" for t in markers + phrase.post)
@@ -335,9 +339,18 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         avoid_others=relation is None
         and (
             (polarity == "visit" and _restricted(own, sentence.phrases[index + 1 :]) and role != "path")
+            or (polarity == "visit" and _only_behind_alone(phrase, sentence, index))
             or (only_behind and polarity in ("visit", "allowed"))
         ),
     )
+
+
+def _only_behind_alone(phrase: Phrase, sentence: Sentence, index: int) -> bool:
+    """Whether "only" ends the sentence right behind a group named again ("Go to A, and A only."): every other
+    object is forbidden."""
+    last = index == len(sentence.phrases) - 1 and not sentence.trailing
+    again = any(set(phrase.group.objects) <= set(p.group.objects) for p in sentence.phrases[:index])
+    return last and again and bool(phrase.post) and phrase.post[0].kind == "ONLY"
 
 
 def _restricted(own: list[Token], after: list[Phrase]) -> bool:
@@ -533,6 +546,8 @@ def _exceptions(said: list[list[Said]]) -> None:
                 a.avoid_others = True
             else:  # "visit all objects but B": B is not visited, nor touched
                 b.polarity = "avoid"
+                if a.polarity == "mention" and any(t.kind == "VISIT" for t in _behind_copula(b.phrase.post)):
+                    a.polarity = "visit"  # "Everything except A and D should be visited": the subject is visited
 
 
 def _participle(s: Said) -> bool:
