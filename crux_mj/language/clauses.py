@@ -46,7 +46,7 @@ _PREDICATES = frozenset(
 #: Kinds that, behind a group and after a copula ("A is off limits", "A must be reached"), are about it.
 _AFTER_COPULA = frozenset(("NEG", "VISIT", "PATH", "ANY"))
 #: Kinds that, at the very end of a sentence with nothing after them, are about the group before ("C comes after").
-_DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ"))
+_DANGLING = frozenset(("AFTER", "BEFORE", "PRE", "SEQ", "BETWEEN"))
 #: Words that repeated between two objects keep them in one group ("to A and to B").
 _GLUE = frozenset(("COMMA", "AND", "OR", "NOR"))
 #: The only fillers a list may hold between its objects ("A, B and the C", "the A site and the D site");

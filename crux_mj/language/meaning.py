@@ -381,7 +381,8 @@ def _reasons(said: list[list[Said]]) -> None:
         for s in sentence_said:
             kinds = [t.kind for t in s.phrase.prefix]
             joint = max((i for i, k in enumerate(kinds) if k in ("AND", "OR", "SEQ", "BREAK", "NUM")), default=-1)
-            ordered = [i for i, k in enumerate(kinds[:-1]) if k == "COMMA" and kinds[i + 1] in ("VISIT", "PATH", "NEG")]
+            verbs = [next((k for k in kinds[i + 1 :] if k != "FILLER"), "") for i in range(len(kinds))]
+            ordered = [i for i, k in enumerate(kinds) if k == "COMMA" and verbs[i] in ("VISIT", "PATH", "NEG")]
             joint = max([joint] + ordered)  # "Because the camera at C needs checking, visit C": the order after
             because = [i for i, t in enumerate(s.phrase.prefix) if t.text.lower() in _REASONS]
             giving = bool(because) and because[-1] > joint or (giving and joint < 0)

@@ -275,6 +275,7 @@ def _sentence(said: list[Said], out: Structure) -> None:
             _explain_plain(out, f"{_describe(a.node)} before {_describe(b.node)}", word.text, word.start)
     for s in steps:
         _dangling(s, steps, out)
+    _in_between(steps, out)
     _waypoints(live, steps, out)
     _separately(steps)
     nodes = [s.node for s in steps]
@@ -311,6 +312,8 @@ def _pronoun(s: Said, out: Structure) -> bool:
             )
         ref.topic = False
         s.node = _node(ref)
+        if s.phrase.group.pronoun.text.lower().split()[0] in ("one", "either", "any") and len(s.node.objects) > 1:
+            s.node.combine, s.node.exclusive, s.node.or_choice = "or", None, None  # "just visit one of them"
         s.node.first, s.node.last = s.first, s.last
         s.node.seq = s.seq
         ref.node = s.node
@@ -556,6 +559,17 @@ def _pre(s: Said, steps: list[Said], breaks: list[int], out: Structure) -> None:
     for x in clause:
         out.relations.append(Relation("before", x.node, target, None, False))
     _explain(out, f"{', '.join(_describe(x.node) for x in clause)} before {_describe(target)}", s)
+
+
+def _in_between(steps: list[Said], out: Structure) -> None:
+    """ "Go to A, then C, with B in the middle": a step said to be in between goes between the two steps before it."""
+    for k, s in enumerate(list(steps)):
+        words = {t.text.lower() for t in s.phrase.post}
+        if k >= 2 and s.relation is None and words & {"in between", "in the middle", "between"}:
+            steps.insert(k - 1, steps.pop(k))
+            _explain(
+                out, f"{_describe(s.node)} between {_describe(steps[k - 2].node)} and {_describe(steps[k].node)}", s
+            )
 
 
 def _dangling(s: Said, steps: list[Said], out: Structure) -> None:
