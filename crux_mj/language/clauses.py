@@ -60,6 +60,8 @@ _BEFORE_LIST = frozenset(("the", "of", "of the", "these", "those", "objects", "r
 _CONJUNCTIONS = frozenset(("though", "although", "however"))
 _SUBJECT_VERBS = frozenset(("has", "have", "had", "needs", "need", "does", "did", "do", "will", "would", "gets"))
 _QUANTIFIERS = frozenset(("ALL", "REST", "NONE", "ANY"))
+#: Fillers after which "there is" starts a clause ("so there is a hazard at C").
+_CLAUSE_OPENERS = frozenset(("so", "because", "since", "but", "as", "if", "while", "that", "and so", "though", "yet"))
 #: Prepositions that put a quantifier's things at an object ("anything at C", "everything in B").
 _AT = frozenset(("at", "in", "on", "from", "to", "inside", "near", "by"))
 #: Negations that are a copula and a negation in one ("is not", "must not", "can't").
@@ -205,8 +207,10 @@ def _subject_pronoun(tokens: list[Token], i: int) -> bool:
     """Whether the pronoun at ``i`` is a clause's subject ("it needs to visit A", "it is closed"): not an object."""
     if tokens[i].text.lower() not in ("it", "they", "this", "that", "these", "those", "there", "which"):
         return False
-    if tokens[i].text.lower() == "there":  # "there is ...": a subject only before a copula ("done there head to A")
-        return i + 1 < len(tokens) and tokens[i + 1].kind == "COPULA"
+    if tokens[i].text.lower() == "there":  # "there is ...": a subject only before a copula ("done there head to A"),
+        before = tokens[i - 1] if i > 0 else None  # and not behind a noun ("the floor there is wet")
+        noun = before is not None and before.kind == "FILLER" and before.text.lower() not in _CLAUSE_OPENERS
+        return i + 1 < len(tokens) and tokens[i + 1].kind == "COPULA" and not noun
     before = tokens[i - 1].kind if i > 0 else "BREAK"
     after = tokens[i + 1].kind if i + 1 < len(tokens) else "BREAK"
     if tokens[i].text.lower() == "which":  # a relative pronoun only after a comma: ", which you must not touch"

@@ -64,7 +64,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | follow the path""",
     ),
     "NEG": _words(
-        """not | no | never | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't
+        """not | no | never | never once | not once | never ever | don't | dont | do not | does not | doesn't | doesnt | did not | didn't | isn't
         | isnt | aren't | arent | is not | are not | must not | mustn't | mustnt | should not | shouldn't
         | shouldnt | may not | cannot | can't | cant | can not | won't | wont | will not | wouldn't | wouldnt | couldn't | couldnt | without | avoid
         | avoids | avoided | avoiding | except | excepting | excluding | apart from | aside from | exclude | but not | other than
@@ -189,7 +189,8 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | in whichever order | any order | either order | whatever order | whichever order | order does not matter
         | order doesn't matter | the order does not matter | the order doesn't matter | regardless of order
         | order irrelevant | in any sequence | either one first | whichever first | either first | in random order
-        | any sequence"""
+        | any sequence | don't mind which comes first | i don't mind which comes first | don't care which comes first
+        | i don't care which comes first | doesn't matter which comes first | it doesn't matter which comes first"""
     ),
     "IN_ORDER": _words(
         """in that order | in this order | in order | in the order given | in the order listed | in sequence
@@ -271,7 +272,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | keys | key | fell | something fell | boss | report | a report
+        | measurement | plot | chart | map out | if it's no trouble | if it is no trouble | no trouble | keys | key | fell | something fell | boss | report | a report
         | closes | closes later | far apart | apart | that's it | that is it | so please | sensor | sensor check | swap | battery swap | camera | checking
         | needs checking | opens | door | get round to it | get around to it | whenever you get round to it
         | whenever you get around to it | er | erm | um | uh | oops | otherwise | given that | seeing that | fall | falls | falls after | charger | the charger | charging station | sorted | is sorted | safety

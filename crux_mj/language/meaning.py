@@ -99,7 +99,7 @@ _DESCRIBING = frozenset(
 )  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
-    ("not", "no", "never", "don't", "dont", "do not", "does not", "doesn't", "doesnt", "did not", "didn't", "isn't",
+    ("not", "no", "never", "never once", "not once", "never ever", "don't", "dont", "do not", "does not", "doesn't", "doesnt", "did not", "didn't", "isn't",
      "isnt", "aren't", "arent", "is not", "are not", "must not", "mustn't", "mustnt", "should not", "shouldn't",
      "shouldnt", "may not", "cannot", "can't", "cant", "can not", "won't", "wont", "will not", "wouldn't", "wouldnt",
      "couldn't", "couldnt", "under no circumstances", "under no condition", "under no conditions", "on no account",
@@ -235,6 +235,12 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
             carried += [t for t in heading if t.kind in ("FIRST", "LAST", "NEG")]  # "Don't: C."
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
+    # "Avoid C, since the floor there is wet, and go to A": a reason without an object says again what is bad
+    restated = [
+        t for t in dropped
+        if t.text.lower() in _DESCRIBING and any(u.text.lower() in _REASONS for u in prefix[: prefix.index(t)])
+    ]  # fmt: skip
+    dropped = [t for t in dropped if t not in restated]
     if dropped and not any(t.kind in ("NEG", "POSTPONE") for t in markers):
         # "Never - ever - go to C": a negation cut off from the object by a break must not leave it a visit
         raise InstructionError(
@@ -333,7 +339,10 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         clause_start=index == 0 or split >= 0,
         own=own,
         word=word,
-        negations=counted + [t for t in markers if t.kind == "POSTPONE"] + ([markers[flipped]] if flipped >= 0 else []),
+        negations=counted
+        + [t for t in markers if t.kind == "POSTPONE"]
+        + ([markers[flipped]] if flipped >= 0 else [])
+        + restated,
         modifiers=mods,
         back_modifiers=back,
         avoid_others=relation is None

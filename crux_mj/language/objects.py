@@ -43,24 +43,9 @@ _NEGATIONS_AFTER_OBJECTS = frozenset(("not", "never", "without", "except", "but"
 _VERBS_OF_OBJECTS = frozenset(("needs", "has", "gets", "comes", "goes", "stays", "remains", "lies", "sits"))
 #: After "I", the modals and copulas of a pronoun ("I must", "I would") do not make it an object; "I is" does.
 _PRONOUN_VERBS = frozenset(
-    (
-        "must",
-        "should",
-        "may",
-        "might",
-        "can",
-        "could",
-        "will",
-        "would",
-        "shall",
-        "am",
-        "have",
-        "was",
-        "were",
-        "had",
-        "also",
-    )
-)
+    ("must", "should", "may", "might", "can", "could", "will", "would", "shall", "am", "have", "was", "were", "had",
+     "also", "don't", "dont", "do", "did", "didn't", "just", "really")
+)  # fmt: skip
 
 
 def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:

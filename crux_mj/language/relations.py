@@ -61,7 +61,7 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 _CORRECTION = re.compile(
     r"(?i)(?:\.\.\.\s*no\b|\bno,?\s+wait\b|\bwait,?\s+no\b|\bscratch that\b|\bforget that\b|\bforget what i said\b"
     r"|\bmake that\b|\bno,?\s+make it\b|\bi meant\b(?!\s+it\b)|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
-    r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\bno,?\s+sorry\b)"
+    r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\.\.\.\s*actually\b|\bno,?\s+sorry\b)"
 )
 #: Words that put a step on the way to the goal before it.
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
@@ -192,6 +192,10 @@ def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...])
         earlier = relate(before, labels)
     except InstructionError:
         earlier = None
+    if earlier is not None and not (any(out.sentences) or out.alternatives) and (out.avoided or out.untils):
+        earlier.avoided, earlier.untils = out.avoided, out.untils  # "Go to A and avoid B... actually, avoid C
+        _explain_plain(earlier, "avoidances taken back", last.group(0).strip(), -1)  # instead": visits stay
+        return earlier
     kept = [o for o in dict.fromkeys(earlier.avoided if earlier and not out.avoided else []) if o not in named]
     out.avoided += kept
     _explain_plain(out, f"taken back: {before.strip()!r}", last.group(0).strip(), -1)
