@@ -66,15 +66,17 @@ def test_the_blind_corpus_development_part_reads_as_meant_with_no_polarity_error
     assert right == len(items), [i["id"] for i, r, *_ in judged if not r]  # the level reached: every item
 
 
-def test_the_second_and_third_blind_corpora_read_at_the_level_reached():
-    # 310 and 300 items written blind (/work/blind2, /work/blind3); each held-out quarter was measured once, when
-    # the reader was done: 71/78 and 57/75. All parts were then open to development; these are the levels reached,
-    # with no polarity error.
+def test_the_later_blind_corpora_read_at_the_level_reached():
+    # 310, 300 and 282 items written blind (/work/blind2, 3, 4); each held-out quarter was measured once, when the
+    # reader was done: 71/78, 57/75 and 65/71. All parts were then open to development; these are the levels
+    # reached, with no polarity error.
     for name, n, level in (
-        ("blind2_dev.jsonl", 232, 228),
+        ("blind2_dev.jsonl", 232, 229),
         ("blind2_heldout.jsonl", 78, 75),
-        ("blind3_dev.jsonl", 225, 215),
+        ("blind3_dev.jsonl", 225, 217),
         ("blind3_heldout.jsonl", 75, 69),
+        ("blind4_dev.jsonl", 211, 202),
+        ("blind4_heldout.jsonl", 71, 70),
     ):
         items = corpus(name)
         assert len(items) == n
@@ -460,6 +462,8 @@ def test_no_polarity_error_on_the_whole_blind_corpus():
         "blind2_heldout.jsonl",
         "blind3_dev.jsonl",
         "blind3_heldout.jsonl",
+        "blind4_dev.jsonl",
+        "blind4_heldout.jsonl",
     ):
         for item in corpus(name):
             try:
