@@ -280,6 +280,7 @@ def _sentence(said: list[Said], out: Structure) -> None:
     for s in steps:
         _dangling(s, steps, out)
     _in_between(steps, out)
+    _bullets(live, steps)
     _waypoints(live, steps, out)
     _separately(steps)
     nodes = [s.node for s in steps]
@@ -563,6 +564,29 @@ def _pre(s: Said, steps: list[Said], breaks: list[int], out: Structure) -> None:
     for x in clause:
         out.relations.append(Relation("before", x.node, target, None, False))
     _explain(out, f"{', '.join(_describe(x.node) for x in clause)} before {_describe(target)}", s)
+
+
+#: Headings of a list that name a sequence.
+_SEQUENCE_HEADINGS = frozenset(
+    ("steps", "step", "route", "itinerary", "sequence", "order", "plan", "schedule", "tour", "path", "journey")
+)
+
+
+def _bullets(live: list[Said], steps: list[Said]) -> None:
+    """ "To do: - go to B - go to C - don't go to A": a list of dashed items after a colon, with no order word, is
+    visited in any order."""
+    if len(steps) < 2 or not live or not any(t.text == ":" for t in live[0].phrase.prefix):
+        return
+    items = [[t for t in x.phrase.prefix if t.kind != "FILLER"] for x in live]
+    dashed = all(any(t.text == "-" for t in prefix) for prefix in items)
+    heading = {t.text.lower() for t in live[0].phrase.prefix}  # "Steps:", "Route:" are in order; "To do:" is not
+    ordered = bool(heading & _SEQUENCE_HEADINGS) or any(
+        t.kind in ("SEQ", "ORDINAL", "NUM", "FIRST", "LAST", "IN_ORDER") for prefix in items for t in prefix
+    )
+    if dashed and not ordered and all(x.relation is None for x in live):
+        parts = tuple(x.node for x in steps)
+        steps[:] = [steps[0]]
+        steps[0].node = Node((), combine="par", parts=parts, seq=parts[0].seq)
 
 
 def _in_between(steps: list[Said], out: Structure) -> None:
