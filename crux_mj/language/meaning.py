@@ -472,7 +472,7 @@ def _resolve_pronouns(everything: list[Said]) -> None:
             ahead is not None
             and ahead.phrase.sentence == s.phrase.sentence
             and ahead.phrase.prefix[:1]
-            and ahead.phrase.prefix[0].text in (":", "-")
+            and (ahead.phrase.prefix[0].text in (":", "-") or ahead.phrase.prefix[-1].text == ":")
             and not ahead.negations
             and ahead.role == "bare"
             and ahead.relation is None
