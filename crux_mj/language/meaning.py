@@ -231,14 +231,18 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
         carried += [t for t in part if t.kind == "NEG" and emphatic]
     heading = prefix[: reset + 1]
     if index == 0 and heading and heading[-1].kind == "BREAK":  # "First: go to D.", "last stop: A.": a label
-        if all(t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK", "NEG") for t in heading):
+        if all(
+            t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK", "NEG") or t.text.lower() == "to" for t in heading
+        ):
             carried += [t for t in heading if t.kind in ("FIRST", "LAST", "NEG")]  # "Don't: C."
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
     # "Avoid C, since the floor there is wet, and go to A": a reason without an object says again what is bad
+    said_before = sentence.phrases[index - 1].post if index > 0 else []
     restated = [
         t for t in dropped
-        if t.text.lower() in _DESCRIBING and any(u.text.lower() in _REASONS for u in prefix[: prefix.index(t)])
+        if t.text.lower() in _DESCRIBING
+        and any(u.text.lower() in _REASONS for u in said_before + prefix[: prefix.index(t)])
     ]  # fmt: skip
     dropped = [t for t in dropped if t not in restated]
     if dropped and not any(t.kind in ("NEG", "POSTPONE") for t in markers):

@@ -61,7 +61,7 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 _CORRECTION = re.compile(
     r"(?i)(?:\.\.\.\s*no\b|\bno,?\s+wait\b|\bwait,?\s+no\b|\bscratch that\b|\bforget that\b|\bforget what i said\b"
     r"|\bmake that\b|\bno,?\s+make it\b|\bi meant\b(?!\s+it\b)|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
-    r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\.\.\.\s*actually\b|\bno,?\s+sorry\b)"
+    r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\.\.\.\s*actually\b|\s-\s*actually\b|\bnever mind,|\bor rather\b|\bno,?\s+sorry\b)"
 )
 #: Words that put a step on the way to the goal before it.
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
@@ -283,6 +283,10 @@ def _sentence(said: list[Said], out: Structure) -> None:
     _bullets(live, steps)
     _waypoints(live, steps, out)
     _separately(steps)
+    if steps and steps[0].separately and out.sentences and out.sentences[-1]:  # "Visit C. Also visit B."
+        previous = out.sentences[-1][-1]
+        out.sentences[-1][-1] = Node((), combine="par", parts=(previous, steps[0].node), seq=previous.seq)
+        steps.pop(0)
     nodes = [s.node for s in steps]
     for r in out.relations:  # a new target behind a step in the middle of its sentence: nearest, or the whole?
         if r.inner and r.anchor in nodes:
@@ -578,7 +582,9 @@ def _bullets(live: list[Said], steps: list[Said]) -> None:
     if len(steps) < 2 or not live or not any(t.text == ":" for t in live[0].phrase.prefix):
         return
     items = [[t for t in x.phrase.prefix if t.kind != "FILLER"] for x in live]
-    dashed = all(any(t.text == "-" for t in prefix) for prefix in items)
+    dashed = all(any(t.text in ("-", ";") for t in prefix) for prefix in items[1:]) and any(
+        t.text in ("-", ":") for t in items[0]
+    )  # "Tasks: visit A; visit C; avoid B." too
     heading = {t.text.lower() for t in live[0].phrase.prefix}  # "Steps:", "Route:" are in order; "To do:" is not
     ordered = bool(heading & _SEQUENCE_HEADINGS) or any(
         t.kind in ("SEQ", "ORDINAL", "NUM", "FIRST", "LAST", "IN_ORDER") for prefix in items for t in prefix
