@@ -272,7 +272,7 @@ _KINDS: dict[str, tuple[str, ...]] = {
         | handier | handy | easier | easiest | more convenient | most convenient | don't care which | i don't care which
         | do not care which | don't mind which | i don't mind which | snack | a snack | picture | a picture | photo
         | a photo | sample | a sample | parcel | a parcel | package | a package | delivery | reading | a reading
-        | measurement | plot | chart | map out | cup | a cup | tool | tools | a tool | signal | a signal | window | itself
+        | measurement | plot | chart | map out | halfway | halfway through | sorry | cup | a cup | tool | tools | a tool | signal | a signal | window | itself
         | themselves | that's | that's where | if that's easier | which is | if it's no trouble | if it is no trouble | no trouble | keys | key | fell | something fell | boss | report | a report
         | closes | closes later | far apart | apart | that's it | that is it | so please | sensor | sensor check | swap | battery swap | camera | checking
         | needs checking | opens | door | get round to it | get around to it | whenever you get round to it

@@ -50,6 +50,7 @@ from itertools import pairwise, takewhile
 
 from ..errors import InstructionError
 from .clauses import tokenize
+from .lexicon import split_words
 from .meaning import CONDITIONS, Said, group_names, read_phrases
 from .speaker import construction_weights
 
@@ -184,6 +185,13 @@ def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...])
             f"the instruction takes back what it said ({last.group(0).strip()!r}) and says nothing after it"
         )
     named = {t.label for t in tokenize(after, labels) if t.kind == "OBJ"}  # "B is fine" names B too
+    said = [t for t in tokenize(after, labels) if t.kind not in ("FILLER", "COMMA", "BREAK", "STOP")]
+    if len(said) == 1 and said[0].kind == "OBJ":  # "Visit C first, then A - sorry, I mean B": B for the last object
+        objects = [t for t in tokenize(before, labels) if t.kind == "OBJ"]
+        if objects:
+            words = split_words(before)
+            words[objects[-1].start] = said[0].label
+            return relate(" ".join(words), labels)
     placing = {t.kind for t in tokenize(after, labels)} & {"FIRST", "LAST"}
     if placing and len(named) == 1:  # "Go to C, no hang on, A first": an amendment, A goes first
         return relate(before.rstrip(" ,;:-.") + ". " + after, labels)
