@@ -67,16 +67,18 @@ def test_the_blind_corpus_development_part_reads_as_meant_with_no_polarity_error
 
 
 def test_the_later_blind_corpora_read_at_the_level_reached():
-    # 310, 300 and 282 items written blind (/work/blind2, 3, 4); each held-out quarter was measured once, when the
-    # reader was done: 71/78, 57/75 and 65/71. All parts were then open to development; these are the levels
-    # reached, with no polarity error.
+    # 310, 300, 282 and 228 items written blind (/work/blind2 to 5); each held-out quarter was measured once, when
+    # the reader was done: 71/78, 57/75, 65/71 and 54/57. All parts were then open to development; these are the
+    # levels reached, with no polarity error.
     for name, n, level in (
         ("blind2_dev.jsonl", 232, 229),
         ("blind2_heldout.jsonl", 78, 75),
         ("blind3_dev.jsonl", 225, 217),
-        ("blind3_heldout.jsonl", 75, 69),
-        ("blind4_dev.jsonl", 211, 202),
+        ("blind3_heldout.jsonl", 75, 70),
+        ("blind4_dev.jsonl", 211, 204),
         ("blind4_heldout.jsonl", 71, 70),
+        ("blind5_dev.jsonl", 171, 167),
+        ("blind5_heldout.jsonl", 57, 56),
     ):
         items = corpus(name)
         assert len(items) == n
@@ -104,7 +106,7 @@ def test_the_reviewers_attempts_to_break_the_new_rules_find_no_polarity_error():
         if all(polarity_errors(top, m, labels) for m in meant):
             errors.append(item["id"])
     assert errors == []
-    assert right >= 374  # the level reached
+    assert right >= 377  # the level reached
 
 
 @pytest.mark.parametrize(
@@ -464,6 +466,8 @@ def test_no_polarity_error_on_the_whole_blind_corpus():
         "blind3_heldout.jsonl",
         "blind4_dev.jsonl",
         "blind4_heldout.jsonl",
+        "blind5_dev.jsonl",
+        "blind5_heldout.jsonl",
     ):
         for item in corpus(name):
             try:
