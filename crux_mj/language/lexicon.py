@@ -22,6 +22,7 @@ Phrases are matched longest first, so "stay away from" is one ``NEG`` and "after
 
 from __future__ import annotations
 
+import itertools
 import re
 from dataclasses import dataclass
 
@@ -389,5 +390,5 @@ def is_enumerator(words: list[str], i: int) -> bool:
         return True
     after = words[i + 1] if i + 1 < len(words) else ""
     if after == "." and _ROMAN.match(word):  # "i. go to B ii. go to A": roman numerals numbering items
-        return len(word) > 1 or any(w == "ii" and v == "." for w, v in zip(words, words[1:]))
+        return len(word) > 1 or any(w == "ii" and v == "." for w, v in itertools.pairwise(words))
     return after == ")" and (len(word) == 1 and word.islower() or bool(_ROMAN.match(word)))

@@ -230,11 +230,11 @@ def _analyse(phrase: Phrase, index: int, sentence: Sentence) -> Said:
             carried += [t for t in part if t.kind in ("AFTER", "BEFORE", "UNTIL")]  # "after, and only after, B"
         carried += [t for t in part if t.kind == "NEG" and emphatic]
     heading = prefix[: reset + 1]
-    if index == 0 and heading and heading[-1].kind == "BREAK":  # "First: go to D.", "last stop: A.": a label
-        if all(
-            t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK", "NEG") or t.text.lower() == "to" for t in heading
-        ):
-            carried += [t for t in heading if t.kind in ("FIRST", "LAST", "NEG")]  # "Don't: C."
+    labels_only = all(
+        t.kind in ("FIRST", "LAST", "ORDINAL", "FILLER", "BREAK", "NEG") or t.text.lower() == "to" for t in heading
+    )
+    if index == 0 and heading and heading[-1].kind == "BREAK" and labels_only:  # "First: go to D.": a label
+        carried += [t for t in heading if t.kind in ("FIRST", "LAST", "NEG")]  # "Don't: C."
     markers = carried + own
     dropped = [t for t in prefix if t.kind in ("NEG", "POSTPONE") and t not in markers]
     # "Avoid C, since the floor there is wet, and go to A": a reason without an object says again what is bad
@@ -505,9 +505,10 @@ def _ellipses(everything: list[Said]) -> None:
         # "Keep away from D, and also from C": the preposition of the negation again, without a verb
         said_again = [t for t in s.own if t.kind in ("VISIT", "PATH")]
         negated = [t.text.lower() for t in previous.negations if t.kind == "NEG"]
-        if said_again and previous.polarity == "avoid" and s.polarity == "visit" and s.relation is None:
-            if not s.negations and all(any(n.endswith(" " + t.text.lower()) for n in negated) for t in said_again):
-                s.polarity = "avoid"
+        again = all(any(n.endswith(" " + t.text.lower()) for n in negated) for t in said_again)
+        unsaid = not s.negations and s.relation is None
+        if said_again and again and unsaid and previous.polarity == "avoid" and s.polarity == "visit":
+            s.polarity = "avoid"
 
 
 def _manner(said: list[list[Said]]) -> None:
