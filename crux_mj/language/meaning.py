@@ -99,8 +99,8 @@ _DESCRIBING = frozenset(
 )  # fmt: skip
 #: Negations that only say "not": said twice, they still say "not" (the negative words are counted each).
 _PARTICLES = frozenset(
-    ("not", "no", "never", "never once", "not once", "never ever", "don't", "dont", "do not", "does not", "doesn't", "doesnt", "did not", "didn't", "isn't",
-     "isnt", "aren't", "arent", "is not", "are not", "must not", "mustn't", "mustnt", "should not", "shouldn't",
+    ("not", "no", "never", "never once", "not once", "never ever", "don't", "dont", "do not", "does not", "doesn't",
+     "doesnt", "did not", "didn't", "isn't", "isnt", "aren't", "arent", "is not", "are not", "must not", "mustn't", "mustnt", "should not", "shouldn't",
      "shouldnt", "may not", "cannot", "can't", "cant", "can not", "won't", "wont", "will not", "wouldn't", "wouldnt",
      "couldn't", "couldnt", "under no circumstances", "under no condition", "under no conditions", "on no account",
      "by no means", "in no way", "at no point", "at no time", "in no case", "neither", "nor")
@@ -369,8 +369,9 @@ def _only_behind_alone(phrase: Phrase, sentence: Sentence, index: int) -> bool:
 def _restricted(own: list[Token], after: list[Phrase]) -> bool:
     """Whether "only" stands right before the group or its role word ("only touch A", "touch only B"):
     the objects named are the only ones to touch, so every other is forbidden. Before a relation that follows
-    ("only go to C after A", "only go to D by entering B") it is the relation's or the way's; on a way ("go only through A or B to C") it says the way must
-    be one of them (as GLTL's commands use it), so it forbids nothing there."""
+    ("only go to C after A", "only go to D by entering B") it is the relation's or the way's; on a way ("go only
+    through A or B to C") it says the way must be one of them (as GLTL's commands use it), so it forbids nothing
+    there (the caller leaves ways out)."""
     following = next(iter(after), None)
     joined = following is not None and not any(t.kind in ("COMMA", "BREAK", "AND", "OR") for t in following.prefix)
     if joined and any(t.kind in ("AFTER", "BEFORE", "UNTIL", "PATH") for t in following.prefix):

@@ -63,8 +63,7 @@ def find_objects(words: Sequence[str], labels: Sequence[str]) -> dict[int, str]:
         capitals = [i for i in letters if words[i].isupper() and not _word_not_object(words, i, start)]
         chosen = capitals if capitals else [i for i in letters if words[i].islower()]
         if capitals:  # "visit c, A, and b": a small letter in a list beside capitals names an object too
-            listed = [i for i in letters if words[i].islower() and _listed(words, i, known)]
-            chosen = sorted(chosen + [i for i in listed if not _word_not_object(words, i, start)])
+            chosen = sorted(chosen + [i for i in letters if words[i].islower() and _listed(words, i, known)])
         for i in chosen:
             if _word_not_object(words, i, start):
                 continue

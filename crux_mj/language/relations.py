@@ -61,8 +61,10 @@ _ONLY_ONE = frozenset(("exactly one of", "only one of", "just one of", "a single
 #: Words that take back what was said before them: the instruction is what follows the last of them.
 _CORRECTION = re.compile(
     r"(?i)(?:\.\.\.\s*no\b|\bno,?\s+wait\b|\bwait,?\s+no\b|\bscratch that\b|\bforget that\b|\bforget what i said\b"
-    r"|\bmake that\b|\bno,?\s+make it\b|\bi meant\b(?!\s+it\b)|\bi got that backwards\b|\blet me rephrase\b|\bon second thoughts?\b"
-    r"|\bi mean\b(?!\s+it\b)|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b|\.\.\.\s*actually\b|\s-\s*actually\b|\bnever mind,|\bor rather\b|\bno,?\s+sorry\b)"
+    r"|\bmake that\b|\bno,?\s+make it\b|\bi meant\b(?!\s+it\b)|\bi mean\b(?!\s+it\b)|\bi got that backwards\b"
+    r"|\blet me rephrase\b|\bon second thoughts?\b|\b(?:oops,?\s+)?(?:the\s+)?other way round\b|\bno,?\s+hold on\b"
+    r"|\bcorrection\s*:|\bno,?\s+hang on\b|\bhang on,?\s+no\b|\bhmm+,?\s+no\b|\bactually,?\s+no\b"
+    r"|\.\.\.\s*actually\b|\s-\s*actually\b|\bnever mind,|\bor rather\b|\bno,?\s+sorry\b)"
 )
 #: Words that put a step on the way to the goal before it.
 _ON_THE_WAY = frozenset(("on the way", "along the way", "en route", "on your way", "on the route"))
@@ -156,9 +158,9 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
             object, a relation without its object, contradictory orders, or a visit to a forbidden object.
     """
     labels = tuple(labels)
-    taken_back = _CORRECTION.search(instruction)
-    if taken_back is not None:
-        return _corrected(instruction, taken_back, labels)
+    corrections = list(_CORRECTION.finditer(instruction))
+    if corrections:
+        return _corrected(instruction, corrections[-1], labels)
     tokens, said = read_phrases(instruction, labels)
     everything = [s for ss in said for s in ss]
     out = Structure()
@@ -175,24 +177,25 @@ def relate(instruction: str, labels: Sequence[str]) -> Structure:
     return out
 
 
-def _corrected(instruction: str, marker: re.Match[str], labels: tuple[str, ...]) -> Structure:
-    """ "Go to B. Hmm, no. Go to A instead.": what follows the last correction is the instruction; what came before
-    is taken back, but for its avoidances of objects the correction does not name (in doubt, a prohibition stays)."""
-    *_, last = _CORRECTION.finditer(instruction)
+def _corrected(instruction: str, last: re.Match[str], labels: tuple[str, ...]) -> Structure:
+    """ "Go to B. Hmm, no. Go to A instead.": what follows the ``last`` correction is the instruction; what came
+    before is taken back, but for its avoidances of objects the correction does not name (in doubt, a prohibition
+    stays)."""
     before, after = instruction[: last.start()], instruction[last.end() :].lstrip(" ,:;-.")
     if not any(ch.isalpha() for ch in after):
         raise InstructionError(
             f"the instruction takes back what it said ({last.group(0).strip()!r}) and says nothing after it"
         )
-    named = {t.label for t in tokenize(after, labels) if t.kind == "OBJ"}  # "B is fine" names B too
-    said = [t for t in tokenize(after, labels) if t.kind not in ("FILLER", "COMMA", "BREAK", "STOP")]
+    tokens = tokenize(after, labels)
+    named = {t.label for t in tokens if t.kind == "OBJ"}  # "B is fine" names B too
+    said = [t for t in tokens if t.kind not in ("FILLER", "COMMA", "BREAK", "STOP")]
     if len(said) == 1 and said[0].kind == "OBJ":  # "Visit C first, then A - sorry, I mean B": B for the last object
         objects = [t for t in tokenize(before, labels) if t.kind == "OBJ"]
         if objects:
             words = split_words(before)
             words[objects[-1].start] = said[0].label
             return relate(" ".join(words), labels)
-    placing = {t.kind for t in tokenize(after, labels)} & {"FIRST", "LAST"}
+    placing = {t.kind for t in tokens} & {"FIRST", "LAST"}
     if placing and len(named) == 1:  # "Go to C, no hang on, A first": an amendment, A goes first
         return relate(before.rstrip(" ,;:-.") + ". " + after, labels)
     out = relate(after, labels)
@@ -223,7 +226,7 @@ def _sentence(said: list[Said], out: Structure) -> None:
     steps: list[Said] = []
     for s in live:
         if s.relation == "between":  # "C goes between A and B": A before C, and B after it
-            objects = s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects
+            objects = _named(s)
             if len(objects) != 2:
                 raise InstructionError(f"'{_words_of(s)}' needs two objects to be between, e.g. 'between A and B'")
             s.node, s.new = Node(objects[:1], words=_words_of(s)), True
@@ -261,7 +264,7 @@ def _sentence(said: list[Said], out: Structure) -> None:
                 s.avoid_others = True  # "stay away from the others": every object not to be visited
                 _explain(out, "never any other object", s)
                 continue
-            objects = s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects
+            objects = _named(s)
             earlier = [x.node for x in steps if live.index(x) < live.index(s)] or [
                 n for sentence in out.sentences for n in sentence
             ]
@@ -304,9 +307,7 @@ def _sentence(said: list[Said], out: Structure) -> None:
     for s in list(steps):  # "Visit B and C. Do not go to C until A.": A is ordered by the until alone, not after C
         if s.relation not in ("until", "before") or not s.anchors or not all(a.polarity == "avoid" for a in s.anchors):
             continue
-        kept = {
-            o for a in s.anchors for o in (a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects)
-        }
+        kept = {o for a in s.anchors for o in _named(a)}
         if kept <= visited | {o for x in steps if x is not s and x.node is not None for o in _objects(x.node)}:
             steps.remove(s)
             out.free.append(s.node)
@@ -496,7 +497,7 @@ def _relate(s: Said, steps: list[Said], out: Structure) -> None:
         # "avoid A, as long as you end at C": a condition is no time limit on the avoidance
         for a in s.anchors:
             if a.polarity == "avoid":
-                _avoid(a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects, a, out)
+                _avoid(_named(a), a, out)
         s.anchors = visits
         if not visits:
             steps.insert(_position(steps, s), s)
@@ -506,7 +507,7 @@ def _relate(s: Said, steps: list[Said], out: Structure) -> None:
         for a in s.anchors:
             if a.polarity != "avoid":
                 continue
-            objects = a.ref.phrase.group.objects if a.ref is not None else a.phrase.group.objects
+            objects = _named(a)
             if s.relation in ("until", "before"):
                 out.untils += [(x, target) for x in objects]
                 _explain(out, f"not {' or '.join(objects)} until {_describe(target)}", s)
@@ -673,6 +674,11 @@ def _waypoints(live: list[Said], steps: list[Said], out: Structure) -> None:
             steps.remove(x)
             out.relations.append(Relation("after", goal.node, x.node, None, True))
             _explain(out, f"{_describe(x.node)} on the way to {_describe(goal.node)}", x)
+
+
+def _named(s: Said) -> tuple[str, ...]:
+    """The objects a phrase names: its group's, or for a pronoun its referent's."""
+    return s.ref.phrase.group.objects if s.ref is not None else s.phrase.group.objects
 
 
 def _objects(node: Node) -> tuple[str, ...]:
